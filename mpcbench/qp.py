@@ -66,6 +66,10 @@ class QP:
         Constraint matrix; ``None`` means no constraint rows (m = 0).
     lb, ub : (m,) array_like, optional
         Row bounds; ``-inf`` / ``+inf`` mark a one-sided or free row. Default: free.
+    offset : float, optional
+        Constant added to the objective (keyword only). The MPC builder puts the
+        part of the seed's cost J that does not depend on the decision here, so
+        that ``cost(x)`` equals J and relative cost gaps are meaningful.
 
     Raises
     ------
@@ -79,9 +83,9 @@ class QP:
     must not be modified afterwards; backends never modify them either.
     """
 
-    __slots__ = ("H", "g", "A", "lb", "ub", "n", "m", "__dict__")
+    __slots__ = ("H", "g", "A", "lb", "ub", "n", "m", "offset", "__dict__")
 
-    def __init__(self, H, g, A=None, lb=None, ub=None):
+    def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0):
         g_arr = np.asarray(g, dtype=np.float64)
         n = g_arr.reshape(-1).shape[0] if g_arr.ndim <= 2 else -1
         if g_arr.ndim > 2 or (g_arr.ndim == 2 and 1 not in g_arr.shape):
@@ -103,6 +107,9 @@ class QP:
             i = int(bad[0])
             raise ProblemError(f"lb must be <= ub, but lb[{i}] = {self.lb[i]:g} > ub[{i}] = {self.ub[i]:g}")
         self._check_symmetric()
+        self.offset = float(offset)
+        if not np.isfinite(self.offset):
+            raise ProblemError(f"offset must be finite, got {offset!r}")
 
     def _check_symmetric(self) -> None:
         H = self.H
@@ -160,11 +167,11 @@ class QP:
 
     # ---------------------------------------------------------------- scoring
     def cost(self, x) -> float:
-        """Objective ``1/2 x' H x + g' x`` at ``x`` (NaN if ``x`` is not finite)."""
+        """Objective ``1/2 x' H x + g' x + offset`` at ``x`` (NaN if ``x`` is not finite)."""
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.n,) or not np.all(np.isfinite(x)):
             return float("nan")
-        return float(0.5 * x @ (self.H @ x) + self.g @ x)
+        return float(0.5 * x @ (self.H @ x) + self.g @ x) + self.offset
 
     def violation(self, x) -> float:
         """Largest constraint violation ``max(lb - A x, A x - ub, 0)`` (inf if ``x`` is not finite)."""
@@ -183,7 +190,7 @@ class QP:
     def with_vectors(self, g=None, lb=None, ub=None) -> "QP":
         """A QP with the same ``H`` and ``A`` and new vectors (validated)."""
         return QP(self.H, self.g if g is None else g, self.A,
-                  self.lb if lb is None else lb, self.ub if ub is None else ub)
+                  self.lb if lb is None else lb, self.ub if ub is None else ub, offset=self.offset)
 
     def __repr__(self) -> str:
         kind = "sparse" if self.is_sparse else "dense"
