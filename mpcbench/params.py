@@ -224,7 +224,7 @@ class SMCGains:
     @classmethod
     def tuned(cls, **overrides) -> "SMCGains":
         """Gains separated in bandwidth (see ``docs/tuning.md``)."""
-        base = dict(lambda_v=1.0, k_v=2.0, phi_v=1.0, lambda_w=2.0, k_w=20.0, phi_w=0.5,
+        base = dict(lambda_v=1.0, k_v=4.0, phi_v=2.0, lambda_w=2.0, k_w=20.0, phi_w=0.5,
                     attitude_gain=(15.0, 15.0, 8.0))
         base.update(overrides)
         return cls(**base)

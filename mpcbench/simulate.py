@@ -83,6 +83,7 @@ class SimLog:
     period: float
     dt: float
     wall_time: float
+    hover_thrust: float = float("nan")   # per rotor, of the true plant (N)
     controller: dict = field(default_factory=dict)
 
     @property
@@ -281,5 +282,5 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         outer_t=outer_t[:k_end], velocity_cmd=vcmd[:k_end], rate_cmd=rcmd[:k_end], solve_time=stime[:k_end],
         solve_status=sstatus[:k_end], iterations=iters[:k_end], info={a: b[:k_end] for a, b in info.items()},
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
-        wall_time=wall, controller=controller.describe(),
+        wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
     )

@@ -1,0 +1,136 @@
+"""The ``mpcbench`` command line. Every subcommand has ``--help``.
+
+Bad input ends with one line on stderr naming what was wrong, and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .errors import MpcbenchError
+
+DEFAULT_OUT = Path("results")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+# ------------------------------------------------------------------- commands
+def cmd_run(args) -> int:
+    from .jobs import run_default_job
+
+    out = Path(args.out) if args.out else DEFAULT_OUT / "default"
+    table = run_default_job(out, duration=args.duration)
+    print(table)
+    print(f"\nwrote {out}/")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .jobs import single_run
+
+    single_run(controller=args.controller, gains=args.gains, reference=args.reference,
+               disturbance=args.disturbance, kappa=args.kappa, duration=args.duration, dt=args.dt,
+               out=Path(args.out) if args.out else None, echo=print)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_sim
+
+    if args.what == "sim":
+        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat))
+    return 0
+
+
+def cmd_solvers(args) -> int:
+    from tabulate import tabulate
+
+    from .registry import solver_info
+
+    rows = [(i.name, i.kind, i.version, "yes" if i.warm_starts else "no", "yes" if i.stochastic else "no",
+             "yes" if i.installed else f"no (pip install 'mpcbench[{i.extra}]')" if i.extra else "no")
+            for i in solver_info(installed_only=False)]
+    print(tabulate(rows, headers=["backend", "kind", "version", "warm-starts", "stochastic", "installed"]))
+    return 0
+
+
+# --------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mpcbench", description="Compare optimisation backends in a cascaded "
+                                "MPC-SMC quadrotor controller: closed-loop studies, QP benchmarks, tables.")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"mpcbench {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    r = sub.add_parser("run", help="run the main job (the default closed-loop comparison) and write results",
+                       description="Run the main job and write metrics tables and figures.")
+    r.add_argument("--out", help="output directory (default: results/default)")
+    r.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds per run (default 60)")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("simulate", help="one closed-loop run, metrics printed (and written with --out)",
+                       description="Run one closed-loop simulation and print its metrics.")
+    s.add_argument("--controller", choices=["smc"], default="smc", help="controller (default smc)")
+    s.add_argument("--gains", choices=["tuned", "seed"], default="tuned", help="SMC gain preset (default tuned)")
+    s.add_argument("--reference", choices=["helix", "hover", "step", "lemniscate"], default="helix")
+    s.add_argument("--disturbance", choices=["none", "seed"], default="none")
+    s.add_argument("--kappa", type=_positive_float, default=None,
+                   help="rotor drag-to-thrust ratio of plant and model (m; default 0.016)")
+    s.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
+    s.add_argument("--dt", type=_positive_float, default=1e-3, help="inner-loop step (s, default 0.001)")
+    s.add_argument("--out", help="directory for metrics.csv and figures")
+    s.set_defaults(func=cmd_simulate)
+
+    b = sub.add_parser("bench", help="performance benchmarks (ratios against their reference, one run)",
+                       description="Performance benchmarks. 'sim': 60 s of the standalone SMC on the helix "
+                                   "at a 1 kHz inner rate against real time.")
+    b.add_argument("what", choices=["sim"], help="which benchmark")
+    b.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
+    b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
+    b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")
+    b.set_defaults(func=cmd_bench)
+
+    so = sub.add_parser("solvers", help="list every registered backend",
+                        description="List every registered backend with its version, kind and warm-start support.")
+    so.set_defaults(func=cmd_solvers)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MpcbenchError as exc:
+        print(f"mpcbench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mpcbench {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
