@@ -36,13 +36,46 @@ def _positive_int(text: str) -> int:
 
 
 # ------------------------------------------------------------------- commands
-def cmd_run(args) -> int:
-    from .jobs import run_default_job
+def _default_study() -> Path:
+    for base in (Path.cwd(), Path(__file__).resolve().parent.parent):
+        p = base / "studies" / "default.toml"
+        if p.exists():
+            return p
+    from .errors import StudyError
 
-    out = Path(args.out) if args.out else DEFAULT_OUT / "default"
-    table = run_default_job(out, duration=args.duration)
-    print(table)
-    print(f"\nwrote {out}/")
+    raise StudyError("studies/default.toml: not found (run from the repository or pass a study file)")
+
+
+def cmd_run(args) -> int:
+    from .report import write_report
+    from .runner import run_study
+    from .study import load_study
+
+    study = load_study(args.study if args.study else _default_study())
+    out = Path(args.out) if args.out else DEFAULT_OUT / study.name
+    if args.resume and not (out / "runs").is_dir():
+        from .errors import StudyError
+
+        raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
+    t0 = time.perf_counter()
+    runs = run_study(study, out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
+                     resume=args.resume, progress=not args.quiet)
+    write_report(out, study)
+    n_ok = int((runs["status"] == "completed").sum())
+    print((out / "summary.md").read_text())
+    print(f"{len(runs)} runs ({n_ok} completed) in {time.perf_counter() - t0:.1f} s; wrote {out}/")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .errors import StudyError
+    from .report import write_report
+
+    out = Path(args.dir)
+    if not (out / "study.toml").exists() or not (out / "runs").is_dir():
+        raise StudyError(f"{out}: not a study results directory (expected study.toml and runs/)")
+    write_report(out, figures=not args.no_figures)
+    print((out / "summary.md").read_text())
     return 0
 
 
@@ -85,11 +118,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    r = sub.add_parser("run", help="run the main job (the default closed-loop comparison) and write results",
-                       description="Run the main job and write metrics tables and figures.")
-    r.add_argument("--out", help="output directory (default: results/default)")
-    r.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds per run (default 60)")
+    r = sub.add_parser("run", help="run a study (default: studies/default.toml) and write its tables",
+                       description="Run every grid point of a study, store each run as it ends, then write "
+                                   "runs.csv, summary.csv, summary.md and figures.")
+    r.add_argument("study", nargs="?", help="study TOML file (default: studies/default.toml)")
+    r.add_argument("--out", help="results directory (default: results/<study name>)")
+    r.add_argument("--workers", type=_positive_int, default=1, help="parallel runs (default 1)")
+    r.add_argument("--executor", choices=["local", "dask"], default="local",
+                   help="local process pool (default) or a Dask distributed cluster")
+    r.add_argument("--scheduler", help="address of a running Dask scheduler (with --executor dask)")
+    r.add_argument("--resume", action="store_true", help="run only the grid points missing from --out")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("report", help="rebuild tables and figures from stored runs",
+                        description="Rebuild summary.csv, summary.md and figures of a results directory "
+                                    "without rerunning anything.")
+    rp.add_argument("dir", help="a results directory written by 'mpcbench run'")
+    rp.add_argument("--no-figures", action="store_true", help="tables only")
+    rp.set_defaults(func=cmd_report)
 
     s = sub.add_parser("simulate", help="one closed-loop run, metrics printed (and written with --out)",
                        description="Run one closed-loop simulation and print its metrics.")

@@ -22,6 +22,26 @@ __all__ = ["ENTRY_POINT_GROUP", "available_solvers", "get_solver", "solver_class
 
 ENTRY_POINT_GROUP = "mpcbench.solvers"
 
+# Backends registered in-process with register() (notebooks, tests); entry points are the way for packages.
+_REGISTERED: dict[str, type[Backend]] = {}
+
+
+def register(name: str, cls: type[Backend]) -> None:
+    """Register a Backend subclass under ``name`` for this process only.
+
+    Packages should declare an entry point instead (see the README); this is for
+    interactive work and tests. Worker processes started with ``spawn`` do not
+    see it, so use it with ``workers=1``.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Backend)):
+        raise TypeError(f"register({name!r}, ...) needs a Backend subclass, got {cls!r}")
+    _REGISTERED[name.strip().lower()] = cls
+
+
+def unregister(name: str) -> None:
+    """Remove a backend added with :func:`register`."""
+    _REGISTERED.pop(name.strip().lower(), None)
+
 
 @lru_cache(maxsize=1)
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
@@ -71,6 +91,7 @@ def _all_names(installed_only: bool) -> list[str]:
             names.extend(f"{ep_name}:{m}" for m in members)
         elif not installed_only or obj.is_installed():
             names.append(ep_name)
+    names.extend(n for n, c in sorted(_REGISTERED.items()) if n not in names and (not installed_only or c.is_installed()))
     return names
 
 
@@ -82,6 +103,8 @@ def available_solvers(installed_only: bool = True) -> list[str]:
 def solver_class(name: str) -> type[Backend]:
     """The Backend class registered as ``name`` (looked up before anything is called)."""
     key = name.strip().lower()
+    if key in _REGISTERED:
+        return _REGISTERED[key]
     eps = _entry_points()
     if key in eps:
         obj = _load(key)
@@ -163,4 +186,6 @@ def solver_info(installed_only: bool = False) -> list[BackendInfo]:
             if inst or not installed_only:
                 rows.append(BackendInfo(obj.name or ep_name, obj.kind.value, obj.version() if inst else "-",
                                         obj.warm_starts, obj.stochastic, inst, obj.extra))
+    for n, c in sorted(_REGISTERED.items()):
+        rows.append(BackendInfo(n, c.kind.value, c.version(), c.warm_starts, c.stochastic, c.is_installed(), c.extra))
     return rows

@@ -1,0 +1,187 @@
+"""Tables and figures from stored runs (``mpcbench report DIR`` rebuilds them without rerunning)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .runner import read_runs
+from .study import Study, load_study
+
+__all__ = ["summarise", "write_report", "GROUP_COLUMNS"]
+
+GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
+_NON_METRIC = {"run_id", "controller", "preset", "backend", "scenario", "seed", "status", "reason", "traceback"}
+
+
+def _t95(n: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, n - 1)) if n > 1 else math.nan
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (controller, preset, backend, scenario): n runs, n completed, and for every
+    numeric metric its mean over seeds and the half-width of a 95 % t-interval (NaN for one seed).
+    Means are over the runs where the metric is defined (diverged runs have no RMSE)."""
+    if runs.empty:
+        return pd.DataFrame(columns=GROUP_COLUMNS)
+    metrics = [c for c in runs.columns if c not in _NON_METRIC and pd.api.types.is_numeric_dtype(runs[c])]
+    rows = []
+    for key, g in runs.groupby(GROUP_COLUMNS, sort=False, dropna=False):
+        row = dict(zip(GROUP_COLUMNS, key))
+        row["runs"] = len(g)
+        row["completed"] = int((g["status"] == "completed").sum())
+        statuses = g["status"].value_counts()
+        row["statuses"] = ", ".join(f"{k} {v}" for k, v in statuses.items())
+        for m in metrics:
+            v = g[m].to_numpy(dtype=float)
+            v = v[~np.isnan(v)]
+            row[m] = float(v.mean()) if v.size else math.nan
+            row[f"{m}_ci95"] = float(_t95(v.size) * v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _fmt(v: float, ci: float | None) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if isinstance(v, float) and math.isinf(v):
+        return "not settled" if v > 0 else "-inf"
+    s = f"{v:.4g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.3e}"
+    if ci is not None and not math.isnan(ci):
+        s += f" ± {ci:.2g}"
+    return s
+
+
+def _markdown_table(summary: pd.DataFrame, metrics, scenarios) -> str:
+    df = summary if scenarios is None else summary[summary["scenario"].isin(scenarios)]
+    header = ["controller", "preset", "backend", "scenario", "completed"] + list(metrics)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for _, r in df.iterrows():
+        cells = [str(r["controller"]), str(r["preset"]), str(r["backend"]), str(r["scenario"]),
+                 f"{r['completed']}/{r['runs']}" + ("" if r["completed"] == r["runs"] else f" ({r['statuses']})")]
+        for m in metrics:
+            cells.append(_fmt(r.get(m, math.nan), r.get(f"{m}_ci95", math.nan)) if m in r else "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_report(out: Path, study: Study | None = None, figures: bool = True) -> pd.DataFrame:
+    """Write summary.csv, summary.md and figures for the runs stored in ``out``."""
+    out = Path(out)
+    if study is None:
+        study = load_study(out / "study.toml")
+    runs = read_runs(out)
+    summary = summarise(runs)
+    summary.to_csv(out / "summary.csv", index=False)
+    parts = [f"# {study.name}", ""]
+    if study.description:
+        parts += [study.description.strip(), ""]
+    parts += [f"{len(runs)} runs, {int((runs['status'] == 'completed').sum()) if len(runs) else 0} completed. "
+              "Mean over seeds, ± the half-width of a 95 % t-interval where there are several seeds. "
+              "Metrics are defined in docs/metrics.md; times in seconds.", ""]
+    for t in study.tables:
+        parts += [f"## {t.title}", "", _markdown_table(summary, t.metrics, t.scenarios), ""]
+    failed = runs[runs["status"] != "completed"] if len(runs) else runs
+    if len(failed):
+        parts += ["## Runs that did not complete", "", "| run | status | t_end | reason |", "|---|---|---|---|"]
+        for _, r in failed.iterrows():
+            parts.append(f"| {r['run_id']} | {r['status']} | {_fmt(r.get('t_end', math.nan), None)} | "
+                         f"{str(r.get('reason', '')).replace('|', '/')} |")
+        parts.append("")
+    (out / "summary.md").write_text("\n".join(parts))
+    if figures:
+        _figures(out, runs)
+    return summary
+
+
+def _load_trace(out: Path, run_id: str):
+    p = out / "runs" / f"{run_id}.npz"
+    if not p.exists():
+        return None
+    with np.load(p) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _label(r) -> str:
+    return r["controller"] if r["backend"] in ("-", None) else f"{r['controller']}:{r['backend']}"
+
+
+def _figures(out: Path, runs: pd.DataFrame) -> None:
+    if runs.empty:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir = out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    for scenario, g in runs.groupby("scenario"):
+        first = g.sort_values("seed").drop_duplicates(subset=["controller", "preset", "backend"])
+        traces = [(r, _load_trace(out, r["run_id"])) for _, r in first.iterrows()]
+        traces = [(r, tr) for r, tr in traces if tr is not None and tr["t"].size > 1]
+        if not traces:
+            continue
+        # 3-D trajectory
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        ref = max((tr for _, tr in traces), key=lambda tr: tr["t"].size)["ref"]
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
+        for r, tr in traces:
+            lab = f"{_label(r)} [{r['preset']}]" + ("" if r["status"] == "completed" else f" ({r['status']})")
+            ax.plot(tr["pos"][:, 0], tr["pos"][:, 1], tr["pos"][:, 2], lw=0.9, label=lab)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.legend(fontsize=6, loc="upper left")
+        ax.set_title(f"trajectories, {scenario}")
+        fig.tight_layout()
+        fig.savefig(fig_dir / f"trajectory_{scenario}.png", dpi=110)
+        plt.close(fig)
+        # position error
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for r, tr in traces:
+            e = np.linalg.norm(tr["pos"] - tr["ref"], axis=1)
+            ax.semilogy(tr["t"], np.maximum(e, 1e-6), lw=0.9, label=f"{_label(r)} [{r['preset']}]")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("|position error| (m)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+        ax.set_title(f"position error, {scenario}")
+        fig.tight_layout()
+        fig.savefig(fig_dir / f"position_error_{scenario}.png", dpi=110)
+        plt.close(fig)
+        # solve-time distribution per backend
+        st = [(f"{_label(r)} [{r['preset']}]", tr["solve_time"][np.isfinite(tr["solve_time"])])
+              for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
+        if st:
+            fig, ax = plt.subplots(figsize=(8, 0.5 + 0.4 * len(st)))
+            ax.boxplot([v * 1e3 for _, v in st], vert=False, whis=(5, 95), showfliers=False)
+            ax.set_yticks(range(1, len(st) + 1), [n for n, _ in st], fontsize=7)
+            ax.set_xscale("log")
+            ax.set_xlabel("solve time per MPC step (ms), box 25-75 %, whiskers 5-95 %")
+            ax.axvline(10.0, color="r", lw=0.8, ls=":")
+            ax.set_title(f"solve time, {scenario} (red: Ts = 10 ms)")
+            fig.tight_layout()
+            fig.savefig(fig_dir / f"solve_time_{scenario}.png", dpi=110)
+            plt.close(fig)
+        # cost gap per step for the metaheuristics
+        cg = [(f"{_label(r)} [{r['preset']}]", tr["outer_t"], tr["info_cost_gap"]) for r, tr in traces
+              if "info_cost_gap" in tr]
+        if cg:
+            fig, ax = plt.subplots(figsize=(8, 4))
+            for name, t, v in cg:
+                ax.semilogy(t[: v.size], np.maximum(v, 1e-12), lw=0.6, label=name)
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel("relative cost gap to the exact optimum")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+            ax.set_title(f"cost gap per MPC step, {scenario}")
+            fig.tight_layout()
+            fig.savefig(fig_dir / f"cost_gap_{scenario}.png", dpi=110)
+            plt.close(fig)
