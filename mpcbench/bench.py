@@ -10,7 +10,45 @@ from .controllers import StandaloneSMC
 from .references import Helix
 from .simulate import simulate
 
-__all__ = ["bench_sim"]
+__all__ = ["bench_sim", "bench_runner"]
+
+_RUNNER_STUDY = """
+[study]
+name = "runner-throughput"
+duration = {duration}
+
+[[controllers]]
+type = "smc"
+presets = ["tuned"]
+
+[[controllers]]
+type = "mpc-smc"
+presets = ["tuned"]
+backends = ["{backend}"]
+
+[[scenarios]]
+name = "helix"
+reference = "helix"
+
+[[scenarios]]
+name = "helix-disturbed"
+reference = "helix"
+disturbance = "seed"
+plant = {{ kappa = 0.05 }}
+
+[[scenarios]]
+name = "lemniscate"
+reference = "lemniscate"
+
+[[scenarios]]
+name = "heavy"
+reference = "helix"
+belief = {{ mass = 1.2, inertia = 1.2 }}
+
+[[tables]]
+name = "t"
+metrics = ["rmse_x"]
+"""
 
 
 def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3) -> str:
@@ -39,3 +77,32 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3) -> str:
         f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target >= 20x",
     ]
     return "\n".join(lines)
+
+
+def bench_runner(duration: float = 20.0, backend: str = "daqp") -> str:
+    """Throughput of the study runner with 1 and 2 local workers on the same 8-run study.
+
+    Target: 2 workers give at least 1.8x the throughput of 1 worker.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from .runner import run_study
+    from .study import parse_study
+
+    study = parse_study(_RUNNER_STUDY.format(duration=duration, backend=backend), "<bench runner>")
+    n = len(study.runs())
+    walls = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            runs = run_study(study, Path(tmp) / f"w{workers}", workers=workers, progress=False)
+            walls[workers] = time.perf_counter() - t0
+            assert len(runs) == n
+    ratio = walls[1] / walls[2]
+    return "\n".join([
+        f"study of {n} runs ({duration:g} s each: standalone SMC and MPC-SMC[{backend}] on 4 scenarios)",
+        f"1 worker:  {walls[1]:.1f} s ({n / walls[1]:.2f} runs/s)",
+        f"2 workers: {walls[2]:.1f} s ({n / walls[2]:.2f} runs/s)",
+        f"throughput ratio 2 workers / 1 worker: {ratio:.2f}x; target >= 1.8x",
+    ])

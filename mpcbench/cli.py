@@ -93,6 +93,10 @@ def cmd_bench(args) -> int:
 
     if args.what == "sim":
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat))
+    elif args.what == "runner":
+        from .bench import bench_runner
+
+        print(bench_runner(duration=min(args.duration, 20.0)))
     return 0
 
 
@@ -153,8 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="performance benchmarks (ratios against their reference, one run)",
                        description="Performance benchmarks. 'sim': 60 s of the standalone SMC on the helix "
-                                   "at a 1 kHz inner rate against real time.")
-    b.add_argument("what", choices=["sim"], help="which benchmark")
+                                   "at a 1 kHz inner rate against real time. 'runner': an 8-run study with 1 "
+                                   "and 2 workers.")
+    b.add_argument("what", choices=["sim", "runner"], help="which benchmark: sim (real-time factor), "
+                   "runner (throughput with 1 and 2 workers)")
     b.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")

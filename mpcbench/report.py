@@ -23,10 +23,18 @@ def _t95(n: int) -> float:
     return float(t.ppf(0.975, n - 1)) if n > 1 else math.nan
 
 
+_OPTIMISER_PREFIXES = ("solve_time", "deadline", "cost_gap", "violation", "first_move", "evaluations",
+                       "solver_failures", "fallback", "wall_time", "t_end")
+
+
 def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     """One row per (controller, preset, backend, scenario): n runs, n completed, and for every
     numeric metric its mean over seeds and the half-width of a 95 % t-interval (NaN for one seed).
-    Means are over the runs where the metric is defined (diverged runs have no RMSE)."""
+
+    Tracking metrics (errors, settling, effort, chattering) are averaged over the *completed*
+    runs only: a diverged run's error up to its divergence is not a tracking result. Optimiser
+    metrics (solve times, deadline misses, cost gaps, violations, evaluations) and ``t_end``
+    are averaged over every run. An infinite value (never settled) makes the mean infinite."""
     if runs.empty:
         return pd.DataFrame(columns=GROUP_COLUMNS)
     metrics = [c for c in runs.columns if c not in _NON_METRIC and pd.api.types.is_numeric_dtype(runs[c])]
@@ -37,9 +45,14 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
         row["completed"] = int((g["status"] == "completed").sum())
         statuses = g["status"].value_counts()
         row["statuses"] = ", ".join(f"{k} {v}" for k, v in statuses.items())
+        ok = g["status"] == "completed"
         for m in metrics:
-            v = g[m].to_numpy(dtype=float)
+            src = g if m.startswith(_OPTIMISER_PREFIXES) else g[ok]
+            v = src[m].to_numpy(dtype=float)
             v = v[~np.isnan(v)]
+            if v.size and np.isinf(v).any():
+                row[m], row[f"{m}_ci95"] = float(v[np.isinf(v)][0]), math.nan
+                continue
             row[m] = float(v.mean()) if v.size else math.nan
             row[f"{m}_ci95"] = float(_t95(v.size) * v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
         rows.append(row)
@@ -125,6 +138,7 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
         first = g.sort_values("seed").drop_duplicates(subset=["controller", "preset", "backend"])
         traces = [(r, _load_trace(out, r["run_id"])) for _, r in first.iterrows()]
         traces = [(r, tr) for r, tr in traces if tr is not None and tr["t"].size > 1]
+        traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
         if not traces:
             continue
         # 3-D trajectory

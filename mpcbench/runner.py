@@ -67,16 +67,35 @@ def build_controller(spec: RunSpec, believed):
 
         return StandaloneSMC(believed=believed, gains=gains)
     if spec.controller == "mpc-smc":
-        from .cascade import make_mpc_smc
+        import dataclasses
 
+        from .backend import Kind
+        from .cascade import PRESETS, make_mpc_smc
+        from .registry import solver_class
+
+        gains = dataclasses.replace(PRESETS[spec.preset].gains, switching=sw)
+        score = None
+        if solver_class(spec.backend).kind is not Kind.EXACT_QP:
+            score = _exact_reference()
         return make_mpc_smc(preset=spec.preset, backend=spec.backend, believed=believed, gains=gains,
-                            score=True, **options)
+                            score_against=score, **options)
     if spec.controller == "nmpc":
         from solvers.nmpc import make_nmpc
 
         method = "rti" if spec.backend == "nmpc-rti" else "ipopt"
         return make_nmpc(method=method, believed=believed, **options)
     raise ValueError(f"unknown controller type {spec.controller!r}")
+
+
+def _exact_reference() -> str:
+    """The exact backend that scores non-exact ones (the first installed of a fixed list)."""
+    from .registry import available_solvers
+
+    names = available_solvers()
+    for n in ("daqp", "proxqp", "clarabel", "osqp"):
+        if n in names:
+            return n
+    raise RuntimeError("no exact QP backend installed to score against")
 
 
 def _trace(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:

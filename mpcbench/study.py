@@ -305,8 +305,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         ctype = c["type"]
         if ctype not in CONTROLLER_TYPES:
             ctx.fail(f"{key}.type", f"one of {', '.join(CONTROLLER_TYPES)}", ctype)
-        presets = _str_list(ctx, f"{key}.presets", c.get("presets", ["tuned"]))
-        for p in presets:
+        if ctype == "nmpc":
+            if "presets" in c:
+                ctx.fail(f"{key}.presets", "no presets for an nmpc controller (set its backend options)")
+            presets = ("-",)
+        else:
+            presets = _str_list(ctx, f"{key}.presets", c.get("presets", ["tuned"]))
+        for p in (() if ctype == "nmpc" else presets):
             if p not in ("seed", "tuned"):
                 ctx.fail(f"{key}.presets", "presets among 'seed', 'tuned'", p)
         options = c.get("options", {})
