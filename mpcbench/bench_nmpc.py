@@ -1,0 +1,151 @@
+"""Benchmark of the standalone NMPC: IPOPT to convergence against the real-time iteration.
+
+Both methods run, one after the other in one process, the same closed loop
+(default: the seed's helix from rest at the origin, no disturbance, the plant's
+true parameters equal to the believed ones) and are compared on:
+
+- ``median_ms``, ``p95_ms``, ``max_ms``: wall time per controller step of the
+  optimiser call (:attr:`SimLog.solve_time`, i.e. ``Backend.solve`` including its
+  scoring), over every step but the first; ``first_ms`` is the first step, which
+  includes building the solver (and, for the RTI, the SQP iterated to
+  convergence from the cold start); ``deadline_miss_rate``: fraction of steps
+  slower than the controller period.
+- ``rmse_x``, ``rmse_y``, ``rmse_z`` (m): per-axis position RMSE over
+  ``[transient, duration]`` on the 1 kHz samples (:func:`mpcbench.metrics.compute_metrics`),
+  ``rmse`` the norm of the three; ``rmse_ratio*``: the same divided by IPOPT's
+  (the target is an RTI ratio within 1.10).
+- ``max_distance_to_ipopt`` (m): largest distance between the method's position
+  trajectory and IPOPT's over the whole run.
+
+Run ``python -m mpcbench.bench_nmpc [--duration 20] [--disturbance seed] [--kappa 0.05]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .disturbances import Disturbance, SeedDisturbance
+from .errors import ParameterError
+from .metrics import compute_metrics
+from .params import QuadrotorParams
+from .references import Helix, Reference
+from .simulate import simulate
+
+__all__ = ["bench_nmpc"]
+
+
+def _disturbance(d: Disturbance | str | None) -> Disturbance | None:
+    if d is None or isinstance(d, Disturbance):
+        return d
+    if d == "none":
+        return None
+    if d == "seed":
+        return SeedDisturbance()
+    raise ParameterError(f"disturbance must be None, 'none', 'seed' or a Disturbance, got {d!r}")
+
+
+def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "rti"),
+               reference: Reference | None = None, disturbance: Disturbance | str | None = None,
+               plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
+               transient: float = 5.0, dt: float = 1e-3, **options: Any) -> pd.DataFrame:
+    """Run the NMPC with each method on one closed loop and tabulate time and tracking.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time per run (s).
+    methods : tuple of str
+        NMPC methods, ``"ipopt"`` and/or ``"rti"``; the ratios are against ``"ipopt"``
+        (NaN without it).
+    reference : Reference, optional
+        Default: the seed's :class:`~mpcbench.references.Helix`.
+    disturbance : Disturbance, "seed", "none" or None
+        ``"seed"`` is :class:`~mpcbench.disturbances.SeedDisturbance` (from 10 s on).
+    plant, believed : QuadrotorParams, optional
+        True parameters of the plant and the controller's believed ones (default: the seed's).
+    transient : float
+        Start of the RMSE window (s).
+    dt : float
+        Simulator step (s).
+    **options
+        NMPC options shared by both methods (``horizon``, ``step``, weights...).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per method (index ``method``), columns as in the module docstring.
+    """
+    from solvers.nmpc import make_nmpc
+
+    if not (0 <= transient < duration):
+        raise ParameterError(f"transient ({transient} s) must be in [0, duration = {duration} s)")
+    reference = reference or Helix()
+    dist = _disturbance(disturbance)
+    rows, logs = [], {}
+    for method in methods:
+        ctrl = make_nmpc(method, believed=believed, **options)
+        log = simulate(ctrl, reference, plant=plant, disturbance=dist, duration=duration, dt=dt)
+        logs[method] = log
+        m = compute_metrics(log, window=(transient, math.inf))
+        st = log.solve_time[1:]
+        st = st[np.isfinite(st)]
+        fallback = log.info.get("fallback", np.zeros(0))
+        rows.append({
+            "method": method,
+            "status": log.status.value,
+            "t_end": log.t_end,
+            "median_ms": float(np.median(st)) * 1e3 if st.size else math.nan,
+            "p95_ms": float(np.percentile(st, 95)) * 1e3 if st.size else math.nan,
+            "max_ms": float(st.max()) * 1e3 if st.size else math.nan,
+            "first_ms": float(log.solve_time[0]) * 1e3 if log.solve_time.size else math.nan,
+            "deadline_miss_rate": float(np.mean(st > log.period)) if st.size else math.nan,
+            "iterations_mean": float(np.mean(log.iterations[1:])) if log.iterations.size > 1 else math.nan,
+            "fallbacks": int(np.nansum(fallback)),
+            "rmse_x": m["rmse_x"], "rmse_y": m["rmse_y"], "rmse_z": m["rmse_z"],
+            "rmse": float(math.sqrt(m["rmse_x"] ** 2 + m["rmse_y"] ** 2 + m["rmse_z"] ** 2)),
+            "max_attitude_error": m["max_attitude_error"],
+        })
+    df = pd.DataFrame(rows).set_index("method")
+    for col in ("rmse_x", "rmse_y", "rmse_z", "rmse"):
+        base = df.loc["ipopt", col] if "ipopt" in df.index else math.nan
+        df[f"{col.replace('rmse', 'rmse_ratio')}"] = df[col] / base
+    if "ipopt" in logs:
+        ref_pos = logs["ipopt"].state[:, :3]
+        dists = []
+        for method in df.index:
+            pos = logs[method].state[:, :3]
+            n = min(len(pos), len(ref_pos))
+            dists.append(float(np.max(np.linalg.norm(pos[:n] - ref_pos[:n], axis=1))))
+        df["max_distance_to_ipopt"] = dists
+    else:
+        df["max_distance_to_ipopt"] = math.nan
+    df.attrs.update(duration=duration, transient=transient, reference=reference.describe(),
+                    disturbance=dist.describe() if dist is not None else {"name": "none"}, options=options)
+    return df
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m mpcbench.bench_nmpc", description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
+    ap.add_argument("--transient", type=float, default=5.0, help="start of the RMSE window (s)")
+    ap.add_argument("--disturbance", choices=("none", "seed"), default="none")
+    ap.add_argument("--horizon", type=int, default=20)
+    ap.add_argument("--step", type=float, default=0.05)
+    ap.add_argument("--kappa", type=float, default=None,
+                    help="drag-to-thrust ratio (m) of both the plant and the believed model (default: 0.016)")
+    a = ap.parse_args(argv)
+    params = QuadrotorParams(kappa=a.kappa) if a.kappa is not None else None
+    df = bench_nmpc(a.duration, disturbance=a.disturbance, transient=a.transient, horizon=a.horizon, step=a.step,
+                    plant=params, believed=params)
+    cols = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "iterations_mean", "fallbacks",
+            "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
+    print(df[cols].to_markdown(floatfmt=".4g"))
+
+
+if __name__ == "__main__":
+    main()
