@@ -82,7 +82,7 @@ def build_controller(spec: RunSpec, believed):
     if spec.controller == "nmpc":
         from solvers.nmpc import make_nmpc
 
-        method = "rti" if spec.backend == "nmpc-rti" else "ipopt"
+        method = {"nmpc-rti": "rti", "nmpc-ipopt": "ipopt"}[spec.backend]
         return make_nmpc(method=method, believed=believed, **options)
     raise ValueError(f"unknown controller type {spec.controller!r}")
 

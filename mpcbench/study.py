@@ -256,7 +256,7 @@ def _validate_backend(ctx, key, name: str, ctype: str, options: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
     if ctype == "mpc-smc" and cls.kind not in (Kind.EXACT_QP, Kind.METAHEURISTIC):
         ctx.fail(key, "a QP backend (exact or metaheuristic) for an mpc-smc controller", name)
-    if ctype == "nmpc" and not name.startswith("nmpc"):
+    if ctype == "nmpc" and name not in ("nmpc-ipopt", "nmpc-rti"):
         ctx.fail(key, "an NMPC backend (nmpc-ipopt or nmpc-rti) for an nmpc controller", name)
     try:
         cls.parse_options(dict(options))
