@@ -57,8 +57,11 @@ def build_controller(spec: RunSpec, believed):
     """The controller of one grid point."""
     from .params import SMCGains
 
+    import dataclasses
+
     sw = spec.scenario.switching
-    gains = (SMCGains.seed if spec.preset == "seed" else SMCGains.tuned)(switching=sw)
+    overrides = dict(spec.scenario.gains)
+    gains = (SMCGains.seed if spec.preset == "seed" else SMCGains.tuned)(switching=sw, **overrides)
     options = dict(spec.options)
     if spec.stochastic and "seed" not in options:
         options["seed"] = spec.seed
@@ -67,13 +70,11 @@ def build_controller(spec: RunSpec, believed):
 
         return StandaloneSMC(believed=believed, gains=gains)
     if spec.controller == "mpc-smc":
-        import dataclasses
-
         from .backend import Kind
         from .cascade import PRESETS, make_mpc_smc
         from .registry import solver_class
 
-        gains = dataclasses.replace(PRESETS[spec.preset].gains, switching=sw)
+        gains = dataclasses.replace(PRESETS[spec.preset].gains, switching=sw, **overrides)
         score = None
         if solver_class(spec.backend).kind is not Kind.EXACT_QP:
             score = _exact_reference()

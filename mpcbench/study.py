@@ -32,6 +32,7 @@ Schema (see ``studies/*.toml`` for complete examples)::
     plant = { kappa = 0.05 }     # overrides of the plant's true parameters
     belief = { mass = 1.2, inertia = 1.2 }  # controller's believed mass/inertia as factors of the plant's
     switching = "sat"            # SMC switching function: "sat" or "sign"
+    gains = { k_v = 1.0 }        # overrides of the preset's SMC gains (SMCGains fields)
     window = [10.0, 60.0]        # optional override of the study's window
 
     [[tables]]                   # one or more
@@ -74,6 +75,7 @@ class Scenario:
     belief: dict
     switching: str
     window: tuple[float, float] | None
+    gains: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -245,6 +247,21 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
 
 
+def _validate_gains(ctx, key, gains: dict) -> None:
+    import dataclasses
+
+    from .params import SMCGains
+
+    names = {f.name for f in dataclasses.fields(SMCGains)}
+    for k in gains:
+        if k not in names:
+            ctx.fail(f"{key}.{k}", f"an SMC gain among {', '.join(sorted(names))}")
+    try:
+        SMCGains.tuned(**gains)
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
+
+
 def _validate_backend(ctx, key, name: str, ctype: str, options: dict) -> None:
     from .backend import Kind
     from .registry import solver_class
@@ -341,8 +358,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     scenarios = []
     for i, s in enumerate(scs):
         key = f"scenarios[{i}]"
-        _check_keys(ctx, s, key, {"name", "reference", "disturbance", "plant", "belief", "switching", "window"},
-                    {"name", "reference"})
+        _check_keys(ctx, s, key, {"name", "reference", "disturbance", "plant", "belief", "switching", "window",
+                                  "gains"}, {"name", "reference"})
         sname = _str(ctx, f"{key}.name", s["name"])
         ref = _named_table(ctx, f"{key}.reference", s["reference"])
         dist = _named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
@@ -356,7 +373,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if sw not in ("sat", "sign"):
             ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
         win = _window(ctx, f"{key}.window", s["window"]) if "window" in s else None
-        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win)
+        gains = s.get("gains", {})
+        if not isinstance(gains, dict):
+            ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
+        if "switching" in gains:
+            ctx.fail(f"{key}.gains.switching", f"the switching function in {key}.switching, not in gains")
+        _validate_gains(ctx, f"{key}.gains", gains)
+        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains))
         _validate_scenario_objects(ctx, key, sc)
         scenarios.append(sc)
     names = [s.name for s in scenarios]

@@ -171,6 +171,10 @@ BAD = {
     "duplicate scenario": (TINY.replace('name = "helix-heavy"', 'name = "helix"'), "unique scenario names"),
     "bad disturbance": (TINY.replace('disturbance = "seed"', 'disturbance = { name = "terms", terms = [{ channel = "fq", amplitude = 1.0 }] }'),
                         "scenarios[1].disturbance"),
+    "bad gains": (TINY.replace('switching = "sign"', 'switching = "sign"\ngains = { k_v = -1.0 }'),
+                  "scenarios[2].gains: k_v must be non-negative"),
+    "unknown gain": (TINY.replace('switching = "sign"', 'switching = "sign"\ngains = { kv = 1.0 }'),
+                     "scenarios[2].gains.kv"),
     "missing tables": (TINY.split("[[tables]]")[0], "tables: missing required key"),
 }
 

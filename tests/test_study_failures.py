@@ -50,7 +50,6 @@ STUDY = """
 [study]
 name = "failures"
 duration = 1.0
-time_limit = 0.4
 
 [[controllers]]
 type = "mpc-smc"
@@ -79,9 +78,8 @@ def test_failing_backends_are_recorded_and_the_study_completes(tmp_path, bad_bac
         assert runs.loc[name, "solver_failures"] == pytest.approx(100)
         assert runs.loc[name, "fallback_mean"] == pytest.approx(1.0)
         assert runs.loc[name, "status"] in ("completed", "diverged")
-    # the slow one hits the per-run wall-clock limit
-    assert runs.loc["test-slow", "status"] == "time_limit"
-    assert "wall time" in runs.loc["test-slow", "reason"]
+    assert runs.loc["test-slow", "status"] == "completed"  # slow but no limit set
+    assert runs.loc["test-slow", "deadline_miss_rate"] == pytest.approx(1.0)
     assert runs.loc["daqp", "status"] == "completed"
     assert runs.loc["daqp", "solver_failures"] == 0
     csv = pd.read_csv(tmp_path / "out" / "runs.csv")
@@ -99,3 +97,13 @@ def test_controller_construction_error_is_a_recorded_run(tmp_path, bad_backends,
     runs = run_study(study, tmp_path / "out", progress=False)
     assert set(runs["status"]) == {"error"}
     assert runs["reason"].str.contains("cannot build").all()
+
+
+def test_a_run_over_its_time_limit_is_recorded(tmp_path, bad_backends):
+    text = STUDY.replace('name = "failures"\nduration = 1.0', 'name = "slow"\nduration = 5.0\ntime_limit = 0.5')
+    text = text.replace('backends = ["test-raising", "test-nan", "test-slow", "daqp"]', 'backends = ["test-slow"]')
+    runs = run_study(parse_study(text, tmp_path / "slow.toml"), tmp_path / "out", progress=False).set_index("backend")
+    assert runs.loc["test-slow", "status"] == "time_limit"
+    assert "wall time" in runs.loc["test-slow", "reason"]
+    assert runs.loc["test-slow", "t_end"] < 5.0
+    assert runs.loc["-", "status"] == "completed"  # the other run of the study is unaffected
