@@ -10,6 +10,10 @@ true parameters equal to the believed ones) and are compared on:
   includes building the solver (and, for the RTI, the SQP iterated to
   convergence from the cold start); ``deadline_miss_rate``: fraction of steps
   slower than the controller period.
+- ``step_median_ms``, ``step_p95_ms``: the same for the whole ``controller.step``
+  (disturbance estimate, reference preview, solve, warm-start shift), every step but the first.
+- ``dist_force_mean`` (N): mean norm of the disturbance-force estimate over the RMSE
+  window (NaN without disturbance estimation).
 - ``rmse_x``, ``rmse_y``, ``rmse_z`` (m): per-axis position RMSE over
   ``[transient, duration]`` on the 1 kHz samples (:func:`mpcbench.metrics.compute_metrics`),
   ``rmse`` the norm of the three; ``rmse_ratio*``: the same divided by IPOPT's
@@ -17,13 +21,19 @@ true parameters equal to the believed ones) and are compared on:
 - ``max_distance_to_ipopt`` (m): largest distance between the method's position
   trajectory and IPOPT's over the whole run.
 
-Run ``python -m mpcbench.bench_nmpc [--duration 20] [--disturbance seed] [--kappa 0.05]``.
+Rows are the methods (``ipopt``, ``rti``) with their default options, i.e. with
+disturbance estimation (offset-free NMPC); ``compare=True`` (``--compare``) adds
+``ipopt-no-est`` and ``rti-no-est``, the same methods with
+``disturbance_estimation=False`` (the plain NMPC, no integral action).
+
+Run ``python -m mpcbench.bench_nmpc [--duration 20] [--disturbance seed] [--kappa 0.05] [--compare]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -52,7 +62,7 @@ def _disturbance(d: Disturbance | str | None) -> Disturbance | None:
 def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "rti"),
                reference: Reference | None = None, disturbance: Disturbance | str | None = None,
                plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
-               transient: float = 5.0, dt: float = 1e-3, **options: Any) -> pd.DataFrame:
+               transient: float = 5.0, dt: float = 1e-3, compare: bool = False, **options: Any) -> pd.DataFrame:
     """Run the NMPC with each method on one closed loop and tabulate time and tracking.
 
     Parameters
@@ -72,6 +82,8 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
         Start of the RMSE window (s).
     dt : float
         Simulator step (s).
+    compare : bool
+        Also run every method with ``disturbance_estimation=False`` (rows ``<method>-no-est``).
     **options
         NMPC options shared by both methods (``horizon``, ``step``, weights...).
 
@@ -87,16 +99,32 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     reference = reference or Helix()
     dist = _disturbance(disturbance)
     rows, logs = [], {}
-    for method in methods:
-        ctrl = make_nmpc(method, believed=believed, **options)
+    runs = [(m, m, {}) for m in methods]
+    if compare:
+        runs += [(f"{m}-no-est", m, {"disturbance_estimation": False}) for m in methods]
+    for label, method, extra in runs:
+        ctrl = make_nmpc(method, believed=believed, **{**options, **extra})
+        step_times: list[float] = []
+        step = ctrl.step
+
+        def timed_step(*args, _step=step, _times=step_times, **kwargs):
+            t0 = time.perf_counter()
+            out = _step(*args, **kwargs)
+            _times.append(time.perf_counter() - t0)
+            return out
+
+        ctrl.step = timed_step  # the whole controller step, not just the solve
         log = simulate(ctrl, reference, plant=plant, disturbance=dist, duration=duration, dt=dt)
-        logs[method] = log
+        logs[label] = log
         m = compute_metrics(log, window=(transient, math.inf))
         st = log.solve_time[1:]
         st = st[np.isfinite(st)]
+        sw = np.asarray(step_times[1:])
         fallback = log.info.get("fallback", np.zeros(0))
+        fnorm = log.info.get("dist_force_norm")
+        win = log.outer_t >= transient
         rows.append({
-            "method": method,
+            "method": label,
             "status": log.status.value,
             "t_end": log.t_end,
             "median_ms": float(np.median(st)) * 1e3 if st.size else math.nan,
@@ -104,11 +132,14 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
             "max_ms": float(st.max()) * 1e3 if st.size else math.nan,
             "first_ms": float(log.solve_time[0]) * 1e3 if log.solve_time.size else math.nan,
             "deadline_miss_rate": float(np.mean(st > log.period)) if st.size else math.nan,
+            "step_median_ms": float(np.median(sw)) * 1e3 if sw.size else math.nan,
+            "step_p95_ms": float(np.percentile(sw, 95)) * 1e3 if sw.size else math.nan,
             "iterations_mean": float(np.mean(log.iterations[1:])) if log.iterations.size > 1 else math.nan,
             "fallbacks": int(np.nansum(fallback)),
             "rmse_x": m["rmse_x"], "rmse_y": m["rmse_y"], "rmse_z": m["rmse_z"],
             "rmse": float(math.sqrt(m["rmse_x"] ** 2 + m["rmse_y"] ** 2 + m["rmse_z"] ** 2)),
             "max_attitude_error": m["max_attitude_error"],
+            "dist_force_mean": float(np.mean(fnorm[win])) if fnorm is not None and win.any() else math.nan,
         })
     df = pd.DataFrame(rows).set_index("method")
     for col in ("rmse_x", "rmse_y", "rmse_z", "rmse"):
@@ -138,12 +169,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--step", type=float, default=0.05)
     ap.add_argument("--kappa", type=float, default=None,
                     help="drag-to-thrust ratio (m) of both the plant and the believed model (default: 0.016)")
+    ap.add_argument("--compare", action="store_true",
+                    help="also run each method without disturbance estimation (rows <method>-no-est)")
     a = ap.parse_args(argv)
     params = QuadrotorParams(kappa=a.kappa) if a.kappa is not None else None
     df = bench_nmpc(a.duration, disturbance=a.disturbance, transient=a.transient, horizon=a.horizon, step=a.step,
-                    plant=params, believed=params)
-    cols = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "iterations_mean", "fallbacks",
-            "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
+                    plant=params, believed=params, compare=a.compare)
+    cols = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "step_median_ms", "step_p95_ms",
+            "iterations_mean", "fallbacks", "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
     print(df[cols].to_markdown(floatfmt=".4g"))
 
 

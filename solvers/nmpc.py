@@ -6,12 +6,42 @@ thrusts, solved with `CasADi <https://web.casadi.org>`__ every controller period
 
 **Model.** :func:`casadi_dynamics` writes the equations of :mod:`mpcbench.plant`
 (``_nb_derivative``) symbolically, term for term: ``X' = T v``,
-``delta' = R(phi, theta) omega``, ``m v' = -m omega x v + rho + T'G``,
-``I omega' = -omega x I omega + M_f``, with the controller's *believed*
-:class:`~mpcbench.params.QuadrotorParams` (not the plant's). The disturbance is
-an input of that function (for cross-checking) and is zero in the predictions:
-the NMPC has no disturbance model and no integral action, so a constant
-disturbance or a wrong believed mass leaves a steady-state offset.
+``delta' = R(phi, theta) omega``, ``m v' = -m omega x v + rho + T'(G + F_d)``,
+``I omega' = -omega x I omega + M_f + M_d``, with the controller's *believed*
+:class:`~mpcbench.params.QuadrotorParams` (not the plant's). The disturbance
+``d = [F_d (inertial, N), M_d (body, N m)]`` is an input of that function; the
+predictions hold an estimate of it constant over the horizon (a parameter of
+the NLP), zero when ``disturbance_estimation=False``.
+
+**Offset-free NMPC** (``disturbance_estimation=True``, the default). Without a
+disturbance model the NMPC has no integral action: a constant force or a wrong
+believed mass leaves a steady-state offset (0.12 m for a (0.5, -0.3, 0.4) N force
+in hover, 0.34 m for a mass believed 20 % too high). The standard remedy
+(Pannocchia & Rawlings 2003; Maeder, Borrelli & Morari 2009; Morari & Maeder
+2012 for nonlinear models) augments the model with a constant disturbance,
+estimates it online and shifts the steady-state target with it:
+
+- *estimate*: :class:`DisturbanceEstimator`, a discrete disturbance observer
+  driven by the one-step prediction error of the inertial velocity and the body
+  rates (from the previous measured state with the applied thrusts and the
+  current estimate), first-order with time constants ``disturbance_tau_force``
+  = 0.15 s and ``disturbance_tau_torque`` = 0.05 s (gains 0.28 and 0.63 per
+  step at h = 0.05 s), clamped to 0.5 m g and to the rotors' torque authority;
+- *prediction*: ``x_{k+1} = F(x_k, u_k, d_hat)`` over the whole horizon;
+- *target*: the roll/pitch reference is the flat attitude for ``a_r - F_hat / m``,
+  the thrust reference ``|m (a_r + g e_z) - F_hat| / 4`` per rotor plus the rotor
+  offsets ``mixer^-1 [0, -M_hat]`` that cancel the torque estimate, so the
+  cost's minimum is the disturbed steady state and a constant disturbance
+  leaves no offset (measured for that force: under 1 cm from 1.4 s on, 1e-8 m
+  after 6 s; the estimate is within 1 % of it after 0.7 s, 0.1 % after 1.05 s).
+
+Under the seed's disturbance (0.5 N m torques at 2-3 rad/s, plant and model
+with kappa = 0.05) the estimate lags the torques (about ``h / 2 + tau``): the
+helix RMSE drops from 0.45 / 0.48 / 0.19 m to 0.12 / 0.11 / 0.015 m. The limit is
+the constant-over-the-horizon model at 20 Hz, not the observer: fed the *true*
+current disturbance instead, it reaches 0.06 / 0.06 / 0.009 m; a smaller
+``disturbance_tau_torque`` trades noise sensitivity (there is no measurement noise
+in this simulator) for less lag (0.025 s: 0.10 / 0.09 / 0.012 m).
 
 **Optimal-control problem** (direct multiple shooting, ``N`` intervals of
 ``h`` s, ``substeps`` RK4 steps per interval with the thrusts held)::
@@ -19,12 +49,14 @@ disturbance or a wrong believed mass leaves a steady-state offset.
     w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N]      (n = 12 (N+1) + 4 N)
     min  sum_{k<N} h (l_x(x_k, r_k) + |u_k - u_hover|^2_Ru + |(u_k - u_{k-1}) / h|^2_Rd)
          + h c_N l_x(x_N, r_N)
-    s.t. x_0 = x_measured,  x_{k+1} = F(x_k, u_k),  thrust_min <= u_k <= thrust_max
+    s.t. x_0 = x_measured,  x_{k+1} = F(x_k, u_k, d_hat),  thrust_min <= u_k <= thrust_max
 
 with ``u_{-1}`` the input applied at the previous step and the state cost
 ``l_x = q_p |X - X_r|^2 + q_t |(phi, theta) - (phi_r, theta_r)|^2 + q_y (psi - psi_r)^2
-+ q_v |T v - V_r|^2 + q_w |omega - omega_r|^2``. Every term is a weighted
-squared residual ``J = |r(w, p)|^2``, which is what the Gauss-Newton RTI uses.
++ q_v |T v - V_r|^2 + q_w |omega - omega_r|^2``, ``F`` the RK4 model with the
+disturbance estimate held and ``u_hover`` the thrust target (hover thrust, or the
+disturbed steady state above). Every term is a weighted squared residual
+``J = |r(w, p)|^2``, which is what the Gauss-Newton RTI uses.
 
 *Frames.* The velocity cost is on the **inertial** velocity ``T(phi, theta, psi) v``
 (the reference gives ``V_r`` in the inertial frame; the state keeps the body-frame
@@ -37,8 +69,9 @@ continuous (unwrapped) angle and the helix's reference yaw grows without bound
 (``psi_r = 0.2 t``): each preview is shifted by the multiple of 2 pi that puts
 its first sample within pi of the measured yaw, so the quadratic yaw error is
 the wrapped error and stays smooth along the horizon.
-*Parameters* of the NLP: ``p = [x_measured (12), u_{-1} (4), r_0..r_N (13 each:
-position, inertial velocity, roll, pitch, yaw, body rates, thrust reference)]``.
+*Parameters* of the NLP: ``p = [x_measured (12), u_{-1} (4), d_hat (6: force,
+inertial; torque, body), r_0..r_N (13 each: position, inertial velocity, roll,
+pitch, yaw, body rates, thrust reference)]``.
 The NLP is built once as an SX graph (:class:`NMPCFormulation`) and called with
 new parameters each step.
 
@@ -52,7 +85,7 @@ sparse active-set method, by default; ``osqp`` optional). Its first call
 without a warm start (the start of a run) iterates the same SQP to convergence.
 
 **Warm start.** Both warm-start from the previous solution shifted by one
-interval (the last state propagated through the model with the last input held),
+interval (the last state propagated through the model with the last input and the disturbance held),
 primal *and* dual (``lam_x``, ``lam_g``, shifted the same way; see
 :meth:`NMPCFormulation.shift_duals`). IPOPT uses a second solver object, with
 ``warm_start_init_point`` and a small ``mu_init``, whenever duals are available,
@@ -67,12 +100,14 @@ The controller never raises.
 
 **Defaults** (:class:`NMPCOptions`): N = 20, h = 0.05 s (1 s of preview), one RK4
 step per interval; weights position 10, inertial velocity 1, yaw 20, roll/pitch 1,
-body rates 0.1, thrust around hover 0.1, thrust rate 0.01, terminal factor 10. On
-the seed's helix from rest they pitch up to about 1 rad in the first second (the
-reference starts at 4.1 m/s) and track within 1e-4 m after 5 s; a 1 m step in
-x, y, z overshoots by under 1 %. Measured on the 2-core development machine
-(``python -m mpcbench.bench_nmpc``): IPOPT about 8-16 ms per step (2 iterations),
-the RTI about 1.7-2 ms (median) with the same tracking.
+body rates 0.1, thrust around hover 0.1, thrust rate 0.01, terminal factor 10;
+disturbance estimation on. On the seed's helix from rest they pitch up to about
+1 rad in the first second (the reference starts at 4.1 m/s) and track within
+3e-6 m after 5 s (2.5e-4 m without estimation); a 1 m step in x, y, z overshoots
+by under 1 %. Measured on the 2-core development machine
+(``python -m mpcbench.bench_nmpc``): IPOPT about 6-12 ms per solve (1.3 iterations
+on average), the RTI about 1.9 ms (median; the whole controller step, estimate and
+preview included, about 2.5 ms) with the same tracking.
 """
 
 from __future__ import annotations
@@ -92,12 +127,14 @@ from mpcbench.params import N_STATE, QuadrotorParams
 from mpcbench.references import Reference
 
 __all__ = ["casadi_dynamics", "casadi_rk4", "NMPCOptions", "NMPCIpoptOptions", "NMPCRTIOptions",
-           "NMPCFormulation", "NMPCProblem", "reference_preview", "NMPCIpopt", "NMPCRTI", "NMPCController",
-           "make_nmpc", "METHODS"]
+           "NMPCFormulation", "NMPCProblem", "reference_preview", "NMPCIpopt", "NMPCRTI", "DisturbanceEstimator",
+           "NMPCController", "make_nmpc", "METHODS"]
 
 NX, NU = N_STATE, 4
 #: per-node reference layout: position (3), inertial velocity (3), roll, pitch, yaw, body rates (3), thrust
 NREF = 13
+#: disturbance parameters: force (3, inertial, N), torque (3, body, N m)
+ND = 6
 
 
 # ------------------------------------------------------------------ the model
@@ -141,13 +178,18 @@ def casadi_dynamics(params: QuadrotorParams | None = None):
                        ["x", "u", "d"], ["xdot"])
 
 
-def casadi_rk4(params: QuadrotorParams | None = None, step: float = 0.05, substeps: int = 1):
-    """``F(x, u) -> x(t + step)``: ``substeps`` classical RK4 steps, thrusts held, no disturbance."""
+def casadi_rk4(params: QuadrotorParams | None = None, step: float = 0.05, substeps: int = 1,
+               disturbance: bool = False):
+    """``F(x, u) -> x(t + step)``: ``substeps`` classical RK4 steps, thrusts held, no disturbance.
+
+    With ``disturbance=True`` the Function is ``F(x, u, d) -> x(t + step)`` with the
+    disturbance ``d = [F_d (inertial), M_d (body)]`` held over the step.
+    """
     import casadi as ca
 
     f = casadi_dynamics(params)
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-    d = ca.DM.zeros(6)
+    d = ca.SX.sym("d", 6) if disturbance else ca.DM.zeros(6)
     dt = step / substeps
     xk = x
     for _ in range(substeps):
@@ -156,6 +198,8 @@ def casadi_rk4(params: QuadrotorParams | None = None, step: float = 0.05, subste
         k3 = f(xk + 0.5 * dt * k2, u, d)
         k4 = f(xk + dt * k3, u, d)
         xk = xk + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    if disturbance:
+        return ca.Function("rk4_d", [x, u, d], [xk], ["x", "u", "d"], ["x_next"])
     return ca.Function("rk4", [x, u], [xk], ["x", "u"], ["x_next"])
 
 
@@ -188,6 +232,18 @@ class NMPCOptions:
     """Rotor thrust rate weight, (u_k - u_{k-1}) / h with u_{-1} the last applied input (s/N^2)."""
     terminal_factor: float = 10.0
     """The terminal cost is the state cost at x_N times h times this factor."""
+    disturbance_estimation: bool = True
+    """Offset-free NMPC: estimate a disturbance force and torque online and predict with
+    them (see :class:`DisturbanceEstimator`); False gives the plain NMPC (no integral action)."""
+    disturbance_tau_force: float = 0.15
+    """Time constant (s) of the disturbance-force estimate (gain 1 - exp(-h / tau) per step)."""
+    disturbance_tau_torque: float = 0.05
+    """Time constant (s) of the disturbance-torque estimate (gain 1 - exp(-h / tau) per step)."""
+    disturbance_force_limit: float = 0.5
+    """Largest norm of the force estimate, as a fraction of the believed weight m g."""
+    disturbance_torque_limit: float = 1.0
+    """Largest magnitude of each torque-estimate component, as a fraction of the rotors'
+    torque authority about that axis at hover (believed parameters)."""
 
     def __post_init__(self):
         if self.horizon < 1:
@@ -201,6 +257,11 @@ class NMPCOptions:
                 v = getattr(self, f.name)
                 if not (v >= 0 and math.isfinite(v)):
                     raise ValueError(f"{f.name} must be non-negative and finite, got {v!r}")
+        for name in ("disturbance_tau_force", "disturbance_tau_torque", "disturbance_force_limit",
+                     "disturbance_torque_limit"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -271,6 +332,7 @@ class NMPCFormulation:
         self.n = NX * (N + 1) + NU * N
         self.ng = NX * (N + 1)
         self.F = casadi_rk4(P, h, o.substeps)
+        self.Fd = casadi_rk4(P, h, o.substeps, disturbance=True)
         self.ode = casadi_dynamics(P)
 
         X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)]
@@ -281,8 +343,12 @@ class NMPCFormulation:
         w.append(X[N])
         w = ca.vertcat(*w)
         x_meas, u_prev = ca.SX.sym("x_meas", NX), ca.SX.sym("u_prev", NU)
+        dist = ca.SX.sym("dist", ND)
         R = ca.SX.sym("ref", NREF, N + 1)
-        p = ca.vertcat(x_meas, u_prev, ca.vec(R))
+        p = ca.vertcat(x_meas, u_prev, dist, ca.vec(R))
+        # rotor-thrust offsets that cancel the disturbance torque at zero collective change
+        # (the torque part of the steady-state target; zero without a disturbance)
+        counter = ca.DM(np.linalg.inv(P.mixer)[:, 1:4]) @ (-dist[3:6])
 
         def state_residual(x, r, scale):
             V = _rotation(x[3], x[4], x[5]) @ x[6:9]
@@ -296,9 +362,9 @@ class NMPCFormulation:
         su, sd = math.sqrt(h * o.w_thrust), math.sqrt(h * o.w_thrust_rate) / h
         for k in range(N):
             r = R[:, k]
-            res += [state_residual(X[k], r, h), su * (U[k] - r[12]),
+            res += [state_residual(X[k], r, h), su * (U[k] - r[12] - counter),
                     sd * (U[k] - (u_prev if k == 0 else U[k - 1]))]
-            g.append(self.F(X[k], U[k]) - X[k + 1])
+            g.append(self.Fd(X[k], U[k], dist) - X[k + 1])
         res.append(state_residual(X[N], R[:, N], h * o.terminal_factor))
         r_all = ca.vertcat(*res)
         g = ca.vertcat(*g)
@@ -349,15 +415,16 @@ class NMPCFormulation:
         w[self.u_index] = self.params.hover_thrust if thrust is None else thrust
         return w
 
-    def shift(self, w: np.ndarray) -> np.ndarray:
+    def shift(self, w: np.ndarray, disturbance=None) -> np.ndarray:
         """The plan advanced by one interval; the last input is held and the last state
-        propagated through the model."""
+        propagated through the model (with ``disturbance`` (6,) held, default none)."""
         s = NX + NU
         out = np.empty(self.n)
         out[:-s] = w[s:]
         u_last = w[-s:-NX]
         out[-s:-NX] = u_last
-        out[-NX:] = np.asarray(self.F(w[-NX:], u_last)).reshape(-1)
+        d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=np.float64).reshape(ND)
+        out[-NX:] = np.asarray(self.Fd(w[-NX:], u_last, d)).reshape(-1)
         return out
 
     def shift_duals(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -378,18 +445,22 @@ class NMPCFormulation:
         lg[-NX:] = lam_g[-NX:]
         return lx, lg
 
-    def parameters(self, x_meas, preview: np.ndarray, u_prev) -> np.ndarray:
-        """The NLP parameter vector for a measured state, a preview (N+1, 13) and the last input."""
+    def parameters(self, x_meas, preview: np.ndarray, u_prev, disturbance=None) -> np.ndarray:
+        """The NLP parameter vector for a measured state, a preview (N+1, 13), the last input
+        and the disturbance held over the horizon (6: force, inertial; torque, body; default zero)."""
         preview = np.asarray(preview, dtype=np.float64)
         if preview.shape != (self.N + 1, NREF):
             raise ParameterError(f"preview must have shape ({self.N + 1}, {NREF}), got {preview.shape}")
+        d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=np.float64)
+        if d.shape != (ND,) or not np.all(np.isfinite(d)):
+            raise ParameterError(f"disturbance must be a finite vector of shape ({ND},), got {np.shape(disturbance)}")
         return np.concatenate([np.asarray(x_meas, dtype=np.float64).reshape(NX),
-                               np.asarray(u_prev, dtype=np.float64).reshape(NU), preview.ravel()])
+                               np.asarray(u_prev, dtype=np.float64).reshape(NU), d, preview.ravel()])
 
     def problem(self, x_meas, preview: np.ndarray, u_prev, lam_x0: np.ndarray | None = None,
-                lam_g0: np.ndarray | None = None) -> "NMPCProblem":
+                lam_g0: np.ndarray | None = None, disturbance=None) -> "NMPCProblem":
         """The problem of one step (see :class:`NMPCProblem`)."""
-        return NMPCProblem(self, self.parameters(x_meas, preview, u_prev), lam_x0, lam_g0)
+        return NMPCProblem(self, self.parameters(x_meas, preview, u_prev, disturbance), lam_x0, lam_g0)
 
     def describe(self) -> dict[str, Any]:
         d = {f.name: getattr(self.options, f.name) for f in fields(NMPCOptions) if f.name != "believed"}
@@ -426,6 +497,11 @@ class NMPCProblem:
     def x_meas(self) -> np.ndarray:
         return self.p[:NX]
 
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The disturbance [F (inertial), M (body)] the predictions hold over the horizon."""
+        return self.p[NX + NU:NX + NU + ND]
+
     def initial_guess(self) -> np.ndarray:
         return self.formulation.initial_guess(self.x_meas)
 
@@ -441,19 +517,28 @@ class NMPCProblem:
 
 
 def reference_preview(reference: Reference, t: float, formulation: NMPCFormulation,
-                      yaw_now: float | None = None) -> np.ndarray:
+                      yaw_now: float | None = None, force=None) -> np.ndarray:
     """The reference sampled at ``t + k h``, k = 0..N, as the NLP's (N+1, 13) preview.
 
     Yaw is shifted by the multiple of 2 pi that puts its first sample within pi of
     ``yaw_now``; roll/pitch come from the reference acceleration (flatness), the
     body rates are the reference yaw rate at that attitude, the thrust reference is hover.
+
+    With ``force`` (a disturbance-force estimate, inertial, N) the roll/pitch and thrust
+    references are the steady-state target of offset-free MPC: the attitude and the
+    per-rotor thrust ``|m (a_r + g e_z) - force| / 4`` whose thrust vector produces the
+    reference acceleration against gravity *and* that force (flatness with
+    ``a_r - force / m``). ``force=None`` is the plain NMPC's preview.
     """
     N, h, P = formulation.N, formulation.h, formulation.params
     s = reference.evaluate(t + h * np.arange(N + 1))
     yaw = np.asarray(s.yaw, dtype=np.float64)
     if yaw_now is not None and math.isfinite(yaw_now):
         yaw = yaw + 2 * math.pi * round((yaw_now - yaw[0]) / (2 * math.pi))
-    att = reference_attitude(s.acc, yaw, P.gravity)
+    acc = np.asarray(s.acc, dtype=np.float64)
+    if force is not None:
+        acc = acc - np.asarray(force, dtype=np.float64).reshape(1, 3) / P.mass
+    att = reference_attitude(acc, yaw, P.gravity)
     phi, theta = att[:, 0], att[:, 1]
     out = np.empty((N + 1, NREF))
     out[:, 0:3] = s.pos
@@ -465,7 +550,10 @@ def reference_preview(reference: Reference, t: float, formulation: NMPCFormulati
     out[:, 9] = -np.sin(theta) * r
     out[:, 10] = np.sin(phi) * np.cos(theta) * r
     out[:, 11] = np.cos(phi) * np.cos(theta) * r
-    out[:, 12] = P.hover_thrust
+    if force is None:
+        out[:, 12] = P.hover_thrust
+    else:
+        out[:, 12] = 0.25 * P.mass * np.linalg.norm(acc + np.array([0.0, 0.0, P.gravity]), axis=1)
     return out
 
 
@@ -629,6 +717,92 @@ class NMPCRTI(_NMPCBackend):
                                    "lam_x": lam_x, "lam_g": lam_g})
 
 
+# ---------------------------------------------------- disturbance estimate
+class DisturbanceEstimator:
+    """Online estimate of a disturbance force (inertial) and torque (body) for offset-free NMPC.
+
+    The augmented prediction model is the NMPC's own one-interval model with a
+    constant disturbance, ``x+ = F(x, u, d)``, ``d+ = d`` (the "input disturbance"
+    model of offset-free MPC: Pannocchia & Rawlings, *Disturbance models for
+    offset-free model-predictive control*, AIChE J. 49(2), 2003; Maeder, Borrelli &
+    Morari, *Linear offset-free model predictive control*, Automatica 45(10), 2009;
+    for the nonlinear case Morari & Maeder, *Nonlinear offset-free model predictive
+    control*, Automatica 48(9), 2012). The full state is measured, so the state
+    estimate is the measurement and only ``d`` is observed, by the one-step
+    prediction error of the velocities (a discrete disturbance observer)::
+
+        x_pred = F(x_{k-1}, u_{k-1}, d_{k-1})
+        F_d <- F_d + g_F m (T(x_k) v_k - T(x_pred) v_pred) / h      (inertial velocity error)
+        M_d <- M_d + g_M I (omega_k - omega_pred) / h                (body-rate error)
+
+    with the believed ``m`` and ``I``. The inertial velocity depends on the force
+    as ``h / m`` over one interval, so for a constant disturbance the force error
+    shrinks by ``1 - g_F`` per step (to first order in ``h`` for the torque): a
+    first-order low-pass of the generalised force implied by the prediction error,
+    with gain ``g = 1 - exp(-h / tau)``, i.e. time constant ``tau``
+    (``disturbance_tau_force`` 0.15 s and ``disturbance_tau_torque`` 0.05 s by
+    default: 3 NMPC steps and 1, gains 0.28 and 0.63 at h = 0.05 s; the torque is
+    the fast channel, and its lag dominates the error under the seed's
+    2-3 rad/s torques: tau_torque 0.1 s gives 0.17 m of RMSE there, 0.05 s 0.12 m). The estimate
+    lumps everything the model misses (forces, torques, a wrong believed mass or
+    inertia, discretisation error). It is clamped: ``|F_d| <= disturbance_force_limit m g``
+    (norm, default 0.5) and ``|M_d,i| <= disturbance_torque_limit`` times the
+    torque the rotors can produce about axis ``i`` at hover (roll/pitch
+    ``2 l min(F_hover - F_min, F_max - F_hover)``, yaw
+    :meth:`QuadrotorParams.yaw_authority`). An update needs the previous sample
+    exactly one interval ``h`` before (otherwise, e.g. at the first step, the
+    estimate is held).
+    """
+
+    def __init__(self, formulation: NMPCFormulation) -> None:
+        o, P, h = formulation.options, formulation.params, formulation.h
+        self.formulation = formulation
+        self.h = h
+        self.gain_force = 1.0 - math.exp(-h / o.disturbance_tau_force)
+        self.gain_torque = 1.0 - math.exp(-h / o.disturbance_tau_torque)
+        self.mass = P.mass
+        self.inertia = P.inertia_matrix
+        self.force_max = o.disturbance_force_limit * P.mass * P.gravity
+        hover = P.hover_thrust
+        roll_pitch = 2.0 * P.arm_length * min(hover - P.thrust_min, P.thrust_max - hover)
+        self.torque_max = o.disturbance_torque_limit * np.array([roll_pitch, roll_pitch, P.yaw_authority()])
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the estimate and forget the previous sample."""
+        self.estimate = np.zeros(ND)
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def update(self, t: float, state: np.ndarray) -> np.ndarray:
+        """The estimate at ``t`` from the measured ``state`` (and the sample recorded last step)."""
+        from mpcbench.plant import rotation_matrix
+
+        x = np.asarray(state, dtype=np.float64)
+        prev, self._prev = self._prev, None
+        if prev is None or not np.all(np.isfinite(x)):
+            return self.estimate
+        t0, x0, u0 = prev
+        if abs(t - t0 - self.h) > 1e-6 * max(1.0, self.h):
+            return self.estimate
+        xp = np.asarray(self.formulation.Fd(x0, u0, self.estimate)).reshape(-1)
+        if not np.all(np.isfinite(xp)):
+            return self.estimate
+        dV = rotation_matrix(*x[3:6]) @ x[6:9] - rotation_matrix(*xp[3:6]) @ xp[6:9]
+        dw = x[9:12] - xp[9:12]
+        F = self.estimate[:3] + self.gain_force * self.mass * dV / self.h
+        M = self.estimate[3:] + self.gain_torque * (self.inertia @ dw) / self.h
+        nF = float(np.linalg.norm(F))
+        if nF > self.force_max:
+            F = F * (self.force_max / nF)
+        M = np.clip(M, -self.torque_max, self.torque_max)
+        self.estimate = np.concatenate([F, M])
+        return self.estimate
+
+    def record(self, t: float, state: np.ndarray, thrusts: np.ndarray) -> None:
+        """Remember the measured state at ``t`` and the thrusts applied from then on."""
+        self._prev = (float(t), np.array(state, dtype=np.float64), np.array(thrusts, dtype=np.float64))
+
+
 # -------------------------------------------------------------- controller
 METHODS = {"ipopt": NMPCIpopt, "rti": NMPCRTI}
 
@@ -649,7 +823,10 @@ class NMPCController(Controller):
     The period is the NMPC step ``h`` (default 0.05 s; it must be a multiple of the
     simulator's ``dt``). Per step it logs (``Command.info``) ``fallback`` (1 if the
     shifted previous plan was applied), ``plan_thrust_min``/``plan_thrust_max`` (of the
-    planned inputs used) and ``cost``.
+    planned inputs used) and ``cost``; with ``disturbance_estimation`` (the default)
+    also the estimate used by that step's predictions, ``dist_fx``, ``dist_fy``,
+    ``dist_fz`` (N, inertial), ``dist_mx``, ``dist_my``, ``dist_mz`` (N m, body), and
+    ``dist_force_norm`` (see :class:`DisturbanceEstimator`).
     """
 
     inner = None
@@ -663,6 +840,8 @@ class NMPCController(Controller):
         self.params = self.formulation.params
         self.period = self.formulation.h
         self.name = f"nmpc-{method}"
+        self.estimator = DisturbanceEstimator(self.formulation) \
+            if self.formulation.options.disturbance_estimation else None
         self._clear()
 
     def _clear(self) -> None:
@@ -672,6 +851,8 @@ class NMPCController(Controller):
         self._u_prev = np.full(NU, self.params.hover_thrust)
         self._failures = 0
         self.last_result: SolveResult | None = None
+        if self.estimator is not None:
+            self.estimator.reset()
 
     def reset(self, reference: Reference, state0: np.ndarray) -> None:
         self._clear()
@@ -679,10 +860,17 @@ class NMPCController(Controller):
     def step(self, t: float, state: np.ndarray, reference: Reference) -> Command:
         f = self.formulation
         P = self.params
+        est = self.estimator
+        d = None
+        if est is not None:
+            try:
+                d = est.update(t, state).copy()
+            except Exception:  # noqa: BLE001 - keep the last estimate
+                d = est.estimate.copy()
         try:
-            preview = reference_preview(reference, t, f, float(state[5]))
+            preview = reference_preview(reference, t, f, float(state[5]), None if d is None else d[:3])
             lam_x, lam_g = self._lam if self._lam is not None else (None, None)
-            problem = f.problem(state, preview, self._u_prev, lam_x, lam_g)
+            problem = f.problem(state, preview, self._u_prev, lam_x, lam_g, d)
             res = self.backend.solve(problem, warm_start=self._w)
         except Exception as exc:  # noqa: BLE001 - a failing step falls back, never raises
             res = SolveResult(None, Status.ERROR, math.nan, math.inf, 0, 0.0, 0.0, 0.0,
@@ -694,7 +882,7 @@ class NMPCController(Controller):
             self._plan = U
             self._failures = 0
             try:
-                self._w = f.shift(res.x)
+                self._w = f.shift(res.x, d)
                 lx, lg = res.extras.get("lam_x"), res.extras.get("lam_g")
                 self._lam = f.shift_duals(lx, lg) if lx is not None and lg is not None else None
             except Exception:  # noqa: BLE001
@@ -707,7 +895,7 @@ class NMPCController(Controller):
             else:
                 self._plan = np.full((1, NU), P.hover_thrust)
             if self._w is not None:
-                self._w = f.shift(self._w) if self._failures < 3 else None
+                self._w = f.shift(self._w, d) if self._failures < 3 else None
             self._lam = None
             info.update(fallback=1.0, cost=math.nan)
         u = np.clip(self._plan[0], P.thrust_min, P.thrust_max)
@@ -715,6 +903,10 @@ class NMPCController(Controller):
         self._u_prev = u
         if "step_norm" in res.extras:
             info["step_norm"] = float(res.extras["step_norm"])
+        if est is not None:
+            est.record(t, state, u)
+            info.update(zip(("dist_fx", "dist_fy", "dist_fz", "dist_mx", "dist_my", "dist_mz"), map(float, d)))
+            info["dist_force_norm"] = float(np.linalg.norm(d[:3]))
         return Command(thrusts=u, solve=res, info=info)
 
     def describe(self) -> dict[str, Any]:

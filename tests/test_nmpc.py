@@ -7,7 +7,14 @@ Closed-loop bounds used here (documented in the NMPC's module docstring and the 
   2 cm from 3 s on;
 - helix, 20 s: both methods complete, positions of IPOPT and RTI within 2 cm of each
   other all the way, RMSE over 5-20 s below 1 cm per axis and RTI within 10 % of IPOPT;
-- rotor thrusts (logged commands and every planned input) within the limits up to 1e-6.
+- rotor thrusts (logged commands and every planned input) within the limits up to 1e-6;
+- offset-free NMPC (disturbance estimation, on by default): a constant force
+  (0.5, -0.3, 0.4) N during a hover leaves under 1 cm of error from 4 s on with the
+  estimate within 2 % of the force, and over 5 cm without estimation (measured
+  0.12 m); a believed mass 20 % too high leaves under 1 mm (0.34 m without); the helix
+  under the seed's disturbance on a kappa = 0.05 plant completes with an RMSE per
+  axis under half of the plain NMPC's (measured 0.12 / 0.11 / 0.015 m against
+  0.44 / 0.48 / 0.19 m), RTI within 10 % of IPOPT.
 
 No wall-clock thresholds: timing is the benchmark's business (mpcbench/bench_nmpc.py).
 """
@@ -18,13 +25,14 @@ import numpy as np
 import pytest
 
 from mpcbench import OptionError, ParameterError, Status, get_solver
+from mpcbench.disturbances import ConstantDisturbance, SeedDisturbance
 from mpcbench.metrics import compute_metrics
 from mpcbench.params import QuadrotorParams
 from mpcbench.plant import rk4_step, state_derivative
 from mpcbench.references import Helix, Hover, Step
 from mpcbench.simulate import ExitStatus, simulate
-from solvers.nmpc import (NMPCController, NMPCFormulation, NMPCIpopt, NMPCOptions, NMPCRTI, casadi_dynamics,
-                          casadi_rk4, make_nmpc, reference_preview)
+from solvers.nmpc import (DisturbanceEstimator, NMPCController, NMPCFormulation, NMPCIpopt, NMPCOptions, NMPCRTI,
+                          casadi_dynamics, casadi_rk4, make_nmpc, reference_preview)
 
 P = QuadrotorParams()
 METHODS = ("ipopt", "rti")
@@ -241,7 +249,7 @@ def test_both_methods_track_the_helix_and_agree(helix_logs):
 
 def test_believed_parameters_are_the_controllers_model():
     """Believing the vehicle 20 % heavier (no integral action): it hovers above the reference."""
-    ctrl = make_nmpc("rti", believed=P.scaled(mass=1.2))
+    ctrl = make_nmpc("rti", believed=P.scaled(mass=1.2), disturbance_estimation=False)
     log = simulate(ctrl, Hover(), plant=P, duration=5.0)
     assert log.status is ExitStatus.COMPLETED
     assert log.state[-1, 2] > 0.01
@@ -271,3 +279,137 @@ def test_a_failing_solve_applies_the_shifted_plan():
     for k in range(3, 25):
         cmd = ctrl.step(0.05 * k, x1, ref)
     assert np.allclose(cmd.thrusts, P.hover_thrust)
+
+
+# ------------------------------------------------------ offset-free NMPC
+def test_disturbance_options_are_validated():
+    o = NMPCOptions()
+    assert o.disturbance_estimation is True
+    assert make_nmpc("rti").estimator is not None
+    assert make_nmpc("ipopt", disturbance_estimation=False).estimator is None
+    for name in ("disturbance_tau_force", "disturbance_tau_torque", "disturbance_force_limit",
+                 "disturbance_torque_limit"):
+        for bad in (0.0, -1.0, math.inf):
+            with pytest.raises(OptionError, match=name):
+                make_nmpc("rti", **{name: bad})
+    with pytest.raises(OptionError, match="disturbance_estimation"):
+        make_nmpc("ipopt", disturbance_estimation="yes")
+    assert make_nmpc("rti").describe()["disturbance_estimation"] is True
+
+
+def test_predictions_hold_the_disturbance_parameters(form):
+    x0 = np.zeros(12)
+    x0[:3] = (1.0, 2.0, 3.0)
+    d = np.array([0.5, -0.3, 0.4, 0.05, -0.04, 0.03])
+    u = np.full(4, P.hover_thrust)
+    preview = reference_preview(Hover(position=(1, 2, 3)), 0.0, form, 0.0, force=d[:3])
+    prob = form.problem(x0, preview, u, disturbance=d)
+    assert np.array_equal(prob.disturbance, d)
+    X = [x0]
+    for _ in range(form.N):
+        X.append(np.asarray(form.Fd(X[-1], u, d)).ravel())
+    w = form.initial_guess(x0)
+    w[form.x_index] = np.array(X)
+    assert prob.violation(w) < 1e-12                        # the rollout with d is feasible
+    assert form.problem(x0, preview, u).violation(w) > 1e-3  # and not without it
+    assert prob.violation(form.shift(w, d)) > 0 and form.problem(X[1], preview, u, disturbance=d).violation(
+        form.shift(w, d)) < 1e-12
+    # the steady-state target: the thrust vector balances gravity and the force
+    f = np.array([0.0, 0.0, P.mass * P.gravity]) - d[:3]
+    assert np.allclose(preview[:, 12], np.linalg.norm(f) / 4)
+    assert np.allclose(preview[:, 7], math.atan2(f[0], f[2]))       # pitch back against +x
+    assert np.allclose(preview[:, 6], math.asin(-f[1] / np.linalg.norm(f)))  # roll against -y
+    assert preview[0, 6] < 0 and preview[0, 7] < 0
+    with pytest.raises(ParameterError, match="disturbance must be"):
+        form.problem(x0, preview, u, disturbance=np.zeros(5))
+
+
+def test_estimator_recovers_a_constant_disturbance_of_the_model(form):
+    """On the model itself a constant force shrinks the estimate's error by 1 - g_F per step."""
+    est = DisturbanceEstimator(form)
+    g_f, g_m = est.gain_force, est.gain_torque
+    assert g_f == pytest.approx(1 - math.exp(-0.05 / 0.15)) and g_m == pytest.approx(1 - math.exp(-1.0))
+    u = np.full(4, P.hover_thrust)
+    for d in (np.array([0.5, -0.3, 0.4, 0, 0, 0]), np.array([0.5, -0.3, 0.4, 0.05, -0.04, 0.03])):
+        est.reset()
+        x, t = np.zeros(12), 0.0
+        assert np.array_equal(est.update(t, x), np.zeros(6))  # nothing recorded: held
+        for k in range(40):
+            est.record(t, x, u)
+            x = np.asarray(form.Fd(x, u, d)).ravel()
+            t += form.h
+            e = est.update(t, x)
+            if k == 0 and not d[3:].any():
+                assert np.allclose(e[:3], g_f * d[:3], rtol=1e-9)
+        assert np.allclose(e, d, rtol=1e-4, atol=1e-6)
+    # a gap in time holds the estimate
+    est.record(t, x, u)
+    held = est.estimate.copy()
+    assert np.array_equal(est.update(t + 2 * form.h, np.asarray(form.Fd(x, u, 2 * d)).ravel()), held)
+
+
+def test_estimator_is_clamped(form):
+    est = DisturbanceEstimator(form)
+    u = np.full(4, P.hover_thrust)
+    x = np.zeros(12)
+    roll = 2 * P.arm_length * min(P.hover_thrust - P.thrust_min, P.thrust_max - P.hover_thrust)
+    for huge in (np.array([100.0, 0.0, -100.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 50.0, -50.0, 50.0])):
+        est.reset()
+        t = 0.0
+        for _ in range(20):  # always from the same state: the prediction error stays large
+            est.record(t, x, u)
+            t += form.h
+            e = est.update(t, np.asarray(form.Fd(x, u, huge)).ravel())
+        if huge[:3].any():
+            assert np.linalg.norm(e[:3]) == pytest.approx(0.5 * P.mass * P.gravity)
+            assert np.allclose(e[:3] / np.linalg.norm(e[:3]), huge[:3] / np.linalg.norm(huge[:3]), atol=1e-9)
+        else:
+            assert np.allclose(e[3:], [roll, -roll, P.yaw_authority()])
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_constant_force_leaves_no_offset_with_estimation(method):
+    dist = ConstantDisturbance(force=(0.5, -0.3, 0.4))
+    on = simulate(make_nmpc(method), Hover(), disturbance=dist, duration=8.0)
+    off = simulate(make_nmpc(method, disturbance_estimation=False), Hover(), disturbance=dist, duration=8.0)
+    for log in (on, off):
+        assert log.status is ExitStatus.COMPLETED
+        _thrusts_ok(log)
+    late = on.t >= 4.0
+    assert np.max(np.linalg.norm(on.position_error[late], axis=1)) < 0.01
+    assert np.linalg.norm(on.position_error[-1]) < 1e-3
+    assert np.linalg.norm(off.position_error[-1]) > 0.05  # the plain NMPC: about 0.12 m
+    F = np.c_[on.info["dist_fx"], on.info["dist_fy"], on.info["dist_fz"]]
+    M = np.c_[on.info["dist_mx"], on.info["dist_my"], on.info["dist_mz"]]
+    k = on.outer_t >= 4.0
+    assert np.all(np.linalg.norm(F[k] - dist.force, axis=1) < 0.02 * np.linalg.norm(dist.force))
+    assert np.all(np.abs(M[k]) < 1e-3)
+    assert np.allclose(on.info["dist_force_norm"], np.linalg.norm(F, axis=1))
+    assert "dist_fx" not in off.info
+
+
+def test_a_wrong_believed_mass_leaves_no_offset_with_estimation():
+    ctrl = make_nmpc("rti", believed=P.scaled(mass=1.2))
+    log = simulate(ctrl, Hover(), plant=P, duration=8.0)
+    assert log.status is ExitStatus.COMPLETED
+    assert np.max(np.linalg.norm(log.position_error[log.t >= 4.0], axis=1)) < 1e-3
+    # the model believes a heavier vehicle: the lumped estimate is the missing lift, 0.2 m g
+    assert log.info["dist_fz"][-1] == pytest.approx(0.2 * P.mass * P.gravity, rel=0.02)
+
+
+def test_seed_disturbance_on_the_helix_estimation_beats_the_plain_nmpc():
+    plant = QuadrotorParams(kappa=0.05)
+    dist = SeedDisturbance()
+    logs = {name: simulate(make_nmpc(m, believed=plant, disturbance_estimation=on), Helix(), plant=plant,
+                           disturbance=dist, duration=20.0)
+            for name, m, on in (("ipopt", "ipopt", True), ("rti", "rti", True), ("plain", "rti", False))}
+    for log in logs.values():
+        assert log.status is ExitStatus.COMPLETED and log.t_end == pytest.approx(20.0)
+        _thrusts_ok(log, plant)
+    m = {k: compute_metrics(v, window=(5.0, 20.0)) for k, v in logs.items()}
+    for ax in "xyz":
+        assert m["rti"][f"rmse_{ax}"] < 0.5 * m["plain"][f"rmse_{ax}"]
+        assert m["rti"][f"rmse_{ax}"] <= 1.10 * m["ipopt"][f"rmse_{ax}"] + 1e-6
+    # the step force along x is seen: the estimate's mean over 12-20 s is about 0.5 N
+    k = logs["rti"].outer_t >= 12.0
+    assert np.mean(logs["rti"].info["dist_fx"][k]) == pytest.approx(0.5, abs=0.05)
