@@ -20,6 +20,7 @@ import dataclasses
 import enum
 import importlib
 import importlib.metadata
+import math
 import time
 import typing
 from dataclasses import dataclass, field
@@ -74,7 +75,6 @@ class RawSolution:
     extras: dict[str, Any] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
 class SolveResult:
     """The one result type every backend returns.
 
@@ -85,9 +85,11 @@ class SolveResult:
     status : Status
         Normalised status.
     cost : float
-        ``qp.cost(x)`` computed by mpcbench (NaN without a point).
+        ``problem.cost(x)`` computed by mpcbench, never taken from the solver
+        (NaN without a point). Computed on first access, so that scoring costs
+        nothing on the control path of a loop that does not look at it.
     violation : float
-        ``qp.violation(x)`` computed by mpcbench (inf without a point).
+        ``problem.violation(x)`` computed by mpcbench (inf without a point), likewise.
     iterations : int
         Solver iterations (metaheuristics: generations).
     setup_time, solve_time : float
@@ -100,20 +102,45 @@ class SolveResult:
         Solver-specific information (raw status string, duals, error message...).
     """
 
-    x: np.ndarray | None
-    status: Status
-    cost: float
-    violation: float
-    iterations: int
-    setup_time: float
-    solve_time: float
-    wall_time: float
-    evaluations: int = 0
-    extras: dict[str, Any] = field(default_factory=dict)
+    __slots__ = ("x", "status", "iterations", "setup_time", "solve_time", "wall_time", "evaluations", "extras",
+                 "_cost", "_violation", "_problem")
+
+    def __init__(self, x, status: Status, cost: float | None = None, violation: float | None = None,
+                 iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0, wall_time: float = 0.0,
+                 evaluations: int = 0, extras: dict[str, Any] | None = None, *, problem=None) -> None:
+        self.x = x
+        self.status = status
+        self.iterations = iterations
+        self.setup_time = setup_time
+        self.solve_time = solve_time
+        self.wall_time = wall_time
+        self.evaluations = evaluations
+        self.extras = {} if extras is None else extras
+        self._cost = cost
+        self._violation = violation
+        self._problem = problem
+
+    @property
+    def cost(self) -> float:
+        if self._cost is None:
+            self._cost = self._problem.cost(self.x) if (self.x is not None and self._problem is not None) \
+                else float("nan")
+        return self._cost
+
+    @property
+    def violation(self) -> float:
+        if self._violation is None:
+            self._violation = self._problem.violation(self.x) if (self.x is not None and self._problem is not None) \
+                else float("inf")
+        return self._violation
 
     @property
     def ok(self) -> bool:
-        return self.status.has_solution and self.x is not None
+        return self.x is not None and self.status.has_solution
+
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, violation={self.violation:.3g}, "
+                f"iterations={self.iterations}, wall_time={self.wall_time:.3g} s)")
 
 
 @dataclass(frozen=True)
@@ -239,31 +266,34 @@ class Backend(abc.ABC):
         """Forget any state kept between calls (stateless backends: nothing to do)."""
 
     def solve(self, qp: QP, warm_start: np.ndarray | None = None) -> SolveResult:
-        """Solve ``qp`` and return a scored :class:`SolveResult`. Never raises for solver failures."""
+        """Solve ``qp`` and return a :class:`SolveResult` scored by ``qp`` itself. Never raises for
+        solver failures: an exception, a non-finite or mis-shaped point becomes ``Status.ERROR``."""
+        n = qp.n
         if warm_start is not None:
-            warm_start = np.asarray(warm_start, dtype=np.float64)
-            if warm_start.shape != (qp.n,) or not np.all(np.isfinite(warm_start)):
+            if type(warm_start) is not np.ndarray or warm_start.dtype != np.float64:
+                warm_start = np.asarray(warm_start, dtype=np.float64)
+            if warm_start.shape != (n,) or not math.isfinite(warm_start.sum()):
                 warm_start = None
         t0 = time.perf_counter()
         try:
             raw = self._solve(qp, warm_start)
         except Exception as exc:  # a failing solver is a result, not a crash
             wall = time.perf_counter() - t0
-            return SolveResult(None, Status.ERROR, float("nan"), float("inf"), 0, 0.0, wall, wall,
+            return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
                                extras={"error": f"{type(exc).__name__}: {exc}"})
         wall = time.perf_counter() - t0
         x, status, extras = raw.x, raw.status, raw.extras
         if x is not None:
-            x = np.asarray(x, dtype=np.float64).reshape(-1)
-            if x.shape != (qp.n,) or not np.all(np.isfinite(x)):
+            if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float64).reshape(-1)
+            # the sum of a finite vector is finite unless it overflows (|x| near 1e308): one pass, no temporary
+            if x.shape != (n,) or not math.isfinite(x.sum()):
                 extras = {**extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
                 x, status = None, Status.ERROR
         if x is None and status.has_solution:
             status = Status.ERROR
-        cost = qp.cost(x) if x is not None else float("nan")
-        viol = qp.violation(x) if x is not None else float("inf")
-        return SolveResult(x, status, cost, viol, int(raw.iterations), float(raw.setup_time),
-                           float(raw.solve_time), wall, int(raw.evaluations), extras)
+        return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time, wall,
+                           raw.evaluations, extras, problem=qp)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.options})"

@@ -51,30 +51,43 @@ metrics = ["rmse_x"]
 """
 
 
-def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3) -> str:
-    """Standalone SMC on the seed's helix for ``duration`` simulated seconds at inner step ``dt``.
+def _controller(kind: str, backend: str):
+    if kind == "smc":
+        return StandaloneSMC(), "standalone SMC", 20.0
+    from .cascade import make_mpc_smc
+
+    return make_mpc_smc("tuned", backend), f"tuned MPC-SMC with {backend}", 15.0
+
+
+def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, controller: str = "smc",
+              backend: str = "daqp") -> str:
+    """A closed loop on the seed's helix for ``duration`` simulated seconds at inner step ``dt``:
+    the standalone SMC (target >= 20x real time) or the tuned MPC-SMC cascade with ``backend``
+    (target >= 15x with the fastest exact backend).
 
     Reports the one-off compile time (numba, cached on disk after the first
     run), the best and median wall time of ``repeat`` runs and the real-time
-    factor (simulated time / wall time). Target: >= 20x at 60 s and 1 kHz.
+    factor (simulated time / wall time).
     """
     t0 = time.perf_counter()
-    simulate(StandaloneSMC(), Helix(), duration=0.05, dt=dt)
+    ctrl, label, target = _controller(controller, backend)
+    simulate(ctrl, Helix(), duration=0.05, dt=dt)
     warm = time.perf_counter() - t0
     walls = []
     status = ""
     for _ in range(repeat):
+        ctrl, label, target = _controller(controller, backend)
         t0 = time.perf_counter()
-        log = simulate(StandaloneSMC(), Helix(), duration=duration, dt=dt)
+        log = simulate(ctrl, Helix(), duration=duration, dt=dt)
         walls.append(time.perf_counter() - t0)
         status = log.status.value
     best, med = min(walls), float(np.median(walls))
     lines = [
-        f"standalone SMC, seed helix, {duration:g} s simulated, inner step {dt * 1e3:g} ms "
+        f"{label}, seed helix, {duration:g} s simulated, inner step {dt * 1e3:g} ms "
         f"({int(round(duration / dt))} RK4 steps), status {status}",
         f"first call (compile or load from cache): {warm:.2f} s",
         f"wall time: best {best:.3f} s, median {med:.3f} s over {repeat} runs",
-        f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target >= 20x",
+        f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target >= {target:g}x",
     ]
     return "\n".join(lines)
 

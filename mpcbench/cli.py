@@ -92,11 +92,39 @@ def cmd_bench(args) -> int:
     from .bench import bench_sim
 
     if args.what == "sim":
-        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat))
+        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat, controller=args.controller,
+                        backend=args.backend))
     elif args.what == "runner":
         from .bench import bench_runner
 
         print(bench_runner(duration=min(args.duration, 20.0)))
+    return 0
+
+
+def cmd_bench_qp(args) -> int:
+    from .bench_qp import bench_qp, export_qpsolvers, format_report, record_qps
+    from .registry import solver_class
+
+    names = None
+    if args.backends:
+        names = [n.strip() for n in args.backends.split(",") if n.strip()]
+        for n in names:
+            solver_class(n).check_installed()
+    seq = record_qps(args.steps, args.preset)
+    table, over, steps = bench_qp(seq, names)
+    text = format_report(seq, table, over, steps)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
+        over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
+        steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
+        (out / f"bench_qp_{args.preset}.md").write_text(text)
+        print(f"wrote {out}/bench_qp_{args.preset}.*")
+    if args.export:
+        paths = export_qpsolvers(seq, args.export)
+        print(f"exported {len(paths)} qpsolvers Problem files to {args.export}/")
     return 0
 
 
@@ -164,7 +192,21 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")
+    b.add_argument("--controller", choices=["smc", "mpc-smc"], default="smc",
+                   help="sim: standalone SMC (default) or the tuned MPC-SMC cascade")
+    b.add_argument("--backend", default="daqp", help="sim with mpc-smc: the QP backend (default daqp)")
     b.set_defaults(func=cmd_bench)
+
+    q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend, cold and warm",
+                       description="Open-loop QP benchmark: record consecutive MPC QPs of a closed-loop run on the "
+                                   "helix, solve them with each backend cold and warm, and report success rate, "
+                                   "solve times, deadline misses, cost gaps and violations (CSV and markdown).")
+    q.add_argument("--steps", type=_positive_int, default=2000, help="consecutive MPC steps to record (default 2000)")
+    q.add_argument("--preset", choices=["tuned", "seed"], default="seed", help="whose QPs (default seed)")
+    q.add_argument("--backends", help="comma-separated backend names (default: every installed QP backend)")
+    q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
+    q.add_argument("--export", help="directory to write the sequence as qpsolvers Problem .npz files")
+    q.set_defaults(func=cmd_bench_qp)
 
     so = sub.add_parser("solvers", help="list every registered backend",
                         description="List every registered backend with its version, kind and warm-start support.")
