@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench clean
+.PHONY: run test bench studies benchmarks clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -20,8 +20,23 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: benchmarks
+
+# Regenerate every committed table and figure under results/ (about 15 minutes on 2 cores).
+studies: $(STAMP)
+	for s in default optimisers disturbance robustness switching presets; do \
+		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --out results/$$s || exit 1; \
+	done
+
+# The performance benchmarks quoted in the README (ratios against their reference, one run each).
+benchmarks: $(STAMP)
 	$(BIN)/mpcbench bench sim
+	$(BIN)/mpcbench bench sim --controller mpc-smc --backend daqp
+	$(BIN)/mpcbench bench runner
+	$(BIN)/mpcbench bench-qp --preset seed --out results/bench
+	$(BIN)/mpcbench bench-qp --preset tuned --out results/bench
+	$(BIN)/mpcbench bench meta --out results/bench
+	$(BIN)/python -m mpcbench.bench_nmpc --compare
 
 clean:
 	rm -rf $(VENV)

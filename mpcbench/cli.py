@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 import time
 from pathlib import Path
 
@@ -94,6 +96,35 @@ def cmd_bench(args) -> int:
     if args.what == "sim":
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat, controller=args.controller,
                         backend=args.backend))
+    elif args.what == "meta":
+        from .bench_qp import record_qps
+        from .bench_meta import bench_metaheuristics
+        from .registry import available_solvers
+
+        seq = record_qps(2000, "seed")
+        idx = np.linspace(0, len(seq.qps) - 1, args.qps).astype(int)
+        qps = [seq.qps[i] for i in idx]
+        names = ["ssa", "ga", "pso"] + [n for n in ("mealpy:originalssa", "mealpy:originalpso", "mealpy:basega")
+                                        if n in available_solvers()]
+        df = bench_metaheuristics(qps, names, population=20, iterations=50, seed=0)
+        text = (f"# Metaheuristics on {len(qps)} of the seed's MPC QPs (30 variables, 60 rows), sampled evenly "
+                f"from 2000 consecutive steps on the helix; population 20, 50 iterations, seed 0\n\n"
+                + df.to_markdown(floatfmt=".3g") + "\n")
+        ssa = df.loc["ssa"]
+        lines = [f"ssa median {ssa['median_ms']:.3f} ms per solve (target <= 1 ms)"]
+        for n in ("ga", "pso"):
+            lines.append(f"{n}: {df.loc[n, 'time_vs_ssa']:.2f}x ssa's time (target <= 2x)")
+        if "mealpy:originalssa" in df.index:
+            m = df.loc["mealpy:originalssa"]
+            lines.append(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time (target >= 100x); mean cost gap "
+                         f"ssa {ssa['mean_gap']:.3g} vs mealpy {m['mean_gap']:.3g} (target: ssa no worse)")
+        text += "\n" + "\n".join(lines) + "\n"
+        print(text)
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            df.to_csv(out / "bench_meta.csv")
+            (out / "bench_meta.md").write_text(text)
     elif args.what == "runner":
         from .bench import bench_runner
 
@@ -187,8 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Performance benchmarks. 'sim': 60 s of the standalone SMC on the helix "
                                    "at a 1 kHz inner rate against real time. 'runner': an 8-run study with 1 "
                                    "and 2 workers.")
-    b.add_argument("what", choices=["sim", "runner"], help="which benchmark: sim (real-time factor), "
-                   "runner (throughput with 1 and 2 workers)")
+    b.add_argument("what", choices=["sim", "runner", "meta"], help="which benchmark: sim (real-time factor), "
+                   "runner (throughput with 1 and 2 workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
+    b.add_argument("--qps", type=_positive_int, default=20, help="meta: number of recorded QPs (default 20)")
+    b.add_argument("--out", help="meta: directory for bench_meta.csv/.md")
     b.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")
