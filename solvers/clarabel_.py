@@ -1,0 +1,164 @@
+"""Backend for `Clarabel <https://clarabel.org>`__ (native ``clarabel.DefaultSolver``).
+
+Clarabel is a primal-dual interior-point method for conic programs
+``min 1/2 x'Px + q'x`` s.t. ``A x + s = b``, ``s`` in a product of cones, with a
+quadratic objective handled directly (no epigraph reformulation). It assumes
+``P`` positive semi-definite. A two-sided row ``lb <= a'x <= ub`` becomes up to
+two nonnegative-cone rows (``a'x <= ub`` and ``-a'x <= -lb``; infinite sides are
+dropped) and an equality row (``lb == ub``) one zero-cone row.
+
+**State and warm start.** Clarabel does not warm-start: an interior-point method
+restarts from its own central point, whatever the previous solution. It does
+have a data-update API, used here: the solver is built on the first call, and
+while the structure (:attr:`QP.structure_key` and which bounds are finite or
+equal) stays the same, later calls overwrite ``P``, ``q``, ``A``, ``b`` in place
+(``P``/``A`` only when ``H``/``A`` are other objects than last time), keeping
+the symbolic factorisation. This needs presolve off, so it is. Dense QPs are
+passed with their full dense pattern so that the pattern never changes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backend import Backend, Kind, RawSolution, Status
+
+
+@dataclass(frozen=True)
+class ClarabelOptions:
+    """Clarabel settings (Clarabel's defaults)."""
+
+    tol_gap_abs: float = 1e-8
+    """Absolute duality-gap tolerance."""
+    tol_gap_rel: float = 1e-8
+    """Relative duality-gap tolerance."""
+    tol_feas: float = 1e-8
+    """Primal and dual feasibility tolerance."""
+    max_iter: int = 200
+    """Interior-point iteration budget."""
+    time_limit: float = 0.0
+    """Seconds per solve; 0 means none."""
+    equilibrate_enable: bool = True
+    """Rescale the problem data before solving."""
+    verbose: bool = False
+    """Print Clarabel's log."""
+
+
+def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
+    if M.has_canonical_format:
+        return M
+    M = M.copy()
+    M.sum_duplicates()
+    return M
+
+
+class ClarabelBackend(Backend):
+    name = "clarabel"
+    kind = Kind.EXACT_QP
+    warm_starts = False
+    requires = ("clarabel",)
+    distribution = "clarabel"
+    extra = None
+    Options = ClarabelOptions
+
+    _STATUS = {"Solved": Status.OPTIMAL, "AlmostSolved": Status.INACCURATE,
+               "PrimalInfeasible": Status.INFEASIBLE, "DualInfeasible": Status.INFEASIBLE,
+               "AlmostPrimalInfeasible": Status.INFEASIBLE,
+               "AlmostDualInfeasible": Status.INFEASIBLE,
+               "MaxIterations": Status.ITERATION_LIMIT, "MaxTime": Status.TIME_LIMIT}
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver = None
+        self._key = self._H = self._A = None
+
+    def _settings(self):
+        import clarabel
+
+        s, o = clarabel.DefaultSettings(), self.options
+        s.tol_gap_abs, s.tol_gap_rel, s.tol_feas = o.tol_gap_abs, o.tol_gap_rel, o.tol_feas
+        s.max_iter, s.equilibrate_enable, s.verbose = o.max_iter, o.equilibrate_enable, o.verbose
+        if o.time_limit > 0:
+            s.time_limit = o.time_limit
+        s.presolve_enable = False  # both required for data updates
+        s.input_sparse_dropzeros = False
+        return s
+
+    def _build(self, qp, eq, up, lo):
+        """Conic P, A and cones; sets the functions giving P's and A's values for an update."""
+        import clarabel
+
+        rows = np.concatenate([np.flatnonzero(eq), np.flatnonzero(up), np.flatnonzero(lo)])
+        sign = np.concatenate([np.ones(eq.sum() + up.sum()), -np.ones(lo.sum())])
+        k, n = rows.size, qp.n
+        if qp.is_sparse:
+            A = _canonical(qp.A_csc)
+            # the selected rows of A, each entry tagged by its place in A.data: a gather map
+            tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
+            tag = tag.tocsr()[rows].tocsc()
+            tag.sort_indices()
+            amap, asign = tag.data.astype(np.int64) - 1, sign[tag.indices]
+            P = qp.H_upper_csc.copy()
+            self._pdata = lambda q: q.H_upper_csc.data
+            self._adata = lambda q: _canonical(q.A_csc).data[amap] * asign
+            A = sp.csc_matrix((self._adata(qp), tag.indices, tag.indptr), shape=(k, n))
+        else:  # full dense patterns, column-major
+            pcols, prows = np.tril_indices(n)
+            pflat = prows * n + pcols
+            pptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+            aflat = (rows[None, :] * n + np.arange(n)[:, None]).ravel()
+            asign = np.tile(sign, n)
+            self._pdata = lambda q: np.take(q.H, pflat)
+            self._adata = lambda q: np.take(q.A, aflat) * asign
+            P = sp.csc_matrix((self._pdata(qp), prows, pptr), shape=(n, n))
+            A = sp.csc_matrix((self._adata(qp), np.tile(np.arange(k), n), np.arange(n + 1) * k),
+                              shape=(k, n))
+        self._rows, self._sign, self._neq = rows, sign, int(eq.sum())
+        cones = [clarabel.ZeroConeT(self._neq)] if self._neq else []
+        if k > self._neq:
+            cones.append(clarabel.NonnegativeConeT(k - self._neq))
+        return P, A, cones
+
+    def _b(self, qp):
+        r, neq = self._rows, self._neq
+        b = np.where(self._sign > 0, qp.ub[r], -qp.lb[r])
+        b[:neq] = qp.lb[r[:neq]]
+        return b
+
+    def _solve(self, qp, warm_start):
+        t0 = time.perf_counter()
+        lb, ub = qp.lb, qp.ub
+        eq = lb == ub
+        up = np.isfinite(ub) & ~eq
+        lo = np.isfinite(lb) & ~eq
+        key = (qp.structure_key, eq.tobytes(), up.tobytes(), lo.tobytes())
+        if self._solver is None or key != self._key:
+            import clarabel
+
+            self.reset()  # a failing setup must not leave half of the new state
+            P, A, cones = self._build(qp, eq, up, lo)
+            self._solver = clarabel.DefaultSolver(P, qp.g, A, self._b(qp), cones, self._settings())
+            self._key = key
+        else:
+            kw = {}
+            if qp.H is not self._H:
+                kw["P"] = self._pdata(qp)
+            if qp.A is not self._A:
+                kw["A"] = self._adata(qp)
+            self._solver.update(q=qp.g, b=self._b(qp), **kw)
+        self._H, self._A = qp.H, qp.A
+        t1 = time.perf_counter()
+        res = self._solver.solve()
+        t2 = time.perf_counter()
+        raw = str(res.status)
+        status = self._STATUS.get(raw, Status.ERROR)
+        x = np.array(res.x) if status.has_solution else None  # res.x is a list
+        return RawSolution(x, status, int(res.iterations), t1 - t0, t2 - t1,
+                           extras={"raw_status": raw})

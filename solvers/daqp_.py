@@ -1,0 +1,138 @@
+"""Backend for `DAQP <https://github.com/darnstrom/daqp>`__ (native ``daqp.Model`` workspace).
+
+DAQP is a dual active-set method for strictly convex dense QPs
+``min 1/2 x'Hx + f'x`` s.t. ``blower <= A x <= bupper``: mpcbench's form, with
+equality rows flagged by ``sense = 5``. It assumes ``H`` positive definite
+(it factorises ``H = R'R`` and solves the dual least-distance problem) and
+works on dense matrices, so sparse QPs are densified. It is exact up to its
+primal tolerance and very fast on small problems such as MPC's.
+
+**State and warm start.** A persistent ``daqp.Model`` workspace is set up on the
+first call; while :attr:`QP.structure_key` and the equality rows stay the same,
+later calls use ``Model.update(...)`` (``H``/``A`` only when they are other objects
+than last time, which skips the Cholesky factorisation) and DAQP starts from the
+previous active set. With ``solve(qp, warm_start=x)`` the initial active set is
+the rows nearly active at ``x`` instead (``primal_start=x`` at setup, the same
+set as ``sense`` flags on an update). If a warm-started solve fails (e.g. an
+overdetermined initial set), it is repeated cold.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpcbench.backend import Backend, Kind, RawSolution, Status
+
+_INF = 1e30  # DAQP's infinity
+
+
+@dataclass(frozen=True)
+class DAQPOptions:
+    """DAQP settings."""
+
+    primal_tol: float = 1e-9
+    """Tolerance on constraint violation (DAQP's default is 1e-6)."""
+    dual_tol: float = 1e-12
+    """Tolerance on negative multipliers."""
+    iter_limit: int = 10_000
+    """Active-set iteration budget."""
+    time_limit: float = 0.0
+    """Seconds per solve; 0 means none."""
+
+
+class DAQPBackend(Backend):
+    name = "daqp"
+    kind = Kind.EXACT_QP
+    warm_starts = True
+    requires = ("daqp",)
+    distribution = "daqp"
+    extra = "qp"
+    Options = DAQPOptions
+
+    _EXIT = {1: ("optimal", Status.OPTIMAL), 2: ("soft optimal", Status.OPTIMAL),
+             -1: ("infeasible", Status.INFEASIBLE), -2: ("cycling", Status.ERROR),
+             -3: ("unbounded", Status.INFEASIBLE), -4: ("iteration limit", Status.ITERATION_LIMIT),
+             -5: ("nonconvex", Status.ERROR),
+             -6: ("overdetermined initial active set", Status.ERROR),
+             -7: ("time limit", Status.TIME_LIMIT)}
+    # exit flag -> (raw status string, Status, has a solution), built once
+    _EXITS = {f: (f"{r} ({f})", st, st.has_solution) for f, (r, st) in _EXIT.items()}
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        o = self.options
+        self._settings = {"primal_tol": o.primal_tol, "dual_tol": o.dual_tol,
+                          "iter_limit": o.iter_limit, "time_limit": o.time_limit}
+        self.reset()
+
+    def reset(self) -> None:
+        self._model = None
+        self._key = self._eq = self._H = self._A = None
+
+    def _raw(self, flag, iterations, t, lam=None, x=None) -> RawSolution:
+        raw, status, has_x = self._EXITS.get(flag) or (f"exit flag {flag}", Status.ERROR, False)
+        return RawSolution(x if has_x else None, status, iterations, t[0], t[1],
+                           extras={"raw_status": raw, "lam": lam})
+
+    @staticmethod
+    def _sense_at(x, A, lb, ub, tol=1e-7):
+        """DAQP's constraint flags with the rows (nearly) active at ``x`` as working set."""
+        Ax = A @ x
+        scale = tol * (1.0 + np.abs(Ax))  # not |b|: infinite bounds must never count as active
+        sense = np.where(lb == ub, 5, 0).astype(np.intc)  # 5: equality
+        free = sense == 0
+        at_ub = free & (np.abs(Ax - ub) <= scale)
+        at_lb = free & ~at_ub & (np.abs(Ax - lb) <= scale)
+        sense[at_ub] = 1  # active
+        sense[at_lb] = 3  # active at the lower bound
+        return sense
+
+    def _solve(self, qp, warm_start):
+        t0 = time.perf_counter()
+        lb, ub = qp.lb, qp.ub
+        bu, bl = np.minimum(ub, _INF), np.maximum(lb, -_INF)
+        eq = (lb == ub).tobytes()
+        key = qp.structure_key
+        H, A = (qp.H, qp.A) if key[0] == "dense" else (qp.H_dense, qp.A_dense)
+        if self._model is None or key != self._key or eq != self._eq:
+            import daqp
+
+            self.reset()
+            model = daqp.Model()
+            model.settings = self._settings
+            sense = np.where(lb == ub, 5, 0).astype(np.intc)  # the workspace keeps (and marks) it
+            flag, _ = model.setup(H, qp.g, A, bu, bl, sense, primal_start=warm_start)
+            if flag < 0:
+                return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
+            self._model, self._key, self._eq = model, key, eq
+        else:
+            if warm_start is None and qp.H is self._H and qp.A is self._A and qp.m:
+                flag = self._model.update(f=qp.g, bupper=bu, blower=bl)  # the MPC case
+            else:
+                kw = {"bupper": bu, "blower": bl} if qp.m else {}
+                if warm_start is not None and qp.m:
+                    kw["sense"] = self._sense_at(warm_start, A, lb, ub)
+                if qp.H is not self._H:
+                    kw["H"] = H
+                if qp.A is not self._A:
+                    kw["A"] = A
+                flag = self._model.update(f=qp.g, **kw)
+            if flag < 0:
+                self.reset()
+                return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
+        self._H, self._A = qp.H, qp.A
+        t1 = time.perf_counter()
+        x, _, flag, info = self._model.solve()
+        t2 = time.perf_counter()
+        result = self._raw(flag, info["iterations"], (t1 - t0, t2 - t1), info["lam"], x)
+        if warm_start is not None and result.status in (Status.ERROR, Status.ITERATION_LIMIT):
+            self.reset()  # a poor initial active set must not cost the answer: retry cold
+            retry = self._solve(qp, None)
+            retry.setup_time += t1 - t0
+            retry.solve_time += t2 - t1
+            retry.extras["warm_start_failed"] = result.extras["raw_status"]
+            return retry
+        return result

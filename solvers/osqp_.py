@@ -1,0 +1,136 @@
+"""Backend for `OSQP <https://osqp.org>`__ (native ``osqp.OSQP`` object, osqp >= 1.0).
+
+OSQP is an operator-splitting (ADMM) method for convex QPs ``min 1/2 x'Px + q'x``
+s.t. ``l <= A x <= u``, mpcbench's own form, so no conversion is needed. It
+assumes ``P`` positive semi-definite and factorises one quasi-definite KKT
+matrix at setup; the iterations are cheap but converge linearly, so high
+accuracy comes from solution polishing (an active-set refinement at the end).
+
+**State and warm start.** The solver object is set up on the first call. While
+:attr:`QP.structure_key` stays the same, later calls use the native
+``update(q, l, u, Px, Ax)`` (``Px``/``Ax`` only when ``H``/``A`` are other
+objects than last time, since a matrix update refactorises) and OSQP warm-starts
+from its previous primal-dual solution; ``solve(qp, warm_start=x)`` overrides
+the primal part with ``x``. Dense QPs are passed as CSC matrices storing the
+*full* dense pattern (every entry, zeros included; upper triangle for ``P``), so
+the pattern never changes between calls and a matrix update is just the dense
+values in CSC order.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backend import Backend, Kind, RawSolution, Status
+
+
+@dataclass(frozen=True)
+class OSQPOptions:
+    """OSQP settings (the defaults favour accuracy: 1e-6 agreement with an exact solver)."""
+
+    eps_abs: float = 1e-9
+    """Absolute tolerance on the primal and dual residuals."""
+    eps_rel: float = 1e-9
+    """Relative tolerance on the primal and dual residuals."""
+    max_iter: int = 100_000
+    """Iteration budget (ADMM iterations)."""
+    polishing: bool = True
+    """Refine the ADMM solution on its guessed active set."""
+    rho: float = 0.1
+    """Initial ADMM step size (adapted during the run)."""
+    adaptive_rho: bool = True
+    """Adapt ``rho`` during the run."""
+    time_limit: float = 0.0
+    """Seconds per solve; 0 means none."""
+    verbose: bool = False
+    """Print OSQP's log."""
+
+
+def _full_upper_csc(n: int):
+    """CSC pattern of a full n x n upper triangle, and the C-order flat index of each entry."""
+    cols, rows = np.tril_indices(n)  # column-major order of the upper triangle
+    indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+    return rows.astype(np.int64), indptr.astype(np.int64), rows * n + cols
+
+
+def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
+    if M.has_canonical_format:
+        return M
+    M = M.copy()
+    M.sum_duplicates()
+    return M
+
+
+class OSQPBackend(Backend):
+    name = "osqp"
+    kind = Kind.EXACT_QP
+    warm_starts = True
+    requires = ("osqp",)
+    distribution = "osqp"
+    extra = None
+    Options = OSQPOptions
+
+    # osqp.SolverStatus values: solved, solved inaccurate, primal infeasible (inaccurate),
+    # dual infeasible (inaccurate), max iter reached, time limit reached; others are errors
+    _STATUS = {1: Status.OPTIMAL, 2: Status.INACCURATE, 3: Status.INFEASIBLE,
+               4: Status.INFEASIBLE, 5: Status.INFEASIBLE, 6: Status.INFEASIBLE,
+               7: Status.ITERATION_LIMIT, 8: Status.TIME_LIMIT}
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        o = self.options
+        self._settings = dict(eps_abs=o.eps_abs, eps_rel=o.eps_rel, max_iter=o.max_iter,
+                              polishing=o.polishing, rho=o.rho, adaptive_rho=o.adaptive_rho,
+                              time_limit=o.time_limit if o.time_limit > 0 else 1e10,
+                              verbose=o.verbose, warm_starting=True)
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver = None
+        self._key = self._H = self._A = None
+
+    def _matrices(self, qp):
+        """P (upper) and A as CSC for setup, and functions giving their values for an update."""
+        if qp.is_sparse:  # copies: OSQP's Python layer may sort them and re-points their data
+            P, A = _canonical(qp.H_upper_csc).copy(), _canonical(qp.A_csc).copy()
+            return (P, A, lambda q: _canonical(q.H_upper_csc).data,
+                    lambda q: _canonical(q.A_csc).data)
+        n, m = qp.n, qp.m
+        rows, indptr, flat = _full_upper_csc(n)
+        P = sp.csc_matrix((np.take(qp.H, flat), rows, indptr), shape=(n, n))
+        A = sp.csc_matrix((qp.A.ravel(order="F"), np.tile(np.arange(m), n),
+                           np.arange(n + 1) * m), shape=(m, n))
+        return P, A, (lambda q: np.take(q.H, flat)), (lambda q: q.A.ravel(order="F"))
+
+    def _solve(self, qp, warm_start):
+        t0 = time.perf_counter()
+        if self._solver is None or qp.structure_key != self._key:
+            import osqp
+
+            self.reset()  # a failing setup must not leave half of the new state
+            P, A, self._px, self._ax = self._matrices(qp)
+            self._solver = osqp.OSQP()
+            self._solver.setup(P, qp.g, A, qp.lb, qp.ub, **self._settings)
+            self._key = qp.structure_key
+        else:
+            kw = {}
+            if qp.H is not self._H:
+                kw["Px"] = self._px(qp)
+            if qp.A is not self._A:
+                kw["Ax"] = self._ax(qp)
+            self._solver.update(q=qp.g, l=qp.lb, u=qp.ub, **kw)
+        self._H, self._A = qp.H, qp.A
+        if warm_start is not None:
+            self._solver.warm_start(x=warm_start)
+        t1 = time.perf_counter()
+        res = self._solver.solve(raise_error=False)
+        t2 = time.perf_counter()
+        info = res.info
+        status = self._STATUS.get(int(info.status_val), Status.ERROR)
+        x = res.x if status.has_solution else None  # a fresh array on every access
+        extras = {"raw_status": info.status, "y": res.y if x is not None else None}
+        return RawSolution(x, status, int(info.iter), t1 - t0, t2 - t1, extras=extras)

@@ -1,0 +1,145 @@
+"""Backend for `PIQP <https://predict-epfl.github.io/piqp/>`__ (native ``piqp`` solver objects).
+
+PIQP is a proximal interior-point method for convex QPs
+``min 1/2 x'Px + c'x`` s.t. ``A x = b``, ``h_l <= G x <= h_u``, ``x_l <= x <= x_u``.
+It assumes ``P`` positive semi-definite; the proximal terms make it robust to
+degenerate and rank-deficient constraints. mpcbench's equality rows
+(``lb == ub``) go into ``A x = b``, free rows (both bounds infinite) are dropped,
+all other rows go into ``G`` with their two bounds (infinite sides allowed).
+Dense QPs use ``DenseSolver``, sparse ones ``SparseSolver``.
+
+**State and warm start.** PIQP does not warm-start (an interior-point method
+restarts from its own initial point). The solver is set up on the first call;
+while the structure (:attr:`QP.structure_key` and which rows are equality or
+free) stays the same, later calls use the native ``update(...)`` (``P``/``A``/``G``
+only when ``H``/``A`` are other objects than last time), which reuses the
+symbolic factorisation.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backend import Backend, Kind, RawSolution, Status
+
+
+@dataclass(frozen=True)
+class PIQPOptions:
+    """PIQP settings (PIQP's defaults)."""
+
+    eps_abs: float = 1e-8
+    """Absolute tolerance on residuals and duality gap."""
+    eps_rel: float = 1e-9
+    """Relative tolerance on residuals and duality gap."""
+    max_iter: int = 250
+    """Interior-point iteration budget."""
+    verbose: bool = False
+    """Print PIQP's log."""
+
+
+def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
+    if M.has_canonical_format:
+        return M
+    M = M.copy()
+    M.sum_duplicates()
+    return M
+
+
+class PIQPBackend(Backend):
+    name = "piqp"
+    kind = Kind.EXACT_QP
+    warm_starts = False
+    requires = ("piqp",)
+    distribution = "piqp"
+    extra = "qp"
+    Options = PIQPOptions
+
+    _STATUS = {"PIQP_SOLVED": Status.OPTIMAL, "PIQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
+               "PIQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE,
+               "PIQP_DUAL_INFEASIBLE": Status.INFEASIBLE}
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver = None
+        self._key = self._H = self._A = None
+
+    @staticmethod
+    def _row_selector(qp, rows):
+        """A function giving rows ``rows`` (None: all) of a QP's A in PIQP's layout."""
+        if rows is None:
+            if qp.is_sparse:
+                return lambda q: _canonical(q.A_csc)
+            return lambda q: np.asfortranarray(q.A)
+        if rows.size == 0:
+            return lambda q: None
+        if not qp.is_sparse:
+            return lambda q: np.asfortranarray(q.A[rows])
+        A = _canonical(qp.A_csc)
+        # the selected rows of A, each entry tagged by its place in A.data: a gather map
+        tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
+        tag = tag.tocsr()[rows].tocsc()
+        tag.sort_indices()
+        amap, ind, ptr, shape = tag.data.astype(np.int64) - 1, tag.indices, tag.indptr, tag.shape
+        return lambda q: sp.csc_matrix((_canonical(q.A_csc).data[amap], ind, ptr), shape=shape)
+
+    @staticmethod
+    def _P(qp):
+        if qp.is_sparse:
+            return qp.H_upper_csc
+        return qp.H.T if qp.H.flags.c_contiguous else np.asfortranarray(qp.H)  # H is symmetric
+
+    def _vectors(self, qp):
+        """``b``, ``h_l``, ``h_u`` (None where there are no such rows)."""
+        b = qp.lb[self._eq] if self._eq.size else None
+        if self._in is None:
+            return b, qp.lb, qp.ub
+        if self._in.size == 0:
+            return b, None, None
+        return b, qp.lb[self._in], qp.ub[self._in]
+
+    def _setup(self, qp, eq, ineq):
+        import piqp
+
+        solver = piqp.SparseSolver() if qp.is_sparse else piqp.DenseSolver()
+        s, o = solver.settings, self.options
+        s.eps_abs, s.eps_rel, s.max_iter, s.verbose = o.eps_abs, o.eps_rel, o.max_iter, o.verbose
+        self._eq = np.flatnonzero(eq)
+        self._in = None if ineq.size and ineq.all() else np.flatnonzero(ineq)
+        self._rowsA = self._row_selector(qp, self._eq)
+        self._rowsG = self._row_selector(qp, self._in)
+        b, hl, hu = self._vectors(qp)
+        solver.setup(self._P(qp), qp.g, self._rowsA(qp), b, self._rowsG(qp), hl, hu)
+        return solver
+
+    def _solve(self, qp, warm_start):
+        t0 = time.perf_counter()
+        lb, ub = qp.lb, qp.ub
+        eq = lb == ub
+        ineq = ~eq & (np.isfinite(lb) | np.isfinite(ub))
+        key = (qp.structure_key, eq.tobytes(), ineq.tobytes())
+        if self._solver is None or key != self._key:
+            self.reset()  # a failing setup must not leave half of the new state
+            self._solver = self._setup(qp, eq, ineq)
+            self._key = key
+        else:
+            new_A = qp.A is not self._A
+            b, hl, hu = self._vectors(qp)
+            self._solver.update(P=self._P(qp) if qp.H is not self._H else None, c=qp.g,
+                                A=self._rowsA(qp) if new_A else None, b=b,
+                                G=self._rowsG(qp) if new_A else None, h_l=hl, h_u=hu)
+        self._H, self._A = qp.H, qp.A
+        t1 = time.perf_counter()
+        st = self._solver.solve()
+        t2 = time.perf_counter()
+        res = self._solver.result
+        status = self._STATUS.get(st.name, Status.ERROR)
+        x = res.x.copy() if status.has_solution else None  # res.x is a view of the solver's memory
+        return RawSolution(x, status, int(res.info.iter), t1 - t0, t2 - t1,
+                           extras={"raw_status": st.name})

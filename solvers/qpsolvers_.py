@@ -1,0 +1,150 @@
+"""Backends ``qpsolvers:<solver>``: every solver of `qpsolvers <https://qpsolvers.github.io>`__.
+
+qpsolvers puts many QP solvers behind one function, ``solve_problem``, for QPs
+``min 1/2 x'Px + q'x`` s.t. ``G x <= h``, ``A x = b``, ``lb <= x <= ub``. Each
+call sets the solver up from scratch (a *cold* solve), which is how general QP
+benchmarks call solvers; compare with the native backends (``osqp``, ``daqp``,
+...) to see what persistent state and warm starts buy in MPC.
+
+mpcbench's two-sided rows become ``G x <= h`` rows (``a'x <= ub`` and
+``-a'x <= -lb``, infinite sides dropped) and equality rows (``lb == ub``) rows of
+``A x = b``. Sparse QPs go to solvers that accept sparse matrices as CSC, dense
+QPs to sparse-only solvers as CSC, everything else dense. Solvers whose
+defaults are loose get high-accuracy settings (see ``_ACCURATE``). No warm
+start is used. The whole call counts as solve time (setup time 0).
+
+qpsolvers reports only ``found``: the status is ``OPTIMAL`` when found, else
+``INFEASIBLE`` if the solver's raw status (kept in ``extras["raw_status"]``) says
+so, or for quadprog (which fails only on inconsistent constraints), else
+``ERROR``. qpsolvers does not pass on DAQP's exit flag, so for ``qpsolvers:daqp``
+an infeasible QP comes back as ``ERROR``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backend import Backend, BackendFamily, Kind, RawSolution, Status
+
+# High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
+_ACCURATE = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "daqp": {"primal_tol": 1e-9},
+}
+# member -> distribution whose version is reported, where it differs from the member's name
+_DISTRIBUTIONS = {"proxqp": "proxsuite", "gurobi": "gurobipy", "highs": "highspy",
+                  "hpipm": "hpipm_python", "jaxopt_osqp": "jaxopt", "qpswift": "qpSWIFT"}
+_EXTRA_QP = {"daqp", "piqp", "quadprog"}  # installed by mpcbench[qp]
+
+
+@dataclass(frozen=True)
+class QpsolversOptions:
+    """Options of a ``qpsolvers:<solver>`` backend."""
+
+    verbose: bool = False
+    """Let the solver print its log."""
+
+
+class _QpsolversBackend(Backend):
+    """One qpsolvers solver, called cold through ``qpsolvers.solve_problem``."""
+
+    kind = Kind.EXACT_QP
+    warm_starts = False
+    Options = QpsolversOptions
+    solver: str = ""
+
+    @classmethod
+    def version(cls) -> str:
+        import importlib.metadata
+
+        try:
+            qv = importlib.metadata.version("qpsolvers")
+        except importlib.metadata.PackageNotFoundError:
+            return "-"
+        return f"{super().version()} (qpsolvers {qv})"
+
+    def _problem(self, qp):
+        import qpsolvers
+
+        lb, ub = qp.lb, qp.ub
+        eq = lb == ub
+        up = np.isfinite(ub) & ~eq
+        lo = np.isfinite(lb) & ~eq
+        has_G, has_eq = up.any() or lo.any(), eq.any()
+        if qp.is_sparse and self.solver in qpsolvers.sparse_solvers:
+            A = qp.A_csc.tocsr()
+            G = sp.vstack([A[up], -A[lo]], format="csc") if has_G else None
+            Aeq = sp.csc_matrix(A[eq]) if has_eq else None
+            H = qp.H_csc
+        else:
+            A = qp.A_dense
+            G = np.vstack([A[up], -A[lo]]) if has_G else None
+            Aeq = A[eq] if has_eq else None
+            H = qp.H_dense
+            if self.solver not in qpsolvers.dense_solvers:  # sparse-only solver
+                H, G, Aeq = (None if M is None else sp.csc_matrix(M) for M in (H, G, Aeq))
+        h = np.concatenate([ub[up], -lb[lo]]) if has_G else None
+        return qpsolvers.Problem(H, qp.g, G, h, Aeq, lb[eq] if has_eq else None)
+
+    def _solve(self, qp, warm_start):
+        import qpsolvers
+
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = qpsolvers.solve_problem(self._problem(qp), solver=self.solver,
+                                          verbose=self.options.verbose,
+                                          **_ACCURATE.get(self.solver, {}))
+        t1 = time.perf_counter()
+        extras = sol.extras or {}
+        info = extras.get("info")
+        raw = extras.get("status", getattr(info, "status", None))
+        raw = None if raw is None else getattr(raw, "name", str(raw))
+        iters = getattr(info, "iter", None)
+        if iters is None:  # quadprog: [iterations, ...]
+            iters = np.ravel(extras.get("iterations", 0))[0]
+        if sol.found:
+            status, raw = Status.OPTIMAL, raw or "found"
+        else:
+            raw = raw or "not found"
+            # quadprog fails only on inconsistent constraints (a non-PD H raises)
+            infeasible = "infeas" in raw.lower() or self.solver == "quadprog"
+            status = Status.INFEASIBLE if infeasible else Status.ERROR
+        x = sol.x if sol.found else None
+        return RawSolution(x, status, int(iters), 0.0, t1 - t0, extras={"raw_status": raw})
+
+
+class QpsolversFamily(BackendFamily):
+    """The ``qpsolvers:<solver>`` backends, one per solver qpsolvers finds installed."""
+
+    prefix = "qpsolvers"
+    kind = Kind.EXACT_QP
+    requires = ("qpsolvers",)
+    extra = None
+
+    def __init__(self) -> None:
+        self._classes: dict[str, type[Backend]] = {}
+
+    def members(self) -> list[str]:
+        import qpsolvers
+
+        return sorted(qpsolvers.available_solvers)
+
+    def backend_class(self, member: str) -> type[Backend]:
+        cls = self._classes.get(member)
+        if cls is None:
+            cls = type(f"Qpsolvers_{member}", (_QpsolversBackend,), {
+                "__doc__": f"{member} called cold through qpsolvers.solve_problem.",
+                "__module__": __name__,
+                "name": f"qpsolvers:{member}", "solver": member, "requires": ("qpsolvers",),
+                "distribution": _DISTRIBUTIONS.get(member, member),
+                "extra": "qp" if member in _EXTRA_QP else None,
+            })
+            self._classes[member] = cls
+        return cls

@@ -1,0 +1,325 @@
+"""Conformance tests for every registered exact QP backend, and tests of the registry.
+
+Every installed backend of kind ``EXACT_QP`` (the native ones in ``solvers/``,
+each ``qpsolvers:<solver>`` and any plugin) must agree with an independent
+high-accuracy reference (:func:`mpcbench.testing.reference_solution`) to
+``|J - J*| <= 1e-6 max(1, |J*|)`` with a violation of at most 1e-6, on single
+QPs and on sequences sharing one structure (the update path of stateful
+backends); must not modify the QP; must give the same optimum whatever the
+warm start; must give the same answer after ``reset()``; and must report an
+infeasible QP as such (see ``NO_INFEASIBILITY_STATUS``). No test depends on
+wall-clock thresholds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import mpcbench
+from mpcbench import Backend, Kind, OptionError, SolverNotFound, SolverNotInstalled, Status
+from mpcbench.backend import RawSolution
+from mpcbench.registry import solver_class
+from mpcbench.testing import (infeasible_qp, random_box_qp, random_qp, random_qp_sequence,
+                              reference_solution)
+
+EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
+NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp"]
+# (backend, "dense"/"sparse") that do not report infeasibility as such; for these the test
+# only asks that no usable feasible point comes back. qpsolvers' DAQP interface drops DAQP's
+# exit flag, so an infeasible QP comes back as "not found" (ERROR). ProxQP's sparse backend
+# runs into its iteration limit on 2 of 3 small infeasible QPs tried (its dense backend
+# detects all three), for any eps_primal_inf from 1e-2 to 1e-8.
+NO_INFEASIBILITY_STATUS = {("qpsolvers:daqp", "dense"), ("qpsolvers:daqp", "sparse"),
+                           ("proxqp", "sparse")}
+
+RTOL, VTOL = 1e-6, 1e-6
+
+
+def assert_agrees(result, qp, x_ref, what=""):
+    J_ref = qp.cost(x_ref)
+    assert result.ok, f"{what}: status {result.status.value}, extras {result.extras}"
+    assert abs(result.cost - J_ref) <= RTOL * max(1.0, abs(J_ref)), \
+        f"{what}: cost {result.cost!r} vs reference {J_ref!r}"
+    assert result.violation <= VTOL, f"{what}: violation {result.violation:.3g}"
+
+
+@pytest.fixture(scope="module")
+def cases():
+    """20 random QPs (n = 30, m = 60; 10 dense, 10 sparse), two box QPs, and their references."""
+    rng = np.random.default_rng(20240611)
+    qps = [random_qp(30, 60, rng, sparse=k >= 10) for k in range(20)]
+    qps += [random_box_qp(12, rng), random_box_qp(12, rng, sparse=True)]
+    return [(qp, reference_solution(qp)) for qp in qps]
+
+
+@pytest.fixture(scope="module")
+def sequences():
+    rng = np.random.default_rng(7)
+    out = {}
+    for sparse in (False, True):
+        for vary in (False, True):
+            seq = random_qp_sequence(30, 60, 6, rng, sparse=sparse, vary_matrices=vary)
+            out[(sparse, vary)] = [(qp, reference_solution(qp)) for qp in seq]
+    return out
+
+
+def test_native_backends_are_registered():
+    for name in NATIVE:
+        cls = solver_class(name)
+        assert cls.name == name and cls.kind is Kind.EXACT_QP
+        if cls.is_installed():
+            assert name in EXACT
+
+
+# ------------------------------------------------------------------ agreement
+@pytest.mark.parametrize("name", EXACT)
+def test_agrees_with_reference_cold(name, cases):
+    for k, (qp, x_ref) in enumerate(cases):
+        backend = mpcbench.get_solver(name)  # a new instance: the setup path
+        assert_agrees(backend.solve(qp), qp, x_ref, f"{name} case {k} {qp!r}")
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_agrees_on_one_instance_across_structures(name, cases):
+    """One instance solving QPs of changing structure (dense, sparse, other sizes)."""
+    backend = mpcbench.get_solver(name)
+    for k in (0, 10, 1, 20, 11, 21, 2):
+        qp, x_ref = cases[k]
+        assert_agrees(backend.solve(qp), qp, x_ref, f"{name} case {k} {qp!r}")
+
+
+@pytest.mark.parametrize("sparse,vary",
+                         [(False, False), (False, True), (True, False), (True, True)],
+                         ids=["dense-fixedHA", "dense-newHA", "sparse-fixedHA", "sparse-newHA"])
+@pytest.mark.parametrize("name", EXACT)
+def test_agrees_along_a_sequence(name, sparse, vary, sequences):
+    """QPs sharing one structure_key: stateful backends go through their update path."""
+    backend = mpcbench.get_solver(name)
+    for k, (qp, x_ref) in enumerate(sequences[(sparse, vary)]):
+        assert_agrees(backend.solve(qp), qp, x_ref, f"{name} step {k}")
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_edge_shapes(name):
+    """No rows, equality rows only, free rows only, dense H with sparse A."""
+    rng = np.random.default_rng(3)
+    n = 6
+    H = np.diag(rng.uniform(1.0, 2.0, n))
+    g = rng.standard_normal(n)
+    A = rng.standard_normal((3, n))
+    qps = [mpcbench.QP(H, g), mpcbench.QP(H, g, A, np.ones(3), np.ones(3)),
+           mpcbench.QP(H, g, A, -np.full(3, np.inf), np.full(3, np.inf)),
+           mpcbench.QP(H, g, sp.csc_matrix(A), -np.full(3, 0.1), np.full(3, 0.1))]
+    backend = mpcbench.get_solver(name)
+    for k, qp in enumerate(qps):
+        x_ref = reference_solution(qp) if qp.m else qp.unconstrained_minimiser()
+        for _ in range(2):  # setup, then update path
+            assert_agrees(backend.solve(qp), qp, x_ref, f"{name} edge case {k}")
+
+
+# ------------------------------------------------------------------ contract
+def _snapshot(qp):
+    arrays = [qp.g, qp.lb, qp.ub]
+    for M in (qp.H, qp.A):
+        arrays += [M.data, M.indices, M.indptr] if sp.issparse(M) else [M]
+    return [a.copy() for a in arrays], arrays
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_inputs_not_mutated(name, cases, sequences):
+    backend = mpcbench.get_solver(name)
+    qps = [cases[0][0], cases[10][0]] + [qp for qp, _ in sequences[(True, True)][:3]] \
+        + [qp for qp, _ in sequences[(False, True)][:3]]
+    snaps = [_snapshot(qp) for qp in qps]
+    for qp in qps:
+        backend.solve(qp)
+        backend.solve(qp, warm_start=np.zeros(qp.n))
+    for qp, (before, after) in zip(qps, snaps):
+        for b, a in zip(before, after):
+            assert b.dtype == a.dtype and np.array_equal(b, a), \
+                f"{name} modified an input of {qp!r}"
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_warm_start_does_not_change_optimum(name, cases, sequences):
+    rng = np.random.default_rng(11)
+    backend = mpcbench.get_solver(name)
+    for qp, x_ref in [cases[0], cases[10]] + sequences[(False, False)][:3]:
+        for label, x0 in [("good", x_ref), ("zero", np.zeros(qp.n)),
+                          ("bad", 10.0 * rng.standard_normal(qp.n))]:
+            assert_agrees(backend.solve(qp, warm_start=x0), qp, x_ref, f"{name} warm start {label}")
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_reset_gives_the_same_result(name, cases):
+    (qp1, _), (qp2, x_ref) = cases[3], cases[4]
+    fresh = mpcbench.get_solver(name).solve(qp2)
+    backend = mpcbench.get_solver(name)
+    backend.solve(qp1)
+    backend.reset()
+    again = backend.solve(qp2)
+    assert_agrees(again, qp2, x_ref, name)
+    assert again.status is fresh.status
+    np.testing.assert_allclose(again.x, fresh.x, rtol=1e-7, atol=1e-8)
+
+
+@pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
+@pytest.mark.parametrize("name", EXACT)
+def test_infeasible_is_reported(name, sparse):
+    backend = mpcbench.get_solver(name)
+    qp = infeasible_qp(np.random.default_rng(5), sparse=sparse)
+    result = backend.solve(qp)  # must not raise
+    known = name in NATIVE or name.startswith("qpsolvers:")
+    if (name, "sparse" if sparse else "dense") in NO_INFEASIBILITY_STATUS or not known:
+        assert not result.ok or result.violation > VTOL
+    else:
+        assert result.status is Status.INFEASIBLE, (result.status, result.extras)
+        assert not result.status.has_solution and result.x is None
+    # and the backend still works afterwards
+    qp2 = random_qp(10, 20, np.random.default_rng(6), sparse=sparse)
+    assert_agrees(backend.solve(qp2), qp2, reference_solution(qp2), f"{name} after infeasible")
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_recovers_after_a_failure(name, cases):
+    """An infeasible QP of the same structure (the update path) does not spoil later solves."""
+    qp, x_ref = cases[0]
+    A, lb, ub = qp.A.copy(), qp.lb.copy(), qp.ub.copy()
+    A[1] = A[0]
+    lb[:2], ub[:2] = [1.0, -np.inf], [np.inf, -1.0]  # a'x >= 1 and a'x <= -1
+    bad = mpcbench.QP(qp.H, qp.g, A, lb, ub)
+    backend = mpcbench.get_solver(name)
+    backend.solve(qp)
+    result = backend.solve(bad)  # must not raise
+    assert not result.ok or result.violation > VTOL
+    assert_agrees(backend.solve(qp), qp, x_ref, f"{name} after an infeasible QP")
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_result_fields(name, cases):
+    backend = mpcbench.get_solver(name)
+    qp = cases[0][0]
+    for result in (backend.solve(qp), backend.solve(qp)):
+        assert isinstance(result.status, Status)
+        assert result.x.shape == (qp.n,) and result.x.dtype == np.float64
+        assert result.setup_time >= 0.0 and result.solve_time >= 0.0
+        assert result.wall_time >= result.solve_time
+        assert result.wall_time >= result.setup_time
+        assert result.iterations >= 0 and result.evaluations == 0
+        assert isinstance(result.extras["raw_status"], str) and result.extras["raw_status"]
+        assert result.cost == qp.cost(result.x) and result.violation == qp.violation(result.x)
+    assert backend.version() not in ("", None)
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_options_are_frozen_dataclasses(name):
+    backend = mpcbench.get_solver(name)
+    assert dataclasses.is_dataclass(backend.options) and backend.option_names()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(backend.options, backend.option_names()[0], None)
+
+
+# ------------------------------------------------------------------ registry
+def test_unknown_name_lists_available():
+    with pytest.raises(SolverNotFound,
+                       match=r"unknown backend 'no_such_solver'; available: .*osqp"):
+        mpcbench.get_solver("no_such_solver")
+
+
+def test_unknown_option_is_named():
+    with pytest.raises(OptionError, match=r"backend 'osqp' has no option 'eps_absolute'.*eps_abs"):
+        mpcbench.get_solver("osqp", eps_absolute=1e-3)
+
+
+@pytest.mark.parametrize("name,option,value",
+                         [("osqp", "max_iter", "many"), ("daqp", "primal_tol", "tight"),
+                          ("clarabel", "verbose", 1), ("piqp", "max_iter", 2.5)])
+def test_wrong_option_type(name, option, value):
+    if not solver_class(name).is_installed():
+        pytest.skip(f"{name} not installed")
+    with pytest.raises(OptionError, match=rf"backend '{name}': option '{option}' must be"):
+        mpcbench.get_solver(name, **{option: value})
+
+
+def test_options_are_passed():
+    backend = mpcbench.get_solver("osqp", eps_abs=1e-4, max_iter=50)
+    assert backend.options.eps_abs == 1e-4 and backend.options.max_iter == 50
+
+
+def test_proxqp_initial_guess_option_is_checked():
+    with pytest.raises(OptionError, match=r"option 'previous_result' must be one of"):
+        mpcbench.get_solver("proxqp", previous_result="sometimes")
+
+
+def test_qpsolvers_quadprog_exists_when_installed():
+    pytest.importorskip("quadprog")
+    assert "qpsolvers:quadprog" in mpcbench.available_solvers()
+    cls = solver_class("qpsolvers:quadprog")
+    assert cls.name == "qpsolvers:quadprog" and cls.kind is Kind.EXACT_QP and cls.extra == "qp"
+    assert solver_class("qpsolvers:quadprog") is cls  # cached
+    assert "qpsolvers" in cls.version()
+
+
+def test_qpsolvers_members_are_its_available_solvers():
+    qpsolvers = pytest.importorskip("qpsolvers")
+    names = {n for n in mpcbench.available_solvers() if n.startswith("qpsolvers:")}
+    assert names == {f"qpsolvers:{s}" for s in qpsolvers.available_solvers}
+
+
+def test_family_name_without_member():
+    with pytest.raises(SolverNotFound,
+                       match=r"'qpsolvers' is a backend family: use 'qpsolvers:<member>'"):
+        mpcbench.get_solver("qpsolvers")
+
+
+def test_family_unknown_member():
+    with pytest.raises(SolverNotFound,
+                       match=r"unknown backend 'qpsolvers:nosuch': 'qpsolvers' has members .*osqp"):
+        mpcbench.get_solver("qpsolvers:nosuch")
+
+
+def test_missing_library_names_the_extra():
+    class Missing(Backend):
+        name = "missing"
+        kind = Kind.EXACT_QP
+        requires = ("not_a_real_module_xyz",)
+        extra = "qp"
+
+        def _solve(self, qp, warm_start):  # pragma: no cover - never reached
+            return RawSolution(None, Status.ERROR)
+
+    assert not Missing.is_installed()
+    assert Missing.version() == "-"
+    with pytest.raises(SolverNotInstalled,
+                       match=r"'not_a_real_module_xyz'.*pip install 'mpcbench\[qp\]'"):
+        Missing()
+
+
+def test_native_backend_without_its_library(monkeypatch):
+    cls = solver_class("daqp")
+    monkeypatch.setitem(sys.modules, "daqp", None)  # makes `import daqp` fail
+    assert not cls.is_installed()
+    with pytest.raises(SolverNotInstalled, match=r"backend 'daqp' needs .*'daqp'.*mpcbench\[qp\]"):
+        cls()
+
+
+def test_modules_import_without_solver_libraries():
+    code = ("import sys\n"
+            "for m in ['osqp', 'clarabel', 'proxsuite', 'daqp', 'piqp', 'qpsolvers', 'quadprog']:\n"
+            "    sys.modules[m] = None\n"
+            "import solvers.osqp_, solvers.clarabel_, solvers.proxqp_\n"
+            "import solvers.daqp_, solvers.piqp_\n"
+            "import solvers.qpsolvers_\n"
+            "from mpcbench.registry import available_solvers\n"
+            "names = available_solvers()\n"
+            "native = ['osqp', 'daqp', 'piqp', 'clarabel', 'proxqp']\n"
+            "assert not any(n in names for n in native), names\n"
+            "assert not any(n.startswith('qpsolvers:') for n in names), names\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
