@@ -47,7 +47,13 @@ class Status(str, enum.Enum):
     @property
     def has_solution(self) -> bool:
         """Whether a point usable as a control move comes with this status."""
-        return self in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT, Status.TIME_LIMIT)
+        return self._usable
+
+
+# precomputed per member: Enum comparisons cost about 0.4 us, and this is asked on every solve
+for _s in Status:
+    _s._usable = _s in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT, Status.TIME_LIMIT)
+del _s
 
 
 class Kind(str, enum.Enum):
@@ -136,7 +142,7 @@ class SolveResult:
 
     @property
     def ok(self) -> bool:
-        return self.x is not None and self.status.has_solution
+        return self.x is not None and self.status._usable
 
     def __repr__(self) -> str:
         return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, violation={self.violation:.3g}, "
@@ -286,11 +292,12 @@ class Backend(abc.ABC):
         if x is not None:
             if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
                 x = np.asarray(x, dtype=np.float64).reshape(-1)
-            # the sum of a finite vector is finite unless it overflows (|x| near 1e308): one pass, no temporary
-            if x.shape != (n,) or not math.isfinite(x.sum()):
+            # x'x is finite exactly when every entry is, short of entries beyond 1e154 (treated as
+            # non-finite: no QP answer is that large): one BLAS call, no temporary, 0.3 us
+            if x.shape != (n,) or not math.isfinite(x.dot(x)):
                 extras = {**extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
                 x, status = None, Status.ERROR
-        if x is None and status.has_solution:
+        if x is None and status._usable:
             status = Status.ERROR
         return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time, wall,
                            raw.evaluations, extras, problem=qp)

@@ -207,7 +207,9 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
 
 def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
     """Median per-call time of mpcbench's warm call and of the raw native call, interleaved
-    QP by QP so that machine noise hits both alike."""
+    QP by QP so that machine noise hits both alike. The order alternates from one QP to the
+    next: whichever call comes first after the other solver's workspace was touched pays
+    for the cache misses (about 15 % for DAQP here), so a fixed order would bias the ratio."""
     backend.reset()
     raw.reset()
     for qp in seq.qps[:20]:
@@ -216,14 +218,23 @@ def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
     backend.reset()
     raw.reset()
     t_mb, t_raw = [], []
-    for qp in seq.qps:
-        t0 = time.perf_counter()
-        backend.solve(qp)
-        t1 = time.perf_counter()
-        raw.solve(qp)
-        t2 = time.perf_counter()
-        t_mb.append(t1 - t0)
-        t_raw.append(t2 - t1)
+    for k, qp in enumerate(seq.qps):
+        if k % 2 == 0:
+            t0 = time.perf_counter()
+            backend.solve(qp)
+            t1 = time.perf_counter()
+            raw.solve(qp)
+            t2 = time.perf_counter()
+            t_mb.append(t1 - t0)
+            t_raw.append(t2 - t1)
+        else:
+            t0 = time.perf_counter()
+            raw.solve(qp)
+            t1 = time.perf_counter()
+            backend.solve(qp)
+            t2 = time.perf_counter()
+            t_raw.append(t1 - t0)
+            t_mb.append(t2 - t1)
     m_mb, m_raw = float(np.median(t_mb)), float(np.median(t_raw))
     return {"backend": name, "mpcbench_median_us": 1e6 * m_mb, "raw_median_us": 1e6 * m_raw,
             "ratio": m_mb / m_raw, "target": "<= 1.15"}
@@ -265,7 +276,7 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
              "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds.", "",
              table.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(overhead):
-        lines += ["## mpcbench call against the raw native call (warm, interleaved)", "",
+        lines += ["## mpcbench call against the raw native call (warm, interleaved, order alternating)", "",
                   overhead.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(steps):
         best = steps.sort_values("step_median_us").iloc[0]

@@ -123,8 +123,9 @@ class QP:
             raise ProblemError(f"H must be symmetric, max |H - H'| = {asym:.3g}")
 
     # ------------------------------------------------------------------ views
-    @property
+    @cached_property
     def is_sparse(self) -> bool:
+        """Whether ``H`` or ``A`` is stored sparse (cached: backends ask on every call)."""
         return sp.issparse(self.H) or sp.issparse(self.A)
 
     @cached_property

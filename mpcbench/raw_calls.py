@@ -40,10 +40,10 @@ class RawOSQP(_Raw):
         import osqp
 
         if self.s is None:
-            n, m = qp.n, qp.m
-            rows, indptr, self.flat = _upper_pattern(n)
+            n = qp.n
+            rows, indptr, self.flat = _upper_pattern(n)  # the MPC Hessian is dense
             P = sp.csc_matrix((np.take(qp.H, self.flat), rows, indptr), shape=(n, n))
-            A = sp.csc_matrix((qp.A.ravel(order="F"), np.tile(np.arange(m), n), np.arange(n + 1) * m), shape=(m, n))
+            A = sp.csc_matrix(qp.A)  # its nonzeros; A is one fixed object in MPC
             o = self.o
             self.s = osqp.OSQP()
             self.s.setup(P, qp.g, A, qp.lb, qp.ub, eps_abs=o.eps_abs, eps_rel=o.eps_rel, max_iter=o.max_iter,
@@ -79,6 +79,7 @@ class RawProxQP(_Raw):
             st, o = self.s.settings, self.o
             st.eps_abs, st.eps_rel, st.max_iter, st.verbose = o.eps_abs, o.eps_rel, o.max_iter, False
             st.check_duality_gap = o.check_duality_gap
+            st.eps_duality_gap_abs, st.eps_duality_gap_rel = o.eps_duality_gap_abs, o.eps_duality_gap_rel
             self.s.init(qp.H, qp.g, None, None, qp.A, qp.lb, qp.ub)
             self.s.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         else:

@@ -27,6 +27,8 @@ import scipy.sparse as sp
 
 from mpcbench.backend import Backend, Kind, RawSolution, Status
 
+from ._dense import DensePattern
+
 
 @dataclass(frozen=True)
 class ClarabelOptions:
@@ -77,7 +79,7 @@ class ClarabelBackend(Backend):
 
     def reset(self) -> None:
         self._solver = None
-        self._key = self._H = self._A = None
+        self._key = self._H = self._A = self._pat = None
 
     def _settings(self):
         import clarabel
@@ -98,6 +100,7 @@ class ClarabelBackend(Backend):
         rows = np.concatenate([np.flatnonzero(eq), np.flatnonzero(up), np.flatnonzero(lo)])
         sign = np.concatenate([np.ones(eq.sum() + up.sum()), -np.ones(lo.sum())])
         k, n = rows.size, qp.n
+        self._pat = None
         if qp.is_sparse:
             A = _canonical(qp.A_csc)
             # the selected rows of A, each entry tagged by its place in A.data: a gather map
@@ -109,22 +112,26 @@ class ClarabelBackend(Backend):
             self._pdata = lambda q: q.H_upper_csc.data
             self._adata = lambda q: _canonical(q.A_csc).data[amap] * asign
             A = sp.csc_matrix((self._adata(qp), tag.indices, tag.indptr), shape=(k, n))
-        else:  # full dense patterns, column-major
-            pcols, prows = np.tril_indices(n)
-            pflat = prows * n + pcols
-            pptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-            aflat = (rows[None, :] * n + np.arange(n)[:, None]).ravel()
-            asign = np.tile(sign, n)
-            self._pdata = lambda q: np.take(q.H, pflat)
-            self._adata = lambda q: np.take(q.A, aflat) * asign
-            P = sp.csc_matrix((self._pdata(qp), prows, pptr), shape=(n, n))
-            A = sp.csc_matrix((self._adata(qp), np.tile(np.arange(k), n), np.arange(n + 1) * k),
-                              shape=(k, n))
+        else:  # nonzero patterns (solvers._dense): stored zeros would slow the KKT factorisation
+            pP = DensePattern(qp.H, upper=True)
+            S = qp.A[rows] * sign[:, None]
+            pS = DensePattern(S)
+            self._pat = (pP, lambda q: pS.fits(q.A[rows] * sign[:, None]) if rows.size else True)
+            self._pdata = lambda q: pP.values(q.H)
+            self._adata = lambda q: pS.values(q.A[rows] * sign[:, None])
+            P, A = pP.csc(qp.H), pS.csc(S)
         self._rows, self._sign, self._neq = rows, sign, int(eq.sum())
         cones = [clarabel.ZeroConeT(self._neq)] if self._neq else []
         if k > self._neq:
             cones.append(clarabel.NonnegativeConeT(k - self._neq))
         return P, A, cones
+
+    def _fits(self, qp) -> bool:
+        """Whether a dense QP's new matrices keep the nonzero pattern of the setup."""
+        if self._pat is None:
+            return True
+        pP, fitsA = self._pat
+        return (qp.H is self._H or pP.fits(qp.H)) and (qp.A is self._A or fitsA(qp))
 
     def _b(self, qp):
         r, neq = self._rows, self._neq
@@ -139,7 +146,7 @@ class ClarabelBackend(Backend):
         up = np.isfinite(ub) & ~eq
         lo = np.isfinite(lb) & ~eq
         key = (qp.structure_key, eq.tobytes(), up.tobytes(), lo.tobytes())
-        if self._solver is None or key != self._key:
+        if self._solver is None or key != self._key or not self._fits(qp):
             import clarabel
 
             self.reset()  # a failing setup must not leave half of the new state

@@ -68,6 +68,8 @@ class DAQPBackend(Backend):
                           "iter_limit": o.iter_limit, "time_limit": o.time_limit}
         self.reset()
 
+    _eq_free = False
+
     def reset(self) -> None:
         self._model = None
         self._key = self._eq = self._H = self._A = None
@@ -93,6 +95,27 @@ class DAQPBackend(Backend):
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()
         lb, ub = qp.lb, qp.ub
+        model = self._model
+        if warm_start is None and model is not None and qp.A is self._A and self._eq_free \
+                and qp.structure_key == self._key:
+            # The MPC step: same structure and constraint matrix, new H, g and bounds. The
+            # workspace was set up without equality rows (every sense 0), so a row whose bounds
+            # meet now is solved as a two-sided inequality with equal sides: still exact (DAQP
+            # activates it at either side), only without the equality shortcut. The opposite
+            # case, a row flagged equality whose bounds part, cannot reach this path.
+            bu, bl = np.minimum(ub, _INF), np.maximum(lb, -_INF)
+            if qp.H is self._H:
+                flag = model.update(f=qp.g, bupper=bu, blower=bl)
+            else:
+                flag = model.update(H=qp.H, f=qp.g, bupper=bu, blower=bl)
+            if flag >= 0:
+                self._H = qp.H
+                t1 = time.perf_counter()
+                x, _, flag, info = model.solve()
+                t2 = time.perf_counter()
+                return self._raw(flag, info["iterations"], (t1 - t0, t2 - t1), info["lam"], x)
+            self.reset()
+            return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
         bu, bl = np.minimum(ub, _INF), np.maximum(lb, -_INF)
         eq = (lb == ub).tobytes()
         key = qp.structure_key
@@ -108,6 +131,7 @@ class DAQPBackend(Backend):
             if flag < 0:
                 return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
             self._model, self._key, self._eq = model, key, eq
+            self._eq_free = key[0] == "dense" and qp.m > 0 and not np.any(lb == ub)
         else:
             if warm_start is None and qp.H is self._H and qp.A is self._A and qp.m:
                 flag = self._model.update(f=qp.g, bupper=bu, blower=bl)  # the MPC case

@@ -11,10 +11,14 @@ accuracy comes from solution polishing (an active-set refinement at the end).
 ``update(q, l, u, Px, Ax)`` (``Px``/``Ax`` only when ``H``/``A`` are other
 objects than last time, since a matrix update refactorises) and OSQP warm-starts
 from its previous primal-dual solution; ``solve(qp, warm_start=x)`` overrides
-the primal part with ``x``. Dense QPs are passed as CSC matrices storing the
-*full* dense pattern (every entry, zeros included; upper triangle for ``P``), so
-the pattern never changes between calls and a matrix update is just the dense
-values in CSC order.
+the primal part with ``x``. Dense QPs are passed as CSC matrices of their
+nonzero pattern (upper triangle for ``P``; :class:`solvers._dense.DensePattern`):
+storing the zeros of the MPC constraint matrix would slow the factorisation. A
+matrix update whose nonzeros leave the pattern sets the solver up again.
+
+OSQP's C code prints "Polishing not needed" whatever ``verbose`` says; with
+polishing on and ``verbose`` off, the process-level stdout is silenced around
+the solve call (about 5 us).
 """
 
 from __future__ import annotations
@@ -26,6 +30,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backend import Backend, Kind, RawSolution, Status
+
+from ._dense import DensePattern
+from ._silence import silenced_stdout
 
 
 @dataclass(frozen=True)
@@ -48,13 +55,6 @@ class OSQPOptions:
     """Seconds per solve; 0 means none."""
     verbose: bool = False
     """Print OSQP's log."""
-
-
-def _full_upper_csc(n: int):
-    """CSC pattern of a full n x n upper triangle, and the C-order flat index of each entry."""
-    cols, rows = np.tril_indices(n)  # column-major order of the upper triangle
-    indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-    return rows.astype(np.int64), indptr.astype(np.int64), rows * n + cols
 
 
 def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
@@ -87,28 +87,34 @@ class OSQPBackend(Backend):
                               polishing=o.polishing, rho=o.rho, adaptive_rho=o.adaptive_rho,
                               time_limit=o.time_limit if o.time_limit > 0 else 1e10,
                               verbose=o.verbose, warm_starting=True)
+        self._quiet = o.polishing and not o.verbose
         self.reset()
 
     def reset(self) -> None:
         self._solver = None
-        self._key = self._H = self._A = None
+        self._key = self._H = self._A = self._pat = None
 
     def _matrices(self, qp):
         """P (upper) and A as CSC for setup, and functions giving their values for an update."""
         if qp.is_sparse:  # copies: OSQP's Python layer may sort them and re-points their data
+            self._pat = None
             P, A = _canonical(qp.H_upper_csc).copy(), _canonical(qp.A_csc).copy()
             return (P, A, lambda q: _canonical(q.H_upper_csc).data,
                     lambda q: _canonical(q.A_csc).data)
-        n, m = qp.n, qp.m
-        rows, indptr, flat = _full_upper_csc(n)
-        P = sp.csc_matrix((np.take(qp.H, flat), rows, indptr), shape=(n, n))
-        A = sp.csc_matrix((qp.A.ravel(order="F"), np.tile(np.arange(m), n),
-                           np.arange(n + 1) * m), shape=(m, n))
-        return P, A, (lambda q: np.take(q.H, flat)), (lambda q: q.A.ravel(order="F"))
+        pP, pA = DensePattern(qp.H, upper=True), DensePattern(qp.A)
+        self._pat = (pP, pA)
+        return pP.csc(qp.H), pA.csc(qp.A), (lambda q: pP.values(q.H)), (lambda q: pA.values(q.A))
+
+    def _fits(self, qp) -> bool:
+        """Whether a dense QP's new matrices keep the nonzero pattern of the setup."""
+        if self._pat is None:
+            return True
+        pP, pA = self._pat
+        return (qp.H is self._H or pP.fits(qp.H)) and (qp.A is self._A or pA.fits(qp.A))
 
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()
-        if self._solver is None or qp.structure_key != self._key:
+        if self._solver is None or qp.structure_key != self._key or not self._fits(qp):
             import osqp
 
             self.reset()  # a failing setup must not leave half of the new state
@@ -127,7 +133,11 @@ class OSQPBackend(Backend):
         if warm_start is not None:
             self._solver.warm_start(x=warm_start)
         t1 = time.perf_counter()
-        res = self._solver.solve(raise_error=False)
+        if self._quiet:
+            with silenced_stdout():
+                res = self._solver.solve(raise_error=False)
+        else:
+            res = self._solver.solve(raise_error=False)
         t2 = time.perf_counter()
         info = res.info
         status = self._STATUS.get(int(info.status_val), Status.ERROR)

@@ -323,3 +323,44 @@ def test_modules_import_without_solver_libraries():
             "assert not any(n.startswith('qpsolvers:') for n in names), names\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("name", ["osqp", "clarabel"])
+def test_dense_update_outside_the_nonzero_pattern_sets_up_again(name):
+    """Sparse solvers get a dense QP's nonzero pattern; a new matrix with nonzeros elsewhere
+    must not be squeezed into the old pattern (it would solve another problem)."""
+    rng = np.random.default_rng(7)
+    n, m = 8, 6
+    H = np.eye(n) * 2.0
+    A = np.zeros((m, n))
+    A[np.arange(m), np.arange(m)] = 1.0
+    lb, ub = -np.ones(m), np.ones(m)
+    b = mpcbench.get_solver(name)
+    qp1 = mpcbench.QP(H, rng.normal(size=n) * 5, A, lb, ub)
+    b.solve(qp1)
+    H2 = H + 0.3 * (np.ones((n, n)) - np.eye(n)) / n  # fills the zeros of H
+    A2 = A.copy()
+    A2[:, -1] = 0.5                                    # and new entries in A
+    qp2 = mpcbench.QP(H2, rng.normal(size=n) * 5, A2, lb, ub)
+    r = b.solve(qp2)
+    x_ref = reference_solution(qp2)
+    assert r.ok and r.violation <= 1e-6
+    assert abs(r.cost - qp2.cost(x_ref)) <= 1e-6 * max(1.0, abs(qp2.cost(x_ref)))
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_rows_whose_bounds_meet_or_part_on_an_update(name):
+    """A sequence with one structure where a row's bounds become equal, then part again:
+    the update path must solve every QP of it exactly."""
+    rng = np.random.default_rng(11)
+    n, m = 12, 10
+    M = rng.normal(size=(n, n))
+    H = M @ M.T / n + 0.5 * np.eye(n)
+    A = rng.normal(size=(m, n))
+    b = mpcbench.get_solver(name)
+    for k in range(4):
+        lb, ub = -np.ones(m), np.ones(m)
+        if k in (1, 2):
+            lb[3] = ub[3] = 0.3 * k  # an equality row appears (and moves)
+        qp = mpcbench.QP(H, rng.normal(size=n) * 4, A, lb, ub)
+        assert_agrees(b.solve(qp), qp, reference_solution(qp), f"{name} step {k}")
