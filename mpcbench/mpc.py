@@ -279,13 +279,12 @@ def _nb_jacobian(phi, theta, psi, vd, A, B):
     B[5, 4] = sf / ct
     B[5, 5] = cf / ct
     v0, v1, v2 = vd[0], vd[1], vd[2]
-    p, q, r = vd[3], vd[4], vd[5]
+    q, r = vd[4], vd[5]
     # d(T v)/d phi = T (e1 x v), e1 x v = (0, -v2, v1)
     for i in range(3):
         A[i, 3] = -B[i, 1] * v2 + B[i, 2] * v1
     # d(T v)/d theta = Rz Ry (e2 x Rx v)
     a0 = v0
-    a1 = cf * v1 - sf * v2
     a2 = sf * v1 + cf * v2
     b0, b1, b2 = a2, 0.0, -a0
     c0 = ct * b0 + st * b2

@@ -28,7 +28,7 @@ from .params import N_STATE, QuadrotorParams
 from .plant import P_FMAX, P_FMIN, P_TAU, _nb_rk4
 from .references import Reference, RefSample
 from .smc import (C_ACC, C_MODE, C_RATES, C_THRUST, C_VEL, C_YAW, C_YAWRATE, CMD_LEN, MODE_ATTITUDE,
-                  MODE_RATES, MODE_THRUST, S_ATT, SMC_STATE_LEN, _nb_smc)
+                  MODE_RATES, MODE_THRUST, SMC_STATE_LEN, _nb_smc)
 
 __all__ = ["ExitStatus", "DivergenceLimits", "SimLog", "simulate"]
 

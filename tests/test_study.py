@@ -1,7 +1,6 @@
 """Study files, the runner (local and Dask), resume after a kill, and the report."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import pytest
 from mpcbench import StudyError
 from mpcbench.report import write_report
 from mpcbench.runner import TIMING_COLUMNS, read_runs, run_study
-from mpcbench.study import load_study, parse_study
+from mpcbench.study import load_study
 
 TINY = """
 [study]
