@@ -148,6 +148,10 @@ def _presets() -> dict[str, CascadePreset]:
                               "the seed's numbers and structure (MPC angular channel as the body-rate command)"),
         "tuned": CascadePreset("tuned", MPCSettings.tuned(), SMCGains.tuned(),
                                "separated in bandwidth, 30 variables (docs/tuning.md)"),
+        "tuned-attitude": CascadePreset(
+            "tuned-attitude", MPCSettings.tuned(rate_command=False), SMCGains.tuned(),
+            "the tuned MPC, body rates from the SMC's attitude loop instead of the MPC's angular channel "
+            "(the structure that tolerates inexact solvers, docs/tuning.md)"),
     }
 
 

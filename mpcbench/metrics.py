@@ -21,9 +21,10 @@ intervals of simulation time; metrics over a window the run never reached are Na
 - ``solve_time_mean/median/p95/max`` (s): per controller step, wall time of the
   optimiser call (NaN for controllers without one); ``deadline_misses``: the
   number of steps whose solve time exceeds the controller period, and
-  ``deadline_miss_rate`` their fraction.
+  ``deadline_miss_rate`` their fraction. Over the whole run, not the window.
 - For per-step numbers a controller logs (``info``): ``<name>_mean``,
-  ``<name>_p95`` and ``<name>_max`` (e.g. ``cost_gap_mean`` for metaheuristics).
+  ``<name>_p95`` and ``<name>_max`` (e.g. ``cost_gap_mean`` for metaheuristics),
+  over the whole run.
 """
 
 from __future__ import annotations
@@ -98,8 +99,10 @@ def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf), 
     else:
         out["control_effort"] = math.nan
         out["chattering"] = math.nan
-    # optimiser timing over the window
-    sel_o = (log.outer_t >= t0) & (log.outer_t <= t1)
+    # optimiser timing and per-step numbers over the whole run: the start transient, where the
+    # constraints are active, belongs to an optimiser's workload, and a run that diverged before
+    # the window still tells how its optimiser did
+    sel_o = np.ones(log.outer_t.size, dtype=bool)
     st = log.solve_time[sel_o]
     st = st[np.isfinite(st)]
     if st.size:

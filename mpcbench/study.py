@@ -328,9 +328,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
             presets = ("-",)
         else:
             presets = _str_list(ctx, f"{key}.presets", c.get("presets", ["tuned"]))
+        allowed = _cascade_presets() if ctype == "mpc-smc" else ("seed", "tuned")
         for p in (() if ctype == "nmpc" else presets):
-            if p not in ("seed", "tuned"):
-                ctx.fail(f"{key}.presets", "presets among 'seed', 'tuned'", p)
+            if p not in allowed:
+                ctx.fail(f"{key}.presets", f"presets among {', '.join(allowed)}", p)
         options = c.get("options", {})
         if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
             ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
@@ -416,6 +417,12 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study
+
+
+def _cascade_presets() -> tuple[str, ...]:
+    from .cascade import PRESETS
+
+    return tuple(PRESETS)
 
 
 def _expand_backends(raw) -> list[str]:

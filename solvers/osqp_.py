@@ -26,7 +26,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backend import Backend, Kind, RawSolution, Status

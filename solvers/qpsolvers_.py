@@ -23,6 +23,7 @@ an infeasible QP comes back as ``ERROR``.
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 import warnings
 from dataclasses import dataclass
 
@@ -31,10 +32,13 @@ import scipy.sparse as sp
 
 from mpcbench.backend import Backend, BackendFamily, Kind, RawSolution, Status
 
+from ._silence import silenced_stdout
+
 # High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
 _ACCURATE = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": 1e-9,
+               "eps_duality_gap_rel": 0.0},
     "daqp": {"primal_tol": 1e-9},
 }
 # member -> distribution whose version is reported, where it differs from the member's name
@@ -96,7 +100,9 @@ class _QpsolversBackend(Backend):
         import qpsolvers
 
         t0 = time.perf_counter()
-        with warnings.catch_warnings():
+        # OSQP's C code prints its polishing note whatever `verbose` says (see solvers/_silence.py)
+        quiet = silenced_stdout() if self.solver == "osqp" and not self.options.verbose else nullcontext()
+        with warnings.catch_warnings(), quiet:
             warnings.simplefilter("ignore")
             sol = qpsolvers.solve_problem(self._problem(qp), solver=self.solver,
                                           verbose=self.options.verbose,

@@ -364,3 +364,27 @@ def test_rows_whose_bounds_meet_or_part_on_an_update(name):
             lb[3] = ub[3] = 0.3 * k  # an equality row appears (and moves)
         qp = mpcbench.QP(H, rng.normal(size=n) * 4, A, lb, ub)
         assert_agrees(b.solve(qp), qp, reference_solution(qp), f"{name} step {k}")
+
+
+@pytest.fixture(scope="module")
+def recorded_sequences():
+    """Consecutive MPC QPs recorded from a closed-loop run on the helix, for both presets."""
+    from mpcbench.bench_qp import record_qps
+
+    return {p: record_qps(150, p) for p in ("seed", "tuned")}
+
+
+@pytest.mark.parametrize("preset", ["seed", "tuned"])
+@pytest.mark.parametrize("name", EXACT)
+def test_agrees_on_recorded_mpc_qps(name, preset, recorded_sequences):
+    """The conformance bound on real MPC QPs (constraints active in many), through the update
+    path with the cascade's shifted warm start."""
+    seq = recorded_sequences[preset]
+    assert seq.active_fraction > 0.3
+    b = mpcbench.get_solver(name)
+    x_prev = None
+    for k, (qp, x_ref) in enumerate(zip(seq.qps, seq.reference)):
+        ws = None if x_prev is None else np.concatenate([x_prev[6:], np.zeros(6)])
+        r = b.solve(qp, warm_start=ws)
+        assert_agrees(r, qp, x_ref, f"{name} {preset} step {k}")
+        x_prev = r.x

@@ -381,3 +381,25 @@ def test_synthetic_mpc_qps_and_bench(mpc_problems):
     assert df.loc["ssa", "time_vs_ssa"] == 1.0
     assert df.loc["ssa", "evaluations"] == 20 * 6 + 5 * 2
     assert (df["median_gap"] >= -1e-6).all() and (df["max_violation"] < 1e-3).all()
+
+
+@pytest.fixture(scope="module")
+def recorded_mpc_problems():
+    """Eight of the seed's QPs recorded along a closed loop on the helix (transient and steady)."""
+    from mpcbench.bench_qp import record_qps
+
+    seq = record_qps(600, "seed")
+    idx = np.linspace(0, 599, 8).astype(int)
+    return [seq.qps[i] for i in idx], [seq.reference[i] for i in idx]
+
+
+@pytest.mark.parametrize("name", OURS)
+def test_cost_gap_shrinks_with_budget_on_recorded_mpc_qps(name, recorded_mpc_problems):
+    qps, x_stars = recorded_mpc_problems
+    mean_gap = {}
+    for iters in (5, 50, 400):
+        gaps = [score(qp, get_solver(name, seed=seed, iterations=iters).solve(qp).x, xs, 6).cost_gap
+                for seed in (0, 1) for qp, xs in zip(qps, x_stars)]
+        mean_gap[iters] = float(np.mean(gaps))
+    assert mean_gap[5] > mean_gap[400], mean_gap
+    assert mean_gap[400] < 0.5 * mean_gap[5], mean_gap
