@@ -28,15 +28,18 @@ studies: $(STAMP)
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --out results/$$s || exit 1; \
 	done
 
-# The performance benchmarks quoted in the README (ratios against their reference, one run each).
+# The performance benchmarks quoted in the README (ratios against their reference, one run each);
+# everything printed is kept in results/bench/benchmarks.txt.
 benchmarks: $(STAMP)
-	$(BIN)/mpcbench bench sim
-	$(BIN)/mpcbench bench sim --controller mpc-smc --backend daqp
-	$(BIN)/mpcbench bench runner
-	$(BIN)/mpcbench bench-qp --preset seed --out results/bench
-	$(BIN)/mpcbench bench-qp --preset tuned --out results/bench
-	$(BIN)/mpcbench bench meta --out results/bench
-	$(BIN)/python -m mpcbench.bench_nmpc --compare
+	mkdir -p results/bench
+	{ $(BIN)/mpcbench bench sim && \
+	  $(BIN)/mpcbench bench sim --controller mpc-smc --backend daqp && \
+	  $(BIN)/mpcbench bench runner && \
+	  $(BIN)/mpcbench bench meta --out results/bench && \
+	  $(BIN)/mpcbench bench-qp --preset seed --out results/bench && \
+	  $(BIN)/mpcbench bench-qp --preset tuned --out results/bench && \
+	  $(BIN)/python -m mpcbench.bench_nmpc --compare && \
+	  $(BIN)/python -m mpcbench.bench_nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
 
 clean:
 	rm -rf $(VENV)

@@ -18,12 +18,8 @@ name = "runner-throughput"
 duration = {duration}
 
 [[controllers]]
-type = "smc"
-presets = ["tuned"]
-
-[[controllers]]
 type = "mpc-smc"
-presets = ["tuned"]
+presets = ["tuned", "tuned-attitude"]
 backends = ["{backend}"]
 
 [[scenarios]]
@@ -92,8 +88,11 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, control
     return "\n".join(lines)
 
 
-def bench_runner(duration: float = 20.0, backend: str = "daqp") -> str:
-    """Throughput of the study runner with 1 and 2 local workers on the same 8-run study.
+def bench_runner(duration: float = 60.0, backend: str = "qpsolvers:clarabel") -> str:
+    """Throughput of the study runner with 1 and 2 local workers on the same 8-run study
+    (MPC-SMC, both tuned structures, 4 scenarios, ``duration`` s each; the default backend is
+    one whose runs take several seconds, as a real study's do, so that starting the worker
+    processes, about a second, does not dominate).
 
     Target: 2 workers give at least 1.8x the throughput of 1 worker.
     """
@@ -114,7 +113,7 @@ def bench_runner(duration: float = 20.0, backend: str = "daqp") -> str:
             assert len(runs) == n
     ratio = walls[1] / walls[2]
     return "\n".join([
-        f"study of {n} runs ({duration:g} s each: standalone SMC and MPC-SMC[{backend}] on 4 scenarios)",
+        f"study of {n} runs ({duration:g} s each: MPC-SMC[{backend}], 2 presets x 4 scenarios)",
         f"1 worker:  {walls[1]:.1f} s ({n / walls[1]:.2f} runs/s)",
         f"2 workers: {walls[2]:.1f} s ({n / walls[2]:.2f} runs/s)",
         f"throughput ratio 2 workers / 1 worker: {ratio:.2f}x; target >= 1.8x",

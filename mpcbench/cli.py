@@ -128,7 +128,7 @@ def cmd_bench(args) -> int:
     elif args.what == "runner":
         from .bench import bench_runner
 
-        print(bench_runner(duration=min(args.duration, 20.0)))
+        print(bench_runner(duration=args.duration))
     return 0
 
 

@@ -51,6 +51,11 @@ class RawOSQP(_Raw):
                          warm_starting=True)
         else:
             self.s.update(q=qp.g, l=qp.lb, u=qp.ub, Px=np.take(qp.H, self.flat))
+        if self.o.polishing:  # its C code prints a note on polishing whatever `verbose` says, as the backend
+            from solvers._silence import silenced_stdout
+
+            with silenced_stdout():
+                return self.s.solve(raise_error=False).x
         return self.s.solve(raise_error=False).x
 
 

@@ -70,15 +70,38 @@ def _fmt(v: float, ci: float | None) -> str:
     return s
 
 
-def _markdown_table(summary: pd.DataFrame, metrics, scenarios) -> str:
+def _with_degradation(summary: pd.DataFrame, baseline: str) -> pd.DataFrame:
+    """Add ``rmse_norm`` = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2) and ``vs_baseline``, its relative
+    change against the same controller, preset and backend in the ``baseline`` scenario."""
+    df = summary.copy()
+    df["rmse_norm"] = np.sqrt(df["rmse_x"] ** 2 + df["rmse_y"] ** 2 + df["rmse_z"] ** 2)
+    base = df[df["scenario"] == baseline].set_index(["controller", "preset", "backend"])["rmse_norm"]
+    keys = list(zip(df["controller"], df["preset"], df["backend"]))
+    ref = np.array([base.get(k, math.nan) for k in keys], dtype=float)
+    df["vs_baseline"] = df["rmse_norm"] / ref - 1.0
+    return df
+
+
+def _pct(v: float) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{100 * v:+.0f} %"
+
+
+def _markdown_table(summary: pd.DataFrame, metrics, scenarios, baseline: str | None = None) -> str:
     df = summary if scenarios is None else summary[summary["scenario"].isin(scenarios)]
+    if baseline is not None and len(df):
+        df = _with_degradation(df, baseline)
+        metrics = list(metrics) + ["rmse_norm", f"vs_{baseline}"]
+        df = df.rename(columns={"vs_baseline": f"vs_{baseline}"})
     header = ["controller", "preset", "backend", "scenario", "completed"] + list(metrics)
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, r in df.iterrows():
         cells = [str(r["controller"]), str(r["preset"]), str(r["backend"]), str(r["scenario"]),
                  f"{r['completed']}/{r['runs']}" + ("" if r["completed"] == r["runs"] else f" ({r['statuses']})")]
         for m in metrics:
-            cells.append(_fmt(r.get(m, math.nan), r.get(f"{m}_ci95", math.nan)) if m in r else "-")
+            if m.startswith("vs_"):
+                cells.append(_pct(r.get(m, math.nan)))
+            else:
+                cells.append(_fmt(r.get(m, math.nan), r.get(f"{m}_ci95", math.nan)) if m in r else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -98,7 +121,10 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
               "Mean over seeds, ± the half-width of a 95 % t-interval where there are several seeds. "
               "Metrics are defined in docs/metrics.md; times in seconds.", ""]
     for t in study.tables:
-        parts += [f"## {t.title}", "", _markdown_table(summary, t.metrics, t.scenarios), ""]
+        parts += [f"## {t.title}", "", _markdown_table(summary, t.metrics, t.scenarios, t.baseline), ""]
+        if t.baseline is not None:
+            parts += [f"rmse_norm = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2); vs_{t.baseline}: its change against the "
+                      f"same controller in scenario '{t.baseline}'.", ""]
     failed = runs[runs["status"] != "completed"] if len(runs) else runs
     if len(failed):
         parts += ["## Runs that did not complete", "", "| run | status | t_end | reason |", "|---|---|---|---|"]

@@ -40,6 +40,7 @@ Schema (see ``studies/*.toml`` for complete examples)::
     title = "..."                # optional
     metrics = ["rmse_x", "max_position_error"]
     scenarios = ["helix"]        # optional filter
+    baseline = "nominal"         # optional: add the RMSE norm and its change against this scenario
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ KNOWN_METRICS = ("rmse_x", "rmse_y", "rmse_z", "max_position_error", "settling_t
                  "control_effort", "chattering", "solve_time_mean", "solve_time_median", "solve_time_p95",
                  "solve_time_max", "deadline_misses", "deadline_miss_rate", "cost_gap_mean", "cost_gap_p95",
                  "cost_gap_max", "violation_max", "first_move_error_mean", "evaluations_mean", "solver_failures",
-                 "fallback_mean", "t_end", "wall_time", "rmse_xyz_degradation")
+                 "fallback_mean", "t_end", "wall_time")
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,7 @@ class TableSpec:
     title: str
     metrics: tuple[str, ...]
     scenarios: tuple[str, ...] | None
+    baseline: str | None = None
 
 
 @dataclass(frozen=True)
@@ -393,7 +395,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     tables = []
     for i, t in enumerate(tbs):
         key = f"tables[{i}]"
-        _check_keys(ctx, t, key, {"name", "title", "metrics", "scenarios"}, {"name", "metrics"})
+        _check_keys(ctx, t, key, {"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
         tname = _str(ctx, f"{key}.name", t["name"])
         metrics = _str_list(ctx, f"{key}.metrics", t["metrics"])
         for m in metrics:
@@ -408,7 +410,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         title = t.get("title", tname)
         if not isinstance(title, str):
             ctx.fail(f"{key}.title", "a string", title)
-        tables.append(TableSpec(tname, title, metrics, tsc))
+        baseline = t.get("baseline")
+        if baseline is not None and baseline not in names:
+            ctx.fail(f"{key}.baseline", f"a scenario name among {', '.join(names)}", baseline)
+        tables.append(TableSpec(tname, title, metrics, tsc, baseline))
 
     study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window, settle_tol,
                   groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(), text)

@@ -174,6 +174,7 @@ BAD = {
                   "scenarios[2].gains: k_v must be non-negative"),
     "unknown gain": (TINY.replace('switching = "sign"', 'switching = "sign"\ngains = { kv = 1.0 }'),
                      "scenarios[2].gains.kv"),
+    "bad baseline": (TINY.replace('"chattering"]', '"chattering"]\nbaseline = "moon"'), "tables[0].baseline"),
     "missing tables": (TINY.split("[[tables]]")[0], "tables: missing required key"),
 }
 
@@ -190,6 +191,19 @@ def test_malformed_study_files_get_one_line_errors(tmp_path, case):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr
+
+
+def test_table_with_a_baseline_reports_the_change(tmp_path):
+    text = TINY.replace('"chattering"]', '"chattering"]\nbaseline = "helix"')
+    study = load_study(_write(tmp_path, text))
+    out = tmp_path / "out"
+    run_study(study, out, progress=False)
+    summary = write_report(out, study, figures=False)
+    md = (out / "summary.md").read_text()
+    assert "rmse_norm" in md and "vs_helix" in md
+    row = [line for line in md.splitlines() if line.startswith("| smc | tuned | - | helix |")][0]
+    assert row.rstrip(" |").endswith("+0 %")  # the baseline against itself
+    assert len(summary) == 6
 
 
 def test_missing_study_file(tmp_path):
