@@ -2,6 +2,8 @@
 #   make run    set up .venv and run the main job (the default study)
 #   make test   set up .venv and run the whole test suite
 PY ?= $(shell command -v python3.11 || command -v python3)
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp

@@ -6,6 +6,7 @@ Bad input ends with one line on stderr naming what was wrong, and exit code 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import numpy as np
@@ -186,7 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "runs.csv, summary.csv, summary.md and figures.")
     r.add_argument("study", nargs="?", help="study TOML file (default: studies/default.toml)")
     r.add_argument("--out", help="results directory (default: results/<study name>)")
-    r.add_argument("--workers", type=_positive_int, default=1, help="parallel runs (default 1)")
+    r.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+                   help=f"parallel runs (default: the number of CPUs, {os.cpu_count() or 1} here)")
     r.add_argument("--executor", choices=["local", "dask"], default="local",
                    help="local process pool (default) or a Dask distributed cluster")
     r.add_argument("--scheduler", help="address of a running Dask scheduler (with --executor dask)")
