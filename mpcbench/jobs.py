@@ -9,7 +9,7 @@ import pandas as pd
 
 from .controllers import StandaloneSMC
 from .disturbances import NoDisturbance, SeedDisturbance
-from .figures import plot_position_error, plot_trajectory_3d
+from .figures import plot_position_error, plot_trajectory_3d, trace_of
 from .metrics import compute_metrics
 from .params import QuadrotorParams, SMCGains
 from .references import make_reference
@@ -48,7 +48,7 @@ def single_run(*, controller: str, gains: str, reference: str, disturbance: str,
         echo(f"reason: {log.reason}")
     if out is not None:
         _write(df, out)
-        plot_trajectory_3d({m["run"]: log}, out / "trajectory.png")
-        plot_position_error({m["run"]: log}, out / "position_error.png")
+        plot_trajectory_3d({m["run"]: trace_of(log)}, out / "trajectory.png")
+        plot_position_error({m["run"]: trace_of(log)}, out / "position_error.png")
         echo(f"wrote {out}/")
     return m

@@ -153,11 +153,9 @@ def _label(r) -> str:
 def _figures(out: Path, runs: pd.DataFrame) -> None:
     if runs.empty:
         return
-    import matplotlib
+    from .figures import Trace, plot_position_error, plot_trajectory_3d, pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
     for scenario, g in runs.groupby("scenario"):
@@ -167,35 +165,10 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
         traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
         if not traces:
             continue
-        # 3-D trajectory
-        fig = plt.figure(figsize=(7, 6))
-        ax = fig.add_subplot(projection="3d")
-        ref = max((tr for _, tr in traces), key=lambda tr: tr["t"].size)["ref"]
-        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
-        for r, tr in traces:
-            lab = f"{_label(r)} [{r['preset']}]" + ("" if r["status"] == "completed" else f" ({r['status']})")
-            ax.plot(tr["pos"][:, 0], tr["pos"][:, 1], tr["pos"][:, 2], lw=0.9, label=lab)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
-        ax.legend(fontsize=6, loc="upper left")
-        ax.set_title(f"trajectories, {scenario}")
-        fig.tight_layout()
-        fig.savefig(fig_dir / f"trajectory_{scenario}.png", dpi=110)
-        plt.close(fig)
-        # position error
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for r, tr in traces:
-            e = np.linalg.norm(tr["pos"] - tr["ref"], axis=1)
-            ax.semilogy(tr["t"], np.maximum(e, 1e-6), lw=0.9, label=f"{_label(r)} [{r['preset']}]")
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("|position error| (m)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6)
-        ax.set_title(f"position error, {scenario}")
-        fig.tight_layout()
-        fig.savefig(fig_dir / f"position_error_{scenario}.png", dpi=110)
-        plt.close(fig)
+        named = {f"{_label(r)} [{r['preset']}]" + ("" if r["status"] == "completed" else f" ({r['status']})"):
+                 Trace(tr["t"], tr["pos"], tr["ref"]) for r, tr in traces}
+        plot_trajectory_3d(named, fig_dir / f"trajectory_{scenario}.png", f"trajectories, {scenario}")
+        plot_position_error(named, fig_dir / f"position_error_{scenario}.png", f"position error, {scenario}")
         # solve-time distribution per backend
         st = [(f"{_label(r)} [{r['preset']}]", tr["solve_time"][np.isfinite(tr["solve_time"])])
               for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
@@ -207,9 +180,7 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
             ax.set_xlabel("solve time per MPC step (ms), box 25-75 %, whiskers 5-95 %")
             ax.axvline(10.0, color="r", lw=0.8, ls=":")
             ax.set_title(f"solve time, {scenario} (red: Ts = 10 ms)")
-            fig.tight_layout()
-            fig.savefig(fig_dir / f"solve_time_{scenario}.png", dpi=110)
-            plt.close(fig)
+            save(fig, fig_dir / f"solve_time_{scenario}.png")
         # cost gap per step for the metaheuristics
         cg = [(f"{_label(r)} [{r['preset']}]", tr["outer_t"], tr["info_cost_gap"]) for r, tr in traces
               if "info_cost_gap" in tr]
@@ -222,6 +193,4 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
             ax.set_title(f"cost gap per MPC step, {scenario}")
-            fig.tight_layout()
-            fig.savefig(fig_dir / f"cost_gap_{scenario}.png", dpi=110)
-            plt.close(fig)
+            save(fig, fig_dir / f"cost_gap_{scenario}.png")

@@ -1,4 +1,5 @@
-"""Sparse views of dense matrices for the sparse solvers (OSQP, Clarabel).
+"""Matrix helpers shared by the backends: canonical CSC, and sparse views of dense
+matrices for the sparse solvers (OSQP, Clarabel).
 
 A dense QP's matrices are handed to a sparse solver with their *nonzero*
 pattern, not every entry: the MPC constraint matrix (cumulative sums and an
@@ -46,3 +47,13 @@ class DensePattern:
     def fits(self, M: np.ndarray) -> bool:
         """Whether ``M`` is zero everywhere off the pattern (so a value update is enough)."""
         return self.outside.size == 0 or not np.any(np.take(M, self.outside))
+
+
+def canonical(M: sp.csc_matrix) -> sp.csc_matrix:
+    """``M`` with sorted indices and no duplicate entries (a copy only when needed):
+    the solvers read CSC data positionally."""
+    if M.has_canonical_format:
+        return M
+    M = M.copy()
+    M.sum_duplicates()
+    return M

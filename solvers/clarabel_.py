@@ -28,6 +28,7 @@ import scipy.sparse as sp
 from mpcbench.backend import Backend, Kind, RawSolution, Status
 
 from ._dense import DensePattern
+from ._dense import canonical as _canonical
 
 
 @dataclass(frozen=True)
@@ -48,14 +49,6 @@ class ClarabelOptions:
     """Rescale the problem data before solving."""
     verbose: bool = False
     """Print Clarabel's log."""
-
-
-def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
-    if M.has_canonical_format:
-        return M
-    M = M.copy()
-    M.sum_duplicates()
-    return M
 
 
 class ClarabelBackend(Backend):

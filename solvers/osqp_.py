@@ -26,11 +26,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import scipy.sparse as sp
-
 from mpcbench.backend import Backend, Kind, RawSolution, Status
 
 from ._dense import DensePattern
+from ._dense import canonical as _canonical
 from ._silence import silenced_stdout
 
 
@@ -54,14 +53,6 @@ class OSQPOptions:
     """Seconds per solve; 0 means none."""
     verbose: bool = False
     """Print OSQP's log."""
-
-
-def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
-    if M.has_canonical_format:
-        return M
-    M = M.copy()
-    M.sum_duplicates()
-    return M
 
 
 class OSQPBackend(Backend):

@@ -26,6 +26,8 @@ import scipy.sparse as sp
 
 from mpcbench.backend import Backend, Kind, RawSolution, Status
 
+from ._dense import canonical as _canonical
+
 
 @dataclass(frozen=True)
 class PIQPOptions:
@@ -39,14 +41,6 @@ class PIQPOptions:
     """Interior-point iteration budget."""
     verbose: bool = False
     """Print PIQP's log."""
-
-
-def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
-    if M.has_canonical_format:
-        return M
-    M = M.copy()
-    M.sum_duplicates()
-    return M
 
 
 class PIQPBackend(Backend):

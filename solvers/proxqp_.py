@@ -27,10 +27,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import scipy.sparse as sp
-
 from mpcbench.backend import Backend, Kind, RawSolution, Status
 from mpcbench.errors import OptionError
+
+from ._dense import canonical as _canonical
 
 
 @dataclass(frozen=True)
@@ -59,14 +59,6 @@ class ProxQPOptions:
     ``"no_initial_guess"`` (ProxQP's ``InitialGuess`` names, lower case)."""
     verbose: bool = False
     """Print ProxQP's log."""
-
-
-def _canonical(M: sp.csc_matrix) -> sp.csc_matrix:
-    if M.has_canonical_format:
-        return M
-    M = M.copy()
-    M.sum_duplicates()
-    return M
 
 
 class ProxQPBackend(Backend):
