@@ -218,23 +218,12 @@ def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
     backend.reset()
     raw.reset()
     t_mb, t_raw = [], []
+    calls = [(backend.solve, t_mb), (raw.solve, t_raw)]
     for k, qp in enumerate(seq.qps):
-        if k % 2 == 0:
+        for solve, times in (calls if k % 2 == 0 else calls[::-1]):
             t0 = time.perf_counter()
-            backend.solve(qp)
-            t1 = time.perf_counter()
-            raw.solve(qp)
-            t2 = time.perf_counter()
-            t_mb.append(t1 - t0)
-            t_raw.append(t2 - t1)
-        else:
-            t0 = time.perf_counter()
-            raw.solve(qp)
-            t1 = time.perf_counter()
-            backend.solve(qp)
-            t2 = time.perf_counter()
-            t_raw.append(t1 - t0)
-            t_mb.append(t2 - t1)
+            solve(qp)
+            times.append(time.perf_counter() - t0)
     m_mb, m_raw = float(np.median(t_mb)), float(np.median(t_raw))
     return {"backend": name, "mpcbench_median_us": 1e6 * m_mb, "raw_median_us": 1e6 * m_raw,
             "ratio": m_mb / m_raw, "target": "<= 1.15"}
