@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from ._named import make_named
 from .errors import ParameterError
 
 __all__ = ["Disturbance", "NoDisturbance", "ConstantDisturbance", "SeedDisturbance", "SumOfTerms",
@@ -176,16 +177,4 @@ DISTURBANCES = {"none": NoDisturbance, "constant": ConstantDisturbance, "seed": 
 
 def make_disturbance(name: str, **params) -> Disturbance:
     """Build a disturbance by name (``none``, ``constant``, ``seed``, ``terms``)."""
-    try:
-        cls = DISTURBANCES[name]
-    except KeyError:
-        raise ParameterError(f"unknown disturbance '{name}'; known: {', '.join(DISTURBANCES)}") from None
-    from dataclasses import fields
-    known = {f.name for f in fields(cls)} - {"name"}
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ParameterError(f"disturbance '{name}' has no parameter '{unknown[0]}' "
-                             f"(parameters: {', '.join(sorted(known)) or 'none'})")
-    if name == "terms" and "terms" in params:
-        params["terms"] = tuple(params["terms"])
-    return cls(**params)
+    return make_named("disturbance", DISTURBANCES, name, params)

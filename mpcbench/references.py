@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ._named import make_named
 from .errors import ParameterError
 
 __all__ = ["RefSample", "Reference", "Helix", "Hover", "Step", "Lemniscate", "make_reference", "REFERENCES"]
@@ -182,12 +183,4 @@ REFERENCES: dict[str, type[Reference]] = {"helix": Helix, "hover": Hover, "step"
 
 def make_reference(name: str, **params) -> Reference:
     """Build a reference by name (``helix``, ``hover``, ``step``, ``lemniscate``) with keyword parameters."""
-    try:
-        cls = REFERENCES[name]
-    except KeyError:
-        raise ParameterError(f"unknown reference '{name}'; known: {', '.join(REFERENCES)}") from None
-    known = {f.name for f in fields(cls)} - {"name"}
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ParameterError(f"reference '{name}' has no parameter '{unknown[0]}' (parameters: {', '.join(sorted(known))})")
-    return cls(**params)
+    return make_named("reference", REFERENCES, name, params)
