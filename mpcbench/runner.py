@@ -156,25 +156,40 @@ def _clean(v):
     return v
 
 
-def read_runs(out: Path) -> pd.DataFrame:
-    """All finished runs stored under ``out/runs`` as a table (one row per run)."""
-    rows = []
+def _parse_row(text: str | bytes) -> dict:
+    return {k: (float(v) if v in ("inf", "-inf") else v) for k, v in json.loads(text).items()}
+
+
+def _load_rows(out: Path) -> dict[str, dict]:
+    """The stored rows under ``out/runs`` by run id."""
+    rows = {}
     for p in sorted((out / "runs").glob("*.json")):
         try:
-            row = json.loads(p.read_text())
+            row = _parse_row(p.read_text())
         except (json.JSONDecodeError, OSError):
             continue  # a torn file cannot exist (rename is atomic), but never trust the disk blindly
-        rows.append({k: (float(v) if v in ("inf", "-inf") else v) for k, v in row.items()})
+        rows[row["run_id"]] = row
+    return rows
+
+
+def _runs_table(rows: dict[str, dict]) -> pd.DataFrame:
     if not rows:
         return pd.DataFrame(columns=ID_COLUMNS)
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(list(rows.values()))
     first = [c for c in ID_COLUMNS + ["status", "reason"] if c in df.columns]
     df = df[first + sorted(c for c in df.columns if c not in first and c != "traceback")
             + (["traceback"] if "traceback" in df.columns else [])]
     return df.sort_values("run_id").reset_index(drop=True)
 
 
-def _store(out: Path, result: dict) -> None:
+def read_runs(out: Path) -> pd.DataFrame:
+    """All finished runs stored under ``out/runs`` as a table (one row per run)."""
+    return _runs_table(_load_rows(Path(out)))
+
+
+def _store(out: Path, result: dict, rows: dict[str, dict]) -> None:
+    """Write one finished run (trace, then row, each by rename), add it to ``rows`` (the rows
+    stored so far, kept in memory so that the disk is not re-read per run) and rewrite runs.csv."""
     row = result["row"]
     runs = out / "runs"
     if result["trace"]:
@@ -183,9 +198,10 @@ def _store(out: Path, result: dict) -> None:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result["trace"])
         _atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue())
-    _atomic_write(runs / f"{row['run_id']}.json",
-                  json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default, indent=1).encode())
-    df = read_runs(out)
+    data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default, indent=1).encode()
+    _atomic_write(runs / f"{row['run_id']}.json", data)
+    rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
+    df = _runs_table(rows)
     _atomic_write(out / "runs.csv", df.drop(columns=["traceback"], errors="ignore").to_csv(index=False).encode())
 
 
@@ -249,7 +265,8 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     specs = study.runs()
-    done = set(read_runs(out)["run_id"]) if resume else set()
+    rows = _load_rows(out) if resume else {}
+    done = set(rows)
     if not resume:
         for p in (out / "runs").glob("*"):
             p.unlink()
@@ -263,7 +280,7 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
 
     def handle(result):
         nonlocal failures
-        _store(out, result)
+        _store(out, result, rows)
         if result["row"].get("status") != "completed":
             failures += 1
         bar.update(1)
@@ -281,7 +298,7 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
             _run_pool(todo, workers, handle)
     finally:
         bar.close()
-    return read_runs(out)
+    return _runs_table(rows)
 
 
 def _run_pool(todo: Iterable[RunSpec], workers: int, handle) -> None:
