@@ -40,8 +40,8 @@ benchmarks: $(STAMP)
 	  $(BIN)/mpcbench bench meta --out results/bench && \
 	  $(BIN)/mpcbench bench-qp --preset seed --out results/bench && \
 	  $(BIN)/mpcbench bench-qp --preset tuned --out results/bench && \
-	  $(BIN)/python -m mpcbench.bench_nmpc --compare && \
-	  $(BIN)/python -m mpcbench.bench_nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
+	  $(BIN)/mpcbench bench-nmpc --compare && \
+	  $(BIN)/mpcbench bench-nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
 
 clean:
 	rm -rf $(VENV)

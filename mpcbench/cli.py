@@ -8,14 +8,16 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-
-import numpy as np
 import time
 from pathlib import Path
 
-from .errors import MpcbenchError
+import numpy as np
 
-DEFAULT_OUT = Path("results")
+from mpcbench.errors import MpcbenchError, StudyError
+
+#: where ``mpcbench run`` writes without ``--out``: ``out/<study name>`` in the current directory
+#: (the committed tables under ``results/`` are rewritten only on purpose, by ``make studies``)
+DEFAULT_OUT = Path("out")
 
 
 def _positive_float(text: str) -> float:
@@ -39,26 +41,14 @@ def _positive_int(text: str) -> int:
 
 
 # ------------------------------------------------------------------- commands
-def _default_study() -> Path:
-    for base in (Path.cwd(), Path(__file__).resolve().parent.parent):
-        p = base / "studies" / "default.toml"
-        if p.exists():
-            return p
-    from .errors import StudyError
-
-    raise StudyError("studies/default.toml: not found (run from the repository or pass a study file)")
-
-
 def cmd_run(args) -> int:
-    from .report import write_report
-    from .runner import run_study
-    from .study import load_study
+    from mpcbench.study.parse import load_study
+    from mpcbench.study.report import write_report
+    from mpcbench.study.runner import run_study
 
-    study = load_study(args.study if args.study else _default_study())
+    study = load_study(args.study)
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
     if args.resume and not (out / "runs").is_dir():
-        from .errors import StudyError
-
         raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
@@ -70,9 +60,26 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_studies(args) -> int:
+    from tabulate import tabulate
+
+    from mpcbench.study.parse import parse_study, shipped_studies
+
+    rows = []
+    for name, res in shipped_studies().items():
+        try:
+            study = parse_study(res.read_text(), f"{name} (shipped study)")
+            rows.append((name, len(study.runs()), f"{study.duration:g} s",
+                         study.description.strip().split(". ")[0].strip().rstrip(".")))
+        except MpcbenchError as exc:  # e.g. a backend it names is not installed
+            rows.append((name, "-", "-", f"not runnable here: {exc}"))
+    print(tabulate(rows, headers=["study", "runs", "duration", "description"]))
+    print("\nrun one by name: mpcbench run <study> (writes out/<study>/ unless --out is given)")
+    return 0
+
+
 def cmd_report(args) -> int:
-    from .errors import StudyError
-    from .report import write_report
+    from mpcbench.study.report import write_report
 
     out = Path(args.dir)
     if not (out / "study.toml").exists() or not (out / "runs").is_dir():
@@ -83,7 +90,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .jobs import single_run
+    from mpcbench.study.single import single_run
 
     single_run(controller=args.controller, gains=args.gains, reference=args.reference,
                disturbance=args.disturbance, kappa=args.kappa, duration=args.duration, dt=args.dt,
@@ -92,15 +99,15 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench_sim
+    from mpcbench.bench.sim import bench_sim
 
     if args.what == "sim":
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat, controller=args.controller,
                         backend=args.backend))
     elif args.what == "meta":
-        from .bench_qp import record_qps
-        from .bench_meta import bench_metaheuristics
-        from .registry import available_solvers
+        from mpcbench.backends.registry import available_solvers
+        from mpcbench.bench.meta import bench_metaheuristics
+        from mpcbench.bench.qp import record_qps
 
         seq = record_qps(2000, "seed")
         idx = np.linspace(0, len(seq.qps) - 1, args.qps).astype(int)
@@ -127,15 +134,26 @@ def cmd_bench(args) -> int:
             df.to_csv(out / "bench_meta.csv")
             (out / "bench_meta.md").write_text(text)
     elif args.what == "runner":
-        from .bench import bench_runner
+        from mpcbench.bench.sim import bench_runner
 
         print(bench_runner(duration=args.duration))
     return 0
 
 
+def cmd_bench_nmpc(args) -> int:
+    from mpcbench.bench.nmpc import bench_nmpc, format_table
+    from mpcbench.model.params import QuadrotorParams
+
+    params = QuadrotorParams(kappa=args.kappa) if args.kappa is not None else None
+    df = bench_nmpc(args.duration, disturbance=args.disturbance, transient=args.transient, horizon=args.horizon,
+                    step=args.step, plant=params, believed=params, compare=args.compare)
+    print(format_table(df))
+    return 0
+
+
 def cmd_bench_qp(args) -> int:
-    from .bench_qp import bench_qp, export_qpsolvers, format_report, record_qps
-    from .registry import solver_class
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
 
     names = None
     if args.backends:
@@ -163,12 +181,13 @@ def cmd_bench_qp(args) -> int:
 def cmd_solvers(args) -> int:
     from tabulate import tabulate
 
-    from .registry import solver_info
+    from mpcbench.backends.registry import solver_info
 
-    rows = [(i.name, i.kind, i.version, "yes" if i.warm_starts else "no", "yes" if i.stochastic else "no",
-             "yes" if i.installed else f"no (pip install 'mpcbench[{i.extra}]')" if i.extra else "no")
+    rows = [(i.name, i.kind, i.version, i.package, "yes" if i.warm_starts else "no", "yes" if i.stochastic else "no",
+             "yes" if i.installed else f"no ({i.install_hint})" if i.install_hint else "no")
             for i in solver_info(installed_only=False)]
-    print(tabulate(rows, headers=["backend", "kind", "version", "warm-starts", "stochastic", "installed"]))
+    print(tabulate(rows, headers=["backend", "kind", "library version", "package", "warm-starts", "stochastic",
+                                  "installed"]))
     return 0
 
 
@@ -176,17 +195,18 @@ def cmd_solvers(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mpcbench", description="Compare optimisation backends in a cascaded "
                                 "MPC-SMC quadrotor controller: closed-loop studies, QP benchmarks, tables.")
-    from . import __version__
+    from mpcbench import __version__
 
     p.add_argument("--version", action="version", version=f"mpcbench {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    r = sub.add_parser("run", help="run a study (default: studies/default.toml) and write its tables",
+    r = sub.add_parser("run", help="run a study (a TOML file, or a shipped study by name) and write its tables",
                        description="Run every grid point of a study, store each run as it ends, then write "
                                    "runs.csv, summary.csv, summary.md and figures.")
-    r.add_argument("study", nargs="?", help="study TOML file (default: studies/default.toml)")
-    r.add_argument("--out", help="results directory (default: results/<study name>)")
+    r.add_argument("study", nargs="?", default="default",
+                   help="a study TOML file, or the name of a shipped study (see 'mpcbench studies'; default: default)")
+    r.add_argument("--out", help="results directory (default: out/<study name> in the current directory)")
     r.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help=f"parallel runs (default: the number of CPUs, {os.cpu_count() or 1} here)")
     r.add_argument("--executor", choices=["local", "dask"], default="local",
@@ -195,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="run only the grid points missing from --out")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+
+    st = sub.add_parser("studies", help="list the shipped studies (runnable by name)",
+                        description="List the studies that ship with mpcbench: name, number of runs, duration.")
+    st.set_defaults(func=cmd_studies)
 
     rp = sub.add_parser("report", help="rebuild tables and figures from stored runs",
                         description="Rebuild summary.csv, summary.md and figures of a results directory "
@@ -219,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="performance benchmarks (ratios against their reference, one run)",
                        description="Performance benchmarks. 'sim': 60 s of the standalone SMC on the helix "
                                    "at a 1 kHz inner rate against real time. 'runner': an 8-run study with 1 "
-                                   "and 2 workers.")
+                                   "and 2 workers. 'meta': SSA/GA/PSO against mealpy.")
     b.add_argument("what", choices=["sim", "runner", "meta"], help="which benchmark: sim (real-time factor), "
                    "runner (throughput with 1 and 2 workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
     b.add_argument("--qps", type=_positive_int, default=20, help="meta: number of recorded QPs (default 20)")
@@ -242,6 +266,21 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
     q.add_argument("--export", help="directory to write the sequence as qpsolvers Problem .npz files")
     q.set_defaults(func=cmd_bench_qp)
+
+    nm = sub.add_parser("bench-nmpc", help="the NMPC with IPOPT against the real-time iteration on one closed loop",
+                        description="Run the standalone NMPC with IPOPT and with the RTI on the same closed loop "
+                                    "(the seed's helix from rest) and tabulate time per step and tracking, with "
+                                    "ratios against IPOPT.")
+    nm.add_argument("--duration", type=_positive_float, default=20.0, help="simulated seconds per run (default 20)")
+    nm.add_argument("--transient", type=float, default=5.0, help="start of the RMSE window (s, default 5)")
+    nm.add_argument("--disturbance", choices=("none", "seed"), default="none")
+    nm.add_argument("--horizon", type=_positive_int, default=20, help="shooting intervals N (default 20)")
+    nm.add_argument("--step", type=_positive_float, default=0.05, help="interval length h (s, default 0.05)")
+    nm.add_argument("--kappa", type=_positive_float, default=None,
+                    help="drag-to-thrust ratio (m) of both the plant and the believed model (default: 0.016)")
+    nm.add_argument("--compare", action="store_true",
+                    help="also run each method without disturbance estimation (rows <method>-no-est)")
+    nm.set_defaults(func=cmd_bench_nmpc)
 
     so = sub.add_parser("solvers", help="list every registered backend",
                         description="List every registered backend with its version, kind and warm-start support.")

@@ -25,10 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backend import Backend, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 
-from ._dense import DensePattern
-from ._dense import canonical as _canonical
+from mpcbench.core.conversions import DensePattern, canonical_csc, row_kinds
 
 
 @dataclass(frozen=True)
@@ -95,7 +94,7 @@ class ClarabelBackend(Backend):
         k, n = rows.size, qp.n
         self._pat = None
         if qp.is_sparse:
-            A = _canonical(qp.A_csc)
+            A = canonical_csc(qp.A_csc)
             # the selected rows of A, each entry tagged by its place in A.data: a gather map
             tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
             tag = tag.tocsr()[rows].tocsc()
@@ -103,9 +102,9 @@ class ClarabelBackend(Backend):
             amap, asign = tag.data.astype(np.int64) - 1, sign[tag.indices]
             P = qp.H_upper_csc.copy()
             self._pdata = lambda q: q.H_upper_csc.data
-            self._adata = lambda q: _canonical(q.A_csc).data[amap] * asign
+            self._adata = lambda q: canonical_csc(q.A_csc).data[amap] * asign
             A = sp.csc_matrix((self._adata(qp), tag.indices, tag.indptr), shape=(k, n))
-        else:  # nonzero patterns (solvers._dense): stored zeros would slow the KKT factorisation
+        else:  # nonzero patterns (DensePattern): stored zeros would slow the KKT factorisation
             pP = DensePattern(qp.H, upper=True)
             S = qp.A[rows] * sign[:, None]
             pS = DensePattern(S)
@@ -134,10 +133,7 @@ class ClarabelBackend(Backend):
 
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()
-        lb, ub = qp.lb, qp.ub
-        eq = lb == ub
-        up = np.isfinite(ub) & ~eq
-        lo = np.isfinite(lb) & ~eq
+        eq, up, lo = row_kinds(qp.lb, qp.ub)
         key = (qp.structure_key, eq.tobytes(), up.tobytes(), lo.tobytes())
         if self._solver is None or key != self._key or not self._fits(qp):
             import clarabel

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpcbench.backend import Backend, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 
 _INF = 1e30  # DAQP's infinity
 

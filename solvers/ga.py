@@ -20,7 +20,7 @@ Evolutionary Algorithms*, Wiley 2001, ch. 4), as used e.g. in NSGA-II:
   (``mutation_rate``; the gaps between mutated coordinates are drawn from the equivalent
   geometric distribution): ``x += delta (hi - lo)`` with ``delta = (2u)^(1/(eta_m+1)) - 1`` if
   ``u < 1/2`` else ``1 - (2(1-u))^(1/(eta_m+1))``.
-- Children are clipped to the box (see :mod:`solvers._population`).
+- Children are clipped to the box (see :mod:`mpcbench.backends.population`).
 - Elitism: the ``elites`` best parents replace the worst children (generational
   replacement otherwise), so the best individual is never lost.
 
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._population import (PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population,
+from mpcbench.backends.population import (PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population,
                           randint)
 
 __all__ = ["GABackend", "ga_kernel"]
@@ -51,7 +51,7 @@ __all__ = ["GABackend", "ga_kernel"]
 
 @dataclass(frozen=True)
 class GAOptions(PopulationOptions):
-    """Options of the GA backend (shared ones: see :class:`~solvers._population.PopulationOptions`)."""
+    """Options of the GA backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     tournament_size: int = 3
     """Individuals per tournament (>= 1; 1 = random selection)."""

@@ -2,7 +2,7 @@
 
 mealpy (N. Van Thieu and S. Mirjalili 2023, "MEALPY: An open-source library for latest
 meta-heuristic algorithms in Python", J. Syst. Archit. 139, 102871) serves as an
-independent cross-check of :mod:`solvers.ssa`, :mod:`solvers.ga` and :mod:`solvers.pso`.
+independent cross-check of the built-in ``ssa``, ``ga`` and ``pso`` backends.
 Members and the mealpy 3 classes they map to:
 
 =============== ================================================ ==========================
@@ -14,7 +14,7 @@ member          class                                            algorithm defau
 ``basega``      ``mealpy.evolutionary_based.GA.BaseGA``          mealpy's (pc=0.95, pm=0.025)
 =============== ================================================ ==========================
 
-The search problem is exactly the one our own backends get (:mod:`solvers._population`):
+The search problem is exactly the one our own backends get (:mod:`mpcbench.backends.population`):
 the same box (a mealpy ``FloatVar``; a degenerate interval ``lo = hi`` is widened by
 1e-12 for mealpy and the answer clipped back), the same penalised fitness as objective,
 the same warm-start injection (``starting_solutions`` with the clipped warm start first,
@@ -42,9 +42,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from mpcbench.backend import BackendFamily, Kind
+from mpcbench.backends.base import BackendFamily, Kind
 
-from ._population import PopulationBackend, PopulationOptions, SearchProblem, penalised_fitness
+from mpcbench.backends.population import PopulationBackend, PopulationOptions, SearchProblem, penalised_fitness
 
 __all__ = ["MealpyFamily", "MealpyBackend", "MEMBERS"]
 
@@ -60,7 +60,7 @@ MEMBERS: dict[str, tuple[str, str, int]] = {
 
 @dataclass(frozen=True)
 class MealpyOptions(PopulationOptions):
-    """Options of a ``mealpy:<algorithm>`` backend (see :class:`~solvers._population.PopulationOptions`)."""
+    """Options of a ``mealpy:<algorithm>`` backend (see :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     #: smallest population the mealpy optimiser works with
     min_population: ClassVar[int] = 5
@@ -152,6 +152,6 @@ class MealpyFamily(BackendFamily):
             self._classes[key] = type(f"Mealpy{cls_name}Backend", (MealpyBackend,), {
                 "name": f"mealpy:{key}", "target": (module, cls_name), "distribution": "mealpy",
                 "Options": options,
-                "__doc__": f"mealpy's {module}.{cls_name} on the penalised, boxed QP (see solvers.mealpy_).",
+                "__doc__": f"mealpy's {module}.{cls_name} on the penalised, boxed QP (see mpcbench_solvers.mealpy_).",
                 "__module__": __name__})
         return self._classes[key]

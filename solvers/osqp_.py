@@ -12,7 +12,7 @@ accuracy comes from solution polishing (an active-set refinement at the end).
 objects than last time, since a matrix update refactorises) and OSQP warm-starts
 from its previous primal-dual solution; ``solve(qp, warm_start=x)`` overrides
 the primal part with ``x``. Dense QPs are passed as CSC matrices of their
-nonzero pattern (upper triangle for ``P``; :class:`solvers._dense.DensePattern`):
+nonzero pattern (upper triangle for ``P``; :class:`mpcbench.core.conversions.DensePattern`):
 storing the zeros of the MPC constraint matrix would slow the factorisation. A
 matrix update whose nonzeros leave the pattern sets the solver up again.
 
@@ -26,11 +26,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from mpcbench.backend import Backend, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 
-from ._dense import DensePattern
-from ._dense import canonical as _canonical
-from ._silence import silenced_stdout
+from mpcbench.core.conversions import DensePattern, canonical_csc
+from mpcbench.backends.silence import silenced_stdout
 
 
 @dataclass(frozen=True)
@@ -88,9 +87,9 @@ class OSQPBackend(Backend):
         """P (upper) and A as CSC for setup, and functions giving their values for an update."""
         if qp.is_sparse:  # copies: OSQP's Python layer may sort them and re-points their data
             self._pat = None
-            P, A = _canonical(qp.H_upper_csc).copy(), _canonical(qp.A_csc).copy()
-            return (P, A, lambda q: _canonical(q.H_upper_csc).data,
-                    lambda q: _canonical(q.A_csc).data)
+            P, A = canonical_csc(qp.H_upper_csc).copy(), canonical_csc(qp.A_csc).copy()
+            return (P, A, lambda q: canonical_csc(q.H_upper_csc).data,
+                    lambda q: canonical_csc(q.A_csc).data)
         pP, pA = DensePattern(qp.H, upper=True), DensePattern(qp.A)
         self._pat = (pP, pA)
         return pP.csc(qp.H), pA.csc(qp.A), (lambda q: pP.values(q.H)), (lambda q: pA.values(q.A))

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backend import Backend, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 
-from ._dense import canonical as _canonical
+from mpcbench.core.conversions import canonical_csc, row_kinds
 
 
 @dataclass(frozen=True)
@@ -69,19 +69,19 @@ class PIQPBackend(Backend):
         """A function giving rows ``rows`` (None: all) of a QP's A in PIQP's layout."""
         if rows is None:
             if qp.is_sparse:
-                return lambda q: _canonical(q.A_csc)
+                return lambda q: canonical_csc(q.A_csc)
             return lambda q: np.asfortranarray(q.A)
         if rows.size == 0:
             return lambda q: None
         if not qp.is_sparse:
             return lambda q: np.asfortranarray(q.A[rows])
-        A = _canonical(qp.A_csc)
+        A = canonical_csc(qp.A_csc)
         # the selected rows of A, each entry tagged by its place in A.data: a gather map
         tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
         tag = tag.tocsr()[rows].tocsc()
         tag.sort_indices()
         amap, ind, ptr, shape = tag.data.astype(np.int64) - 1, tag.indices, tag.indptr, tag.shape
-        return lambda q: sp.csc_matrix((_canonical(q.A_csc).data[amap], ind, ptr), shape=shape)
+        return lambda q: sp.csc_matrix((canonical_csc(q.A_csc).data[amap], ind, ptr), shape=shape)
 
     @staticmethod
     def _P(qp):
@@ -114,9 +114,8 @@ class PIQPBackend(Backend):
 
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()
-        lb, ub = qp.lb, qp.ub
-        eq = lb == ub
-        ineq = ~eq & (np.isfinite(lb) | np.isfinite(ub))
+        eq, up, lo = row_kinds(qp.lb, qp.ub)
+        ineq = up | lo
         key = (qp.structure_key, eq.tobytes(), ineq.tobytes())
         if self._solver is None or key != self._key:
             self.reset()  # a failing setup must not leave half of the new state

@@ -27,10 +27,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from mpcbench.backend import Backend, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.errors import OptionError
 
-from ._dense import canonical as _canonical
+from mpcbench.core.conversions import canonical_csc
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class ProxQPBackend(Backend):
         self._guess = proxqp.InitialGuess
         if qp.is_sparse:
             model = proxqp.sparse.QP(qp.n, 0, qp.m)
-            H, A = _canonical(qp.H_csc), _canonical(qp.A_csc)
+            H, A = canonical_csc(qp.H_csc), canonical_csc(qp.A_csc)
         else:
             model = proxqp.dense.QP(qp.n, 0, qp.m)
             H, A = qp.H, qp.A
@@ -118,9 +118,9 @@ class ProxQPBackend(Backend):
             model = self._model
             kw = {}
             if qp.H is not self._H:
-                kw["H"] = _canonical(qp.H_csc) if self._sparse else qp.H
+                kw["H"] = canonical_csc(qp.H_csc) if self._sparse else qp.H
             if qp.A is not self._A:
-                kw["C"] = _canonical(qp.A_csc) if self._sparse else qp.A
+                kw["C"] = canonical_csc(qp.A_csc) if self._sparse else qp.A
             if kw and self.options.update_preconditioner:
                 kw["update_preconditioner"] = True
             model.update(g=qp.g, l=qp.lb, u=qp.ub, **kw)

@@ -28,14 +28,14 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._population import PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population
+from mpcbench.backends.population import PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population
 
 __all__ = ["PSOBackend", "pso_kernel"]
 
 
 @dataclass(frozen=True)
 class PSOOptions(PopulationOptions):
-    """Options of the PSO backend (shared ones: see :class:`~solvers._population.PopulationOptions`)."""
+    """Options of the PSO backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     inertia: float = 0.7298
     """w (here Clerc & Kennedy's constriction factor chi), in [0, 1)."""

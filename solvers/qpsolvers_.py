@@ -8,8 +8,9 @@ benchmarks call solvers; compare with the native backends (``osqp``, ``daqp``,
 
 mpcbench's two-sided rows become ``G x <= h`` rows (``a'x <= ub`` and
 ``-a'x <= -lb``, infinite sides dropped) and equality rows (``lb == ub``) rows of
-``A x = b``. Sparse QPs go to solvers that accept sparse matrices as CSC, dense
-QPs to sparse-only solvers as CSC, everything else dense. Solvers whose
+``A x = b`` (:func:`mpcbench.core.conversions.to_qpsolvers_problem`). Sparse QPs go to
+solvers that accept sparse matrices as CSC, dense QPs to sparse-only solvers as CSC,
+everything else dense. Solvers whose
 defaults are loose get high-accuracy settings (see ``_ACCURATE``). No warm
 start is used. The whole call counts as solve time (setup time 0).
 
@@ -30,9 +31,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.backend import Backend, BackendFamily, Kind, RawSolution, Status
+from mpcbench.backends.base import Backend, BackendFamily, Kind, RawSolution, Status
 
-from ._silence import silenced_stdout
+from mpcbench.backends.silence import silenced_stdout
+from mpcbench.core.conversions import to_qpsolvers_problem
 
 # High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
 _ACCURATE = {
@@ -73,38 +75,17 @@ class _QpsolversBackend(Backend):
             return "-"
         return f"{super().version()} (qpsolvers {qv})"
 
-    def _problem(self, qp):
-        import qpsolvers
-
-        lb, ub = qp.lb, qp.ub
-        eq = lb == ub
-        up = np.isfinite(ub) & ~eq
-        lo = np.isfinite(lb) & ~eq
-        has_G, has_eq = up.any() or lo.any(), eq.any()
-        if qp.is_sparse and self.solver in qpsolvers.sparse_solvers:
-            A = qp.A_csc.tocsr()
-            G = sp.vstack([A[up], -A[lo]], format="csc") if has_G else None
-            Aeq = sp.csc_matrix(A[eq]) if has_eq else None
-            H = qp.H_csc
-        else:
-            A = qp.A_dense
-            G = np.vstack([A[up], -A[lo]]) if has_G else None
-            Aeq = A[eq] if has_eq else None
-            H = qp.H_dense
-            if self.solver not in qpsolvers.dense_solvers:  # sparse-only solver
-                H, G, Aeq = (None if M is None else sp.csc_matrix(M) for M in (H, G, Aeq))
-        h = np.concatenate([ub[up], -lb[lo]]) if has_G else None
-        return qpsolvers.Problem(H, qp.g, G, h, Aeq, lb[eq] if has_eq else None)
-
     def _solve(self, qp, warm_start):
         import qpsolvers
 
         t0 = time.perf_counter()
-        # OSQP's C code prints its polishing note whatever `verbose` says (see solvers/_silence.py)
+        # OSQP's C code prints its polishing note whatever `verbose` says (see mpcbench.backends.silence)
         quiet = silenced_stdout() if self.solver == "osqp" and not self.options.verbose else nullcontext()
         with warnings.catch_warnings(), quiet:
             warnings.simplefilter("ignore")
-            sol = qpsolvers.solve_problem(self._problem(qp), solver=self.solver,
+            problem = to_qpsolvers_problem(qp, sparse=self.solver in qpsolvers.sparse_solvers,
+                                           dense=self.solver in qpsolvers.dense_solvers)
+            sol = qpsolvers.solve_problem(problem, solver=self.solver,
                                           verbose=self.options.verbose,
                                           **_ACCURATE.get(self.solver, {}))
         t1 = time.perf_counter()

@@ -41,7 +41,7 @@ optimum is far from it.
 Budget: ``population * (iterations + 1) + iterations * n_scouts`` fitness evaluations
 (the initial population, then every sparrow once per iteration in steps 1-2 and the
 scouts once more in step 3, as in Xue & Shen's algorithm). Default: 20 * 51 + 50 * 2 = 1120.
-Constraints, search box, penalty, randomness: see :mod:`solvers._population`.
+Constraints, search box, penalty, randomness: see :mod:`mpcbench.backends.population`.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ._population import (PopulationBackend, PopulationOptions, SearchProblem, argmax, argmin,
+from mpcbench.backends.population import (PopulationBackend, PopulationOptions, SearchProblem, argmax, argmin,
                           clip_row, evaluate, init_population, sample_without_replacement)
 
 __all__ = ["SSABackend", "ssa_kernel"]
@@ -61,7 +61,7 @@ _EPS = 1e-50
 
 @dataclass(frozen=True)
 class SSAOptions(PopulationOptions):
-    """Options of the SSA backend (shared ones: see :class:`~solvers._population.PopulationOptions`)."""
+    """Options of the SSA backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     producers: float = 0.2
     """PD: fraction of producers in (0, 1) (Xue & Shen: 0.2); at least one producer."""

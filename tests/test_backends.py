@@ -23,9 +23,9 @@ import scipy.sparse as sp
 
 import mpcbench
 from mpcbench import Backend, Kind, OptionError, SolverNotFound, SolverNotInstalled, Status
-from mpcbench.backend import RawSolution
-from mpcbench.registry import solver_class
-from mpcbench.testing import (infeasible_qp, random_box_qp, random_qp, random_qp_sequence,
+from mpcbench.backends.base import RawSolution
+from mpcbench.backends.registry import solver_class
+from mpcbench.core.problems import (infeasible_qp, random_box_qp, random_qp, random_qp_sequence,
                               reference_solution)
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
@@ -284,7 +284,7 @@ def test_family_unknown_member():
         mpcbench.get_solver("qpsolvers:nosuch")
 
 
-def test_missing_library_names_the_extra():
+def test_missing_library_names_the_providing_package():
     class Missing(Backend):
         name = "missing"
         kind = Kind.EXACT_QP
@@ -296,8 +296,14 @@ def test_missing_library_names_the_extra():
 
     assert not Missing.is_installed()
     assert Missing.version() == "-"
+    # a class no installed package provides: the hint names the library itself
     with pytest.raises(SolverNotInstalled,
-                       match=r"'not_a_real_module_xyz'.*pip install 'mpcbench\[qp\]'"):
+                       match=r"'not_a_real_module_xyz'.*pip install not_a_real_module_xyz"):
+        Missing()
+    # provided by a plugin package with an extra: that package's extra, never mpcbench's
+    Missing._provider = ("mpcbench-plugin", "1.0")
+    with pytest.raises(SolverNotInstalled,
+                       match=r"'not_a_real_module_xyz'.*pip install 'mpcbench-plugin\[qp\]'"):
         Missing()
 
 
@@ -313,10 +319,10 @@ def test_modules_import_without_solver_libraries():
     code = ("import sys\n"
             "for m in ['osqp', 'clarabel', 'proxsuite', 'daqp', 'piqp', 'qpsolvers', 'quadprog']:\n"
             "    sys.modules[m] = None\n"
-            "import solvers.osqp_, solvers.clarabel_, solvers.proxqp_\n"
-            "import solvers.daqp_, solvers.piqp_\n"
-            "import solvers.qpsolvers_\n"
-            "from mpcbench.registry import available_solvers\n"
+            "import mpcbench_solvers.osqp_, mpcbench_solvers.clarabel_, mpcbench_solvers.proxqp_\n"
+            "import mpcbench_solvers.daqp_, mpcbench_solvers.piqp_\n"
+            "import mpcbench_solvers.qpsolvers_\n"
+            "from mpcbench.backends.registry import available_solvers\n"
             "names = available_solvers()\n"
             "native = ['osqp', 'daqp', 'piqp', 'clarabel', 'proxqp']\n"
             "assert not any(n in names for n in native), names\n"
@@ -369,7 +375,7 @@ def test_rows_whose_bounds_meet_or_part_on_an_update(name):
 @pytest.fixture(scope="module")
 def recorded_sequences():
     """Consecutive MPC QPs recorded from a closed-loop run on the helix, for both presets."""
-    from mpcbench.bench_qp import record_qps
+    from mpcbench.bench.qp import record_qps
 
     return {p: record_qps(150, p) for p in ("seed", "tuned")}
 

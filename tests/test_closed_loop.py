@@ -6,15 +6,16 @@ import numpy as np
 import pytest
 
 from mpcbench import ParameterError
-from mpcbench.controller import Command, Controller
-from mpcbench.controllers import StandaloneSMC
-from mpcbench.disturbances import (ConstantDisturbance, FunctionDisturbance, SeedDisturbance, SumOfTerms,
-                                   make_disturbance)
-from mpcbench.metrics import compute_metrics, reference_attitude
-from mpcbench.params import QuadrotorParams, SMCGains
-from mpcbench.references import Helix, Hover, Lemniscate, Step, make_reference
-from mpcbench.simulate import ExitStatus, simulate
-from mpcbench.smc import CMD_LEN, SMC
+from mpcbench.control.base import Command, Controller
+from mpcbench.control.standalone import StandaloneSMC
+from mpcbench.model.disturbances import (ConstantDisturbance, FunctionDisturbance, SeedDisturbance, SumOfTerms,
+                                         make_disturbance)
+from mpcbench.model.kinematics import reference_attitude
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.references import Helix, Hover, Lemniscate, Step, make_reference
+from mpcbench.model.smc import CMD_LEN, SMC, SMCGains
+from mpcbench.simulation.metrics import compute_metrics
+from mpcbench.simulation.simulate import ExitStatus, simulate
 
 P = QuadrotorParams()
 
@@ -144,10 +145,10 @@ def test_period_must_be_a_multiple_of_dt():
 
 def test_allocation_respects_limits_and_sacrifices_yaw_first():
     smc = SMC(P, SMCGains.tuned())
-    from mpcbench.smc import _nb_allocate
+    from mpcbench.model.smc import nb_allocate
     out = np.empty(4)
     f, tx, ty, tz = P.mass * P.gravity, 0.2, -0.1, 5.0  # absurd yaw demand
-    _nb_allocate(f, tx, ty, tz, smc.p_array, out)
+    nb_allocate(f, tx, ty, tz, smc.p_array, out)
     assert np.all(out >= P.thrust_min - 1e-12) and np.all(out <= P.thrust_max + 1e-12)
     l = P.arm_length
     assert out.sum() == pytest.approx(f)

@@ -10,12 +10,13 @@ import pandas as pd
 import pytest
 
 from mpcbench import QP, OptionError, Status, get_solver
-from mpcbench.bench_meta import bench_metaheuristics, reference_solutions, synthetic_mpc_qps
-from mpcbench.scoring import Score, score
-from solvers._population import PopulationOptions, penalised_fitness, prepare
-from solvers.ga import GABackend
-from solvers.pso import PSOBackend
-from solvers.ssa import SSABackend
+from mpcbench.backends.population import PopulationOptions, penalised_fitness, prepare
+from mpcbench.bench.meta import bench_metaheuristics, reference_solutions
+from mpcbench.core.problems import synthetic_mpc_qps
+from mpcbench.core.scoring import Score, score
+from mpcbench_solvers.ga import GABackend
+from mpcbench_solvers.pso import PSOBackend
+from mpcbench_solvers.ssa import SSABackend
 
 OURS = ["ssa", "ga", "pso"]
 
@@ -320,7 +321,7 @@ def test_warm_start_is_injected_only_when_asked(name, mpc_problems):
 # ----------------------------------------------------------------------------- mealpy
 def test_mealpy_backends_run_on_a_small_problem(capfd):
     pytest.importorskip("mealpy")
-    from mpcbench.registry import available_solvers
+    from mpcbench.backends.registry import available_solvers
 
     members = [n for n in available_solvers() if n.startswith("mealpy:")]
     assert {"mealpy:originalssa", "mealpy:originalpso", "mealpy:basega"} <= set(members)
@@ -386,7 +387,7 @@ def test_synthetic_mpc_qps_and_bench(mpc_problems):
 @pytest.fixture(scope="module")
 def recorded_mpc_problems():
     """Eight of the seed's QPs recorded along a closed loop on the helix (transient and steady)."""
-    from mpcbench.bench_qp import record_qps
+    from mpcbench.bench.qp import record_qps
 
     seq = record_qps(600, "seed")
     idx = np.linspace(0, 599, 8).astype(int)

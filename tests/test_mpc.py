@@ -10,15 +10,16 @@ from scipy.signal import cont2discrete
 
 import mpcbench
 from mpcbench import ParameterError, QP
-from mpcbench.backend import Backend, Kind, RawSolution, Status
-from mpcbench.cascade import MPCSMC, PRESETS, flat_attitude, make_mpc_smc
-from mpcbench.mpc import (MPCSettings, QPBuilder, augmented_model, closed_loop_poles, discretise,
-                          kinematics_jacobians, prediction_matrices)
-from mpcbench.params import SMCGains
-from mpcbench.plant import euler_rate_matrix, rotation_matrix
-from mpcbench.references import Helix
-from mpcbench.registry import solver_class
-from mpcbench.simulate import ExitStatus, simulate
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.registry import solver_class
+from mpcbench.control.cascade import MPCSMC, PRESETS, make_mpc_smc
+from mpcbench.control.mpc.analysis import augmented_model, closed_loop_poles, prediction_matrices
+from mpcbench.control.mpc.builder import QPBuilder, discretise, kinematics_jacobians
+from mpcbench.control.mpc.settings import MPCSettings
+from mpcbench.model.kinematics import euler_rate_matrix, flat_attitude, rotation_matrix
+from mpcbench.model.references import Helix
+from mpcbench.model.smc import SMCGains
+from mpcbench.simulation.simulate import ExitStatus, simulate
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
 FAST_EXACT = "daqp" if "daqp" in EXACT else (EXACT[0] if EXACT else None)

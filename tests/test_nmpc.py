@@ -25,14 +25,16 @@ import numpy as np
 import pytest
 
 from mpcbench import OptionError, ParameterError, Status, get_solver
-from mpcbench.disturbances import ConstantDisturbance, SeedDisturbance
-from mpcbench.metrics import compute_metrics
-from mpcbench.params import QuadrotorParams
-from mpcbench.plant import rk4_step, state_derivative
-from mpcbench.references import Helix, Hover, Step
-from mpcbench.simulate import ExitStatus, simulate
-from solvers.nmpc import (DisturbanceEstimator, NMPCController, NMPCFormulation, NMPCIpopt, NMPCOptions, NMPCRTI,
-                          casadi_dynamics, casadi_rk4, make_nmpc, reference_preview)
+from mpcbench.control.nmpc import (DisturbanceEstimator, NMPCController, NMPCFormulation, NMPCOptions,
+                                   casadi_dynamics, casadi_rk4, make_nmpc, reference_preview)
+from mpcbench.model.disturbances import ConstantDisturbance, SeedDisturbance
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.plant import rk4_step, state_derivative
+from mpcbench.model.references import Helix, Hover, Step
+from mpcbench.simulation.metrics import compute_metrics
+from mpcbench.simulation.simulate import ExitStatus, simulate
+from mpcbench_solvers.nmpc_ipopt import NMPCIpopt
+from mpcbench_solvers.nmpc_rti import NMPCRTI
 
 P = QuadrotorParams()
 METHODS = ("ipopt", "rti")

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from mpcbench import ParameterError
-from mpcbench.params import QuadrotorParams
-from mpcbench.plant import (Quadrotor, euler_rate_matrix, mix, rk4_step, rotation_matrix, state_derivative,
-                            unmix)
+from mpcbench.model.kinematics import euler_rate_matrix, rotation_matrix
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.plant import Quadrotor, mix, rk4_step, state_derivative, unmix
 
 P = QuadrotorParams()
 

@@ -10,7 +10,7 @@ import pytest
 
 import mpcbench
 from mpcbench import OptionError, Status
-from mpcbench.registry import register, unregister
+from mpcbench.backends.registry import register, unregister
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "docs" / "plugin_example"
 

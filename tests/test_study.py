@@ -11,9 +11,13 @@ import pandas as pd
 import pytest
 
 from mpcbench import StudyError
-from mpcbench.report import write_report
-from mpcbench.runner import TIMING_COLUMNS, read_runs, run_study
-from mpcbench.study import load_study
+from mpcbench.simulation.metrics import timing_metrics
+from mpcbench.study.parse import load_study
+from mpcbench.study.report import write_report
+from mpcbench.study.runner import run_study
+from mpcbench.study.storage import read_runs
+
+TIMING_COLUMNS = timing_metrics()
 
 TINY = """
 [study]
@@ -95,8 +99,8 @@ def test_resume_after_kill_9_gives_the_same_table(tmp_path):
     part = tmp_path / "part"
     script = textwrap.dedent(f"""
         import os, signal
-        from mpcbench.study import load_study
-        from mpcbench.runner import run_study
+        from mpcbench.study.parse import load_study
+        from mpcbench.study.runner import run_study
         n = []
         def cb(result):
             n.append(1)

@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 
 from mpcbench import Backend, Kind, RawSolution, Status
-from mpcbench.registry import register, unregister
-from mpcbench.runner import run_study
-from mpcbench.study import parse_study
+from mpcbench.backends.registry import register, unregister
+from mpcbench.study.parse import parse_study
+from mpcbench.study.runner import run_study
 
 
 class Raising(Backend):
@@ -87,7 +87,7 @@ def test_failing_backends_are_recorded_and_the_study_completes(tmp_path, bad_bac
 
 
 def test_controller_construction_error_is_a_recorded_run(tmp_path, bad_backends, monkeypatch):
-    import mpcbench.runner as runner
+    import mpcbench.study.runner as runner
 
     def broken(spec, believed):
         raise ValueError("cannot build")

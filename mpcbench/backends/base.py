@@ -1,0 +1,398 @@
+"""The solver interface: one base class and one result type for every backend.
+
+A backend is a class deriving from :class:`Backend`. It declares its options as a
+frozen dataclass ``Options`` (defaults and a docstring per field), its ``kind``,
+the problem type it solves (``problem_type``, :class:`~mpcbench.QP` unless it is a
+nonlinear-program backend), whether it warm-starts, and the import names of the
+library it needs. It implements ``_solve(problem, warm_start) -> RawSolution``; the
+public :meth:`Backend.solve` wraps that call, times it, converts exceptions and
+non-finite answers into an ``error`` status, and scores the answer with the
+problem's own ``cost`` and ``violation``.
+
+Stateful backends set up on their first call and use their solver's native
+update API on later calls whose :attr:`QP.structure_key` is unchanged;
+:meth:`Backend.reset` drops that state. The whole contract, written for plugin
+authors, is ``docs/backends.md``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import enum
+import functools
+import importlib
+import importlib.metadata
+import math
+import time
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from mpcbench.core.qp import QP, Problem
+from mpcbench.errors import OptionError, ProblemError, SolverNotInstalled
+
+__all__ = ["Status", "Kind", "RawSolution", "SolveResult", "Backend", "BackendFamily", "NoOptions",
+           "provider_of_module"]
+
+
+class Status(str, enum.Enum):
+    """Normalised solver status."""
+
+    OPTIMAL = "optimal"
+    INACCURATE = "inaccurate"            # solved to reduced accuracy
+    INFEASIBLE = "infeasible"            # primal (or dual) infeasibility detected
+    ITERATION_LIMIT = "iteration_limit"  # stopped at the iteration budget (always so for metaheuristics)
+    TIME_LIMIT = "time_limit"
+    ERROR = "error"                      # the solver failed, raised or returned a non-finite point
+
+    @property
+    def has_solution(self) -> bool:
+        """Whether a point usable as a control move comes with this status."""
+        return self._usable
+
+
+# precomputed per member: Enum comparisons cost about 0.4 us, and this is asked on every solve
+for _s in Status:
+    _s._usable = _s in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT, Status.TIME_LIMIT)
+del _s
+
+
+class Kind(str, enum.Enum):
+    """What kind of method a backend is."""
+
+    EXACT_QP = "exact QP"                # solves a QP to optimality (within its tolerances)
+    METAHEURISTIC = "metaheuristic"      # a stochastic search on a QP, judged by its cost gap
+    NLP = "nonlinear program"            # solves the NMPC's nonlinear program (an NMPCProblem)
+    OTHER = "other"
+
+
+@dataclass
+class RawSolution:
+    """What a backend's ``_solve`` returns: the solver's answer, before scoring.
+
+    Times are in seconds and measured by the backend, which alone knows where
+    setup ends and solving starts.
+    """
+
+    x: np.ndarray | None
+    status: Status
+    iterations: int = 0
+    setup_time: float = 0.0
+    solve_time: float = 0.0
+    evaluations: int = 0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+class SolveResult:
+    """The one result type every backend returns.
+
+    Attributes
+    ----------
+    x : ndarray or None
+        The point returned (``None`` if the backend gave none).
+    status : Status
+        Normalised status.
+    cost : float
+        ``problem.cost(x)`` computed by mpcbench, never taken from the solver
+        (NaN without a point). Computed on first access, so that scoring costs
+        nothing on the control path of a loop that does not look at it.
+    violation : float
+        ``problem.violation(x)`` computed by mpcbench (inf without a point), likewise.
+    iterations : int
+        Solver iterations (metaheuristics: generations).
+    setup_time, solve_time : float
+        Seconds spent in the solver's setup/update and in its solve call.
+    wall_time : float
+        Seconds for the whole :meth:`Backend.solve` call, wrapper included.
+    evaluations : int
+        Objective evaluations (metaheuristics; 0 for exact solvers).
+    extras : dict
+        Solver-specific information (raw status string, duals, error message...).
+    """
+
+    __slots__ = ("x", "status", "iterations", "setup_time", "solve_time", "wall_time", "evaluations", "extras",
+                 "_cost", "_violation", "_problem")
+
+    def __init__(self, x, status: Status, cost: float | None = None, violation: float | None = None,
+                 iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0, wall_time: float = 0.0,
+                 evaluations: int = 0, extras: dict[str, Any] | None = None, *, problem=None) -> None:
+        self.x = x
+        self.status = status
+        self.iterations = iterations
+        self.setup_time = setup_time
+        self.solve_time = solve_time
+        self.wall_time = wall_time
+        self.evaluations = evaluations
+        self.extras = {} if extras is None else extras
+        self._cost = cost
+        self._violation = violation
+        self._problem = problem
+
+    @property
+    def cost(self) -> float:
+        if self._cost is None:
+            self._cost = self._problem.cost(self.x) if (self.x is not None and self._problem is not None) \
+                else float("nan")
+        return self._cost
+
+    @property
+    def violation(self) -> float:
+        if self._violation is None:
+            self._violation = self._problem.violation(self.x) if (self.x is not None and self._problem is not None) \
+                else float("inf")
+        return self._violation
+
+    @property
+    def ok(self) -> bool:
+        return self.x is not None and self.status._usable
+
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, violation={self.violation:.3g}, "
+                f"iterations={self.iterations}, wall_time={self.wall_time:.3g} s)")
+
+
+@dataclass(frozen=True)
+class NoOptions:
+    """A backend without options."""
+
+
+def _check_option_type(backend: str, f: dataclasses.Field, value: Any, hints: dict) -> Any:
+    """Check (and lightly coerce) one option value against its declared type."""
+    tp = hints.get(f.name, f.type)
+    origin = typing.get_origin(tp)
+    allowed = typing.get_args(tp) if origin in (typing.Union, types.UnionType) else (tp,)
+    for a in allowed:
+        if a is type(None) and value is None:
+            return value
+        if a is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if a is int and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            return int(value)
+        if a is bool and isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if a is str and isinstance(value, str):
+            return value
+        if a not in (float, int, bool, str, type(None)) and not isinstance(a, str):
+            try:
+                if isinstance(value, a):
+                    return value
+            except TypeError:  # parametrised generics: accept
+                return value
+    names = " or ".join(getattr(a, "__name__", str(a)) for a in allowed)
+    raise OptionError(f"backend '{backend}': option '{f.name}' must be {names}, got {type(value).__name__} {value!r}")
+
+
+class Backend(abc.ABC):
+    """Base class of every solver backend.
+
+    Subclasses set the class attributes below and implement :meth:`_solve`
+    (and :meth:`reset` if they keep state). Construct through
+    :func:`mpcbench.get_solver` or directly with keyword options.
+    """
+
+    #: registered name (lower case), e.g. ``"osqp"``
+    name: ClassVar[str] = ""
+    #: what kind of method it is
+    kind: ClassVar[Kind] = Kind.OTHER
+    #: the problem class ``solve`` accepts (:class:`~mpcbench.QP`; NLP backends: ``NMPCProblem``)
+    problem_type: ClassVar[type] = QP
+    #: whether ``solve(problem, warm_start=x0)`` (or internal state) is used to warm-start
+    warm_starts: ClassVar[bool] = False
+    #: whether results depend on a random seed (then ``Options`` must have a ``seed`` field)
+    stochastic: ClassVar[bool] = False
+    #: import names of the libraries the backend needs
+    requires: ClassVar[tuple[str, ...]] = ()
+    #: distribution of the solver library whose version is reported (default: first of ``requires``)
+    distribution: ClassVar[str | None] = None
+    #: the pip extra, of the package that provides the backend, that installs ``requires``
+    extra: ClassVar[str | None] = None
+    #: frozen dataclass declaring the options
+    Options: ClassVar[type] = NoOptions
+    #: (distribution, version) of the package that provides the class, set by the registry
+    #: when it loads an entry point (see :meth:`provider`)
+    _provider: ClassVar[tuple[str, str] | None] = None
+
+    def __init__(self, **options: Any) -> None:
+        self.check_installed()
+        self.options = self.parse_options(options)
+
+    # --------------------------------------------------------------- metadata
+    @classmethod
+    def option_names(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls.Options)]
+
+    @classmethod
+    def parse_options(cls, options: dict[str, Any]):
+        """Validate ``options`` against :attr:`Options`; unknown names are rejected."""
+        fields = {f.name: f for f in dataclasses.fields(cls.Options)}
+        unknown = sorted(set(options) - set(fields))
+        if unknown:
+            known = ", ".join(fields) or "none"
+            raise OptionError(f"backend '{cls.name}' has no option '{unknown[0]}' (options: {known})")
+        hints = typing.get_type_hints(cls.Options)
+        checked = {k: _check_option_type(cls.name, fields[k], v, hints) for k, v in options.items()}
+        try:
+            return cls.Options(**checked)
+        except (ValueError, TypeError) as exc:
+            raise OptionError(f"backend '{cls.name}': {exc}") from None
+
+    @classmethod
+    def missing_requirements(cls) -> list[str]:
+        missing = []
+        for mod in cls.requires:
+            try:
+                importlib.import_module(mod)
+            except ImportError:
+                missing.append(mod)
+        return missing
+
+    @classmethod
+    def is_installed(cls) -> bool:
+        return not cls.missing_requirements()
+
+    @classmethod
+    def provider(cls) -> tuple[str, str] | None:
+        """``(distribution, version)`` of the installed package that provides this backend
+        class (``mpcbench`` for the built-in ones, a plugin's own package otherwise), or
+        ``None`` for a class defined outside any installed package (a script, a test)."""
+        if cls._provider is not None:
+            return cls._provider
+        return provider_of_module(cls.__module__)
+
+    @classmethod
+    def install_hint(cls, missing: str) -> str:
+        """What to run to install the missing library ``missing``: the providing package's
+        extra when the backend declares one, else the library's own distribution."""
+        prov = cls.provider()
+        if cls.extra and prov is not None:
+            return f"pip install '{prov[0]}[{cls.extra}]'"
+        return f"pip install {cls.distribution or missing}"
+
+    @classmethod
+    def check_installed(cls) -> None:
+        missing = cls.missing_requirements()
+        if missing:
+            raise SolverNotInstalled(
+                f"backend '{cls.name}' needs the Python package '{missing[0]}', which is not installed: "
+                f"{cls.install_hint(missing[0])}")
+
+    @classmethod
+    def version(cls) -> str:
+        """Version of the underlying solver library ("-" if it is missing); the providing
+        package's version for a backend without a library."""
+        dist = cls.distribution or (cls.requires[0] if cls.requires else None)
+        if dist is None:
+            prov = cls.provider()
+            if prov is not None:
+                return prov[1]
+            from mpcbench import __version__
+
+            return __version__
+        try:
+            return importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            return "-"
+
+    # -------------------------------------------------------------- protocol
+    @abc.abstractmethod
+    def _solve(self, qp: Any, warm_start: np.ndarray | None) -> RawSolution:
+        """Solve ``qp`` (a :attr:`problem_type`); return the raw answer and the backend's own timings."""
+
+    def reset(self) -> None:
+        """Forget any state kept between calls (stateless backends: nothing to do)."""
+
+    def solve(self, qp: Problem, warm_start: np.ndarray | None = None) -> SolveResult:
+        """Solve ``qp`` and return a :class:`SolveResult` scored by ``qp`` itself. Never raises for
+        solver failures: an exception, a non-finite or mis-shaped point becomes ``Status.ERROR``.
+
+        Raises
+        ------
+        ProblemError
+            If ``qp`` is not a :attr:`problem_type` (a programming error, not a solver failure).
+        """
+        if not isinstance(qp, self.problem_type):
+            raise ProblemError(f"backend '{self.name}' solves {self.problem_type.__name__} problems, "
+                               f"got {type(qp).__name__}")
+        n = qp.n
+        if warm_start is not None:
+            if type(warm_start) is not np.ndarray or warm_start.dtype != np.float64:
+                warm_start = np.asarray(warm_start, dtype=np.float64)
+            if warm_start.shape != (n,) or not math.isfinite(warm_start.sum()):
+                warm_start = None
+        t0 = time.perf_counter()
+        try:
+            raw = self._solve(qp, warm_start)
+        except Exception as exc:  # a failing solver is a result, not a crash
+            wall = time.perf_counter() - t0
+            return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
+                               extras={"error": f"{type(exc).__name__}: {exc}"})
+        wall = time.perf_counter() - t0
+        x, status, extras = raw.x, raw.status, raw.extras
+        if x is not None:
+            if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float64).reshape(-1)
+            # x'x is finite exactly when every entry is, short of entries beyond 1e154 (treated as
+            # non-finite: no QP answer is that large): one BLAS call, no temporary, 0.3 us
+            if x.shape != (n,) or not math.isfinite(x.dot(x)):
+                extras = {**extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
+                x, status = None, Status.ERROR
+        if x is None and status._usable:
+            status = Status.ERROR
+        return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time, wall,
+                           raw.evaluations, extras, problem=qp)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.options})"
+
+
+@functools.lru_cache(maxsize=None)
+def provider_of_module(module: str) -> tuple[str, str] | None:
+    """``(distribution, version)`` of the installed package holding the top-level package of
+    ``module``, or None (looked up once per top-level name)."""
+    top = module.partition(".")[0]
+    names = importlib.metadata.packages_distributions().get(top)
+    if not names:
+        return None
+    try:
+        return names[0], importlib.metadata.version(names[0])
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+class BackendFamily:
+    """A group of backends registered under one entry point as ``prefix:member``.
+
+    Used for adapters such as ``qpsolvers:<solver>`` and ``mealpy:<algorithm>``.
+    Subclasses implement :meth:`members` (the members installed now) and
+    :meth:`backend_class` (the Backend subclass for one member).
+    """
+
+    #: the entry point's name, e.g. ``"qpsolvers"``
+    prefix: ClassVar[str] = ""
+    #: the kind of every member
+    kind: ClassVar[Kind] = Kind.OTHER
+    #: import names of the library the family needs to list its members
+    requires: ClassVar[tuple[str, ...]] = ()
+    #: the pip extra, of the package that provides the family, that installs ``requires``
+    extra: ClassVar[str | None] = None
+    #: ``(distribution, version)`` of the providing package, set by the registry
+    _provider: ClassVar[tuple[str, str] | None] = None
+
+    def members(self) -> list[str]:  # pragma: no cover - interface
+        """The member names installed now (an ImportError if the family's library is missing)."""
+        raise NotImplementedError
+
+    def backend_class(self, member: str) -> type[Backend]:  # pragma: no cover - interface
+        """The Backend subclass of one member."""
+        raise NotImplementedError
+
+    def install_hint(self) -> str:
+        """What to run to install the family's library (see :meth:`Backend.install_hint`)."""
+        prov = self._provider or provider_of_module(type(self).__module__)
+        if self.extra and prov is not None:
+            return f"pip install '{prov[0]}[{self.extra}]'"
+        return f"pip install {self.requires[0]}" if self.requires else ""

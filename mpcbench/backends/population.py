@@ -1,0 +1,341 @@
+"""Shared machinery of the population-based (metaheuristic) backends: a base class for plugins.
+
+The built-in ``ssa``, ``ga`` and ``pso`` backends, and the ``mealpy:<algorithm>`` adapter,
+all search the QP variable ``x`` (in MPC: the increment sequence Delta U) and rank
+candidates by the same *penalised fitness*; this module turns a :class:`~mpcbench.QP`
+into that search problem. A metaheuristic plugin derives from :class:`PopulationBackend`
+and implements ``_run`` on a :class:`SearchProblem` (see ``docs/backends.md``); it then
+treats constraints, seeds and warm starts exactly as the built-in ones do.
+
+Box bounds
+    Every row of ``A`` with exactly one nonzero entry ``a`` (in column ``j``) is a bound
+    on ``x_j``: ``lb/a <= x_j <= ub/a`` (swapped when ``a < 0``). All such rows are
+    intersected into per-variable bounds ``[lo, hi]``. Every candidate the algorithms
+    produce is clipped to this box, so box rows are satisfied by construction. A box
+    emptied by contradictory rows (``lo_j > hi_j``) is collapsed to its midpoint; the
+    violation that remains is reported, not hidden.
+Search box
+    A variable without a finite bound on one side gets, on that side, the bound
+    ``c_j -/+ search_radius``, where ``c`` is the origin, or the warm start when
+    ``use_warm_start`` is on and one is given (``c`` is first clipped to the finite
+    bounds). The initial population is drawn uniformly in this search box, and all
+    candidates are clipped to it.
+General rows
+    Every other row (two or more nonzeros, or none) is handled by a penalty::
+
+        fitness(x) = 1/2 x'Hx + g'x + mu * sum_i p(v_i),
+        v_i = max(0, lb_i - a_i x, a_i x - ub_i),
+        p(v) = v**2  (penalty="quadratic")   or   p(v) = v  (penalty="l1", exact penalty),
+        mu = penalty_weight * max_ij |H_ij|   (penalty_weight alone if H = 0),
+
+    so that ``penalty_weight`` is relative to the curvature of the objective and the
+    penalty is invariant to a rescaling of the cost. With the quadratic penalty the
+    penalised minimiser violates active rows by about ``lambda_i / (2 mu)``; the L1
+    penalty is exact once ``mu`` exceeds the largest multiplier. The fitness omits the
+    constant ``qp.offset`` (it changes no ranking); ``extras["fitness"]`` adds it back.
+    mpcbench's wrapper reports ``qp.cost`` and ``qp.violation`` of the returned point.
+
+Randomness
+    Each backend instance creates one ``numpy.random.Generator`` from its ``seed`` option
+    (``np.random.default_rng(seed)``) and passes it into the compiled kernels, which draw
+    every random number from it. The generator advances across calls, so a closed-loop
+    run (a sequence of solves) is reproducible from the seed; :meth:`reset` re-creates it,
+    after which the same sequence of QPs gives the same results again.
+
+Warm start
+    With ``use_warm_start=True``, ``solve(qp, warm_start=x0)`` puts ``clip(x0)`` into the
+    initial population in place of the first random individual (and centres the search
+    box of unbounded variables on it). With ``use_warm_start=False`` (the default, as in
+    the seed paper, which re-initialises the swarm at every MPC step) it is ignored.
+
+Speed
+    The whole optimisation loop of each algorithm is one ``numba.njit(cache=True)``
+    kernel; the population's fitness is one batched product (``X @ H``, ``X @ A_g'``)
+    per generation, never a Python loop over individuals. Caveat of numba's on-disk
+    cache: a kernel in a backend module (``solvers/ssa.py``, ...) that calls a jitted helper of
+    this module is not recompiled when only this module changes; after editing a helper here,
+    delete the backend modules' ``__pycache__/*.nbi`` and ``*.nbc``.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
+
+import numba
+import numpy as np
+
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.core.qp import QP
+
+__all__ = ["PopulationOptions", "PopulationBackend", "SearchProblem", "prepare", "evaluate",
+           "penalised_fitness", "init_population", "clip_row", "randint", "sample_without_replacement",
+           "argmin", "argmax"]
+
+PENALTIES = ("quadratic", "l1")
+
+
+@dataclass(frozen=True)
+class PopulationOptions:
+    """Options shared by every population-based backend."""
+
+    seed: int = 0
+    """Seed of the backend's ``numpy.random.Generator`` (created once, advanced by every call)."""
+    population: int = 20
+    """Number of individuals (>= 2). Seed paper: 20."""
+    iterations: int = 50
+    """Number of generations after the initial population (>= 0). Seed paper: 50."""
+    use_warm_start: bool = False
+    """Inject ``warm_start`` (clipped to the box) into the initial population."""
+    search_radius: float = 10.0
+    """Half-width of the search interval of a variable side without a finite bound (units of x)."""
+    penalty: str = "quadratic"
+    """Penalty on general rows: ``"quadratic"`` (sum of squared violations) or ``"l1"`` (exact)."""
+    penalty_weight: float = 1e6
+    """Penalty weight relative to ``max |H_ij|``: ``mu = penalty_weight * max |H_ij|`` (> 0)."""
+
+    def __post_init__(self) -> None:
+        if self.population < 2:
+            raise ValueError(f"option 'population' must be >= 2, got {self.population}")
+        if self.iterations < 0:
+            raise ValueError(f"option 'iterations' must be >= 0, got {self.iterations}")
+        if not (np.isfinite(self.search_radius) and self.search_radius > 0):
+            raise ValueError(f"option 'search_radius' must be finite and > 0, got {self.search_radius}")
+        if self.penalty not in PENALTIES:
+            raise ValueError(f"option 'penalty' must be one of {PENALTIES}, got {self.penalty!r}")
+        if not (np.isfinite(self.penalty_weight) and self.penalty_weight > 0):
+            raise ValueError(f"option 'penalty_weight' must be finite and > 0, got {self.penalty_weight}")
+
+
+class SearchProblem(NamedTuple):
+    """A QP as the population-based kernels see it (all arrays C-contiguous float64)."""
+
+    H: np.ndarray          # (n, n)
+    g: np.ndarray          # (n,)
+    AgT: np.ndarray        # (n, m_g) general rows, transposed
+    lg: np.ndarray         # (m_g,)
+    ug: np.ndarray         # (m_g,)
+    mu: float              # absolute penalty weight
+    l1: bool               # exact L1 penalty instead of quadratic
+    lo: np.ndarray         # (n,) search box (finite)
+    hi: np.ndarray         # (n,)
+    x0: np.ndarray         # (n,) warm start clipped to the box (zeros if none)
+    has_x0: bool           # whether x0 is injected
+    n_box_rows: int        # rows turned into bounds
+    n_general_rows: int    # rows handled by the penalty
+
+
+# --------------------------------------------------------------------------- kernels
+@numba.njit(cache=True)
+def _split_rows(A, lb, ub, center, radius):
+    """Bounds from single-nonzero rows, search box, and the general rows (see module doc)."""
+    m, n = A.shape
+    lo = np.full(n, -np.inf)
+    hi = np.full(n, np.inf)
+    general = np.empty(m, np.int64)
+    ng = 0
+    for r in range(m):
+        cnt = 0
+        col = -1
+        for j in range(n):
+            if A[r, j] != 0.0:
+                cnt += 1
+                col = j
+        if cnt == 1:
+            a = A[r, col]
+            if a > 0.0:
+                lo_r, hi_r = lb[r] / a, ub[r] / a
+            else:
+                lo_r, hi_r = ub[r] / a, lb[r] / a
+            if lo_r > lo[col]:
+                lo[col] = lo_r
+            if hi_r < hi[col]:
+                hi[col] = hi_r
+        else:
+            general[ng] = r
+            ng += 1
+    for j in range(n):
+        # an empty box is collapsed to its midpoint
+        if lo[j] > hi[j] and np.isfinite(lo[j]) and np.isfinite(hi[j]):
+            mid = 0.5 * (lo[j] + hi[j])
+            lo[j] = mid
+            hi[j] = mid
+        c = center[j]
+        if np.isfinite(lo[j]) and c < lo[j]:
+            c = lo[j]
+        if np.isfinite(hi[j]) and c > hi[j]:
+            c = hi[j]
+        if not np.isfinite(lo[j]):
+            lo[j] = c - radius
+        if not np.isfinite(hi[j]):
+            hi[j] = c + radius
+        if lo[j] > hi[j]:  # only with an infinite lower bound of +inf or the like
+            mid = 0.5 * (lo[j] + hi[j])
+            lo[j] = mid
+            hi[j] = mid
+    AgT = np.empty((n, ng))
+    lg = np.empty(ng)
+    ug = np.empty(ng)
+    for k in range(ng):
+        r = general[k]
+        for j in range(n):
+            AgT[j, k] = A[r, j]
+        lg[k] = lb[r]
+        ug[k] = ub[r]
+    return lo, hi, AgT, lg, ug, m - ng
+
+
+@numba.njit(cache=True)
+def evaluate(X, H, g, AgT, lg, ug, mu, l1, out):
+    """Penalised fitness of every row of ``X`` into ``out``: two batched matrix products."""
+    k, n = X.shape
+    if k == 0:
+        return
+    XH = X @ H
+    for i in range(k):
+        s = 0.0
+        for j in range(n):
+            s += X[i, j] * (0.5 * XH[i, j] + g[j])
+        out[i] = s
+    mg = AgT.shape[1]
+    if mg > 0:
+        AX = X @ AgT
+        for i in range(k):
+            pen = 0.0
+            for r in range(mg):
+                v = lg[r] - AX[i, r]
+                w = AX[i, r] - ug[r]
+                if w > v:
+                    v = w
+                if v > 0.0:
+                    pen += v if l1 else v * v
+            out[i] += mu * pen
+
+
+@numba.njit(cache=True)
+def clip_row(x, lo, hi):
+    """Clip ``x`` (1-D, in place) to ``[lo, hi]``."""
+    for j in range(x.shape[0]):
+        if x[j] < lo[j]:
+            x[j] = lo[j]
+        elif x[j] > hi[j]:
+            x[j] = hi[j]
+
+
+@numba.njit(cache=True)
+def init_population(rng, lo, hi, n_pop, x0, has_x0):
+    """``n_pop`` individuals uniform in ``[lo, hi]``; the first replaced by ``x0`` if given."""
+    n = lo.shape[0]
+    X = np.empty((n_pop, n))
+    for i in range(n_pop):
+        for j in range(n):
+            X[i, j] = lo[j] + (hi[j] - lo[j]) * rng.random()
+    if has_x0:
+        for j in range(n):
+            X[0, j] = x0[j]
+    return X
+
+
+@numba.njit(cache=True)
+def randint(rng, n):
+    """Uniform integer in ``[0, n)`` from one ``rng.random()`` (numba's ``integers`` is ~10x slower)."""
+    k = int(rng.random() * n)
+    return k if k < n else n - 1
+
+
+@numba.njit(cache=True)
+def sample_without_replacement(rng, n, k):
+    """``k`` distinct integers of ``[0, n)`` in random order (partial Fisher-Yates shuffle)."""
+    perm = np.arange(n)
+    for i in range(k):
+        j = i + randint(rng, n - i)
+        t = perm[i]
+        perm[i] = perm[j]
+        perm[j] = t
+    return perm[:k].copy()
+
+
+@numba.njit(cache=True)
+def argmin(F):
+    best = 0
+    for i in range(1, F.shape[0]):
+        if F[i] < F[best]:
+            best = i
+    return best
+
+
+@numba.njit(cache=True)
+def argmax(F):
+    worst = 0
+    for i in range(1, F.shape[0]):
+        if F[i] > F[worst]:
+            worst = i
+    return worst
+
+
+# --------------------------------------------------------------------------- python side
+def prepare(qp: QP, options: PopulationOptions, warm_start: np.ndarray | None) -> SearchProblem:
+    """Turn ``qp`` into a :class:`SearchProblem` (box, search box, penalised rows)."""
+    n = qp.n
+    H = np.ascontiguousarray(qp.H_dense, dtype=np.float64)
+    g = np.ascontiguousarray(qp.g, dtype=np.float64)
+    A = np.ascontiguousarray(qp.A_dense, dtype=np.float64)
+    has_x0 = bool(options.use_warm_start and warm_start is not None)
+    center = np.ascontiguousarray(warm_start, dtype=np.float64) if has_x0 else np.zeros(n)
+    lo, hi, AgT, lg, ug, n_box = _split_rows(A, qp.lb, qp.ub, center, options.search_radius)
+    scale = float(np.max(np.abs(H))) if H.size else 0.0
+    mu = options.penalty_weight * (scale if scale > 0.0 else 1.0)
+    x0 = np.minimum(np.maximum(center, lo), hi) if has_x0 else center
+    return SearchProblem(H, g, AgT, lg, ug, mu, options.penalty == "l1", lo, hi, x0, has_x0,
+                         int(n_box), int(qp.m - n_box))
+
+
+def penalised_fitness(prob: SearchProblem, X: np.ndarray) -> np.ndarray:
+    """Penalised fitness of the rows of ``X`` (the same function the kernels use)."""
+    X = np.ascontiguousarray(np.atleast_2d(X), dtype=np.float64)
+    out = np.empty(X.shape[0])
+    evaluate(X, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1, out)
+    return out
+
+
+class PopulationBackend(Backend):
+    """Base of the population-based backends: options, generator, box and timing.
+
+    Subclasses implement :meth:`_run` (the search on a prepared problem) and
+    :meth:`budget_evaluations` (the number of fitness evaluations a budget implies).
+    """
+
+    kind: ClassVar[Kind] = Kind.METAHEURISTIC
+    stochastic: ClassVar[bool] = True
+    warm_starts: ClassVar[bool] = True
+    Options: ClassVar[type] = PopulationOptions
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        self.reset()
+
+    def reset(self) -> None:
+        """Re-create the random generator from the ``seed`` option."""
+        self.rng = np.random.default_rng(self.options.seed)
+
+    @classmethod
+    @abc.abstractmethod
+    def budget_evaluations(cls, options) -> int:
+        """Fitness evaluations of one solve with ``options`` (see the module docstring)."""
+
+    @abc.abstractmethod
+    def _run(self, prob: SearchProblem) -> tuple[np.ndarray, float, int]:
+        """Search ``prob``; return the best point, its penalised fitness and the evaluations."""
+
+    def _solve(self, qp: QP, warm_start: np.ndarray | None) -> RawSolution:
+        t0 = time.perf_counter()
+        prob = prepare(qp, self.options, warm_start)
+        t1 = time.perf_counter()
+        x, fit, nfe = self._run(prob)
+        t2 = time.perf_counter()
+        extras = {"fitness": float(fit) + qp.offset, "box_rows": prob.n_box_rows,
+                  "penalised_rows": prob.n_general_rows, "warm_started": prob.has_x0}
+        return RawSolution(x, Status.ITERATION_LIMIT, iterations=self.options.iterations,
+                           setup_time=t1 - t0, solve_time=t2 - t1, evaluations=int(nfe), extras=extras)

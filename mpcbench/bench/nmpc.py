@@ -1,0 +1,167 @@
+"""Benchmark of the standalone NMPC: IPOPT to convergence against the real-time iteration.
+
+Both methods run, one after the other in one process, the same closed loop
+(default: the seed's helix from rest at the origin, no disturbance, the plant's
+true parameters equal to the believed ones) and are compared on:
+
+- ``median_ms``, ``p95_ms``, ``max_ms``: wall time per controller step of the
+  optimiser call (:attr:`SimLog.solve_time`, i.e. ``Backend.solve`` including its
+  scoring), over every step but the first; ``first_ms`` is the first step, which
+  includes building the solver (and, for the RTI, the SQP iterated to
+  convergence from the cold start); ``deadline_miss_rate``: fraction of steps
+  slower than the controller period.
+- ``step_median_ms``, ``step_p95_ms``: the same for the whole ``controller.step``
+  (disturbance estimate, reference preview, solve, warm-start shift), every step but the first.
+- ``dist_force_mean`` (N): mean norm of the disturbance-force estimate over the RMSE
+  window (NaN without disturbance estimation).
+- ``rmse_x``, ``rmse_y``, ``rmse_z`` (m): per-axis position RMSE over
+  ``[transient, duration]`` on the 1 kHz samples (:func:`mpcbench.simulation.metrics.compute_metrics`),
+  ``rmse`` the norm of the three; ``rmse_ratio*``: the same divided by IPOPT's
+  (the target is an RTI ratio within 1.10).
+- ``max_distance_to_ipopt`` (m): largest distance between the method's position
+  trajectory and IPOPT's over the whole run.
+
+Rows are the methods (``ipopt``, ``rti``) with their default options, i.e. with
+disturbance estimation (offset-free NMPC); ``compare=True`` (``--compare``) adds
+``ipopt-no-est`` and ``rti-no-est``, the same methods with
+``disturbance_estimation=False`` (the plain NMPC, no integral action).
+
+Run ``mpcbench bench-nmpc [--duration 20] [--disturbance seed] [--kappa 0.05] [--compare]``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mpcbench.control.nmpc.controller import make_nmpc
+from mpcbench.errors import ParameterError
+from mpcbench.model.disturbances import Disturbance, SeedDisturbance
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.references import Helix, Reference
+from mpcbench.simulation.metrics import compute_metrics
+from mpcbench.simulation.simulate import simulate
+
+__all__ = ["bench_nmpc"]
+
+
+def _disturbance(d: Disturbance | str | None) -> Disturbance | None:
+    if d is None or isinstance(d, Disturbance):
+        return d
+    if d == "none":
+        return None
+    if d == "seed":
+        return SeedDisturbance()
+    raise ParameterError(f"disturbance must be None, 'none', 'seed' or a Disturbance, got {d!r}")
+
+
+def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "rti"),
+               reference: Reference | None = None, disturbance: Disturbance | str | None = None,
+               plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
+               transient: float = 5.0, dt: float = 1e-3, compare: bool = False, **options: Any) -> pd.DataFrame:
+    """Run the NMPC with each method on one closed loop and tabulate time and tracking.
+
+    Parameters
+    ----------
+    duration : float
+        Simulated time per run (s).
+    methods : tuple of str
+        NMPC methods, ``"ipopt"`` and/or ``"rti"``; the ratios are against ``"ipopt"``
+        (NaN without it).
+    reference : Reference, optional
+        Default: the seed's :class:`~mpcbench.model.references.Helix`.
+    disturbance : Disturbance, "seed", "none" or None
+        ``"seed"`` is :class:`~mpcbench.model.disturbances.SeedDisturbance` (from 10 s on).
+    plant, believed : QuadrotorParams, optional
+        True parameters of the plant and the controller's believed ones (default: the seed's).
+    transient : float
+        Start of the RMSE window (s).
+    dt : float
+        Simulator step (s).
+    compare : bool
+        Also run every method with ``disturbance_estimation=False`` (rows ``<method>-no-est``).
+    **options
+        NMPC options shared by both methods (``horizon``, ``step``, weights...).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per method (index ``method``), columns as in the module docstring.
+    """
+    if not (0 <= transient < duration):
+        raise ParameterError(f"transient ({transient} s) must be in [0, duration = {duration} s)")
+    reference = reference or Helix()
+    dist = _disturbance(disturbance)
+    rows, logs = [], {}
+    runs = [(m, m, {}) for m in methods]
+    if compare:
+        runs += [(f"{m}-no-est", m, {"disturbance_estimation": False}) for m in methods]
+    for label, method, extra in runs:
+        ctrl = make_nmpc(method, believed=believed, **{**options, **extra})
+        step_times: list[float] = []
+        step = ctrl.step
+
+        def timed_step(*args, _step=step, _times=step_times, **kwargs):
+            t0 = time.perf_counter()
+            out = _step(*args, **kwargs)
+            _times.append(time.perf_counter() - t0)
+            return out
+
+        ctrl.step = timed_step  # the whole controller step, not just the solve
+        log = simulate(ctrl, reference, plant=plant, disturbance=dist, duration=duration, dt=dt)
+        logs[label] = log
+        m = compute_metrics(log, window=(transient, math.inf))
+        st = log.solve_time[1:]
+        st = st[np.isfinite(st)]
+        sw = np.asarray(step_times[1:])
+        fallback = log.info.get("fallback", np.zeros(0))
+        fnorm = log.info.get("dist_force_norm")
+        win = log.outer_t >= transient
+        rows.append({
+            "method": label,
+            "status": log.status.value,
+            "t_end": log.t_end,
+            "median_ms": float(np.median(st)) * 1e3 if st.size else math.nan,
+            "p95_ms": float(np.percentile(st, 95)) * 1e3 if st.size else math.nan,
+            "max_ms": float(st.max()) * 1e3 if st.size else math.nan,
+            "first_ms": float(log.solve_time[0]) * 1e3 if log.solve_time.size else math.nan,
+            "deadline_miss_rate": float(np.mean(st > log.period)) if st.size else math.nan,
+            "step_median_ms": float(np.median(sw)) * 1e3 if sw.size else math.nan,
+            "step_p95_ms": float(np.percentile(sw, 95)) * 1e3 if sw.size else math.nan,
+            "iterations_mean": float(np.mean(log.iterations[1:])) if log.iterations.size > 1 else math.nan,
+            "fallbacks": int(np.nansum(fallback)),
+            "rmse_x": m["rmse_x"], "rmse_y": m["rmse_y"], "rmse_z": m["rmse_z"],
+            "rmse": float(math.sqrt(m["rmse_x"] ** 2 + m["rmse_y"] ** 2 + m["rmse_z"] ** 2)),
+            "max_attitude_error": m["max_attitude_error"],
+            "dist_force_mean": float(np.mean(fnorm[win])) if fnorm is not None and win.any() else math.nan,
+        })
+    df = pd.DataFrame(rows).set_index("method")
+    for col in ("rmse_x", "rmse_y", "rmse_z", "rmse"):
+        base = df.loc["ipopt", col] if "ipopt" in df.index else math.nan
+        df[f"{col.replace('rmse', 'rmse_ratio')}"] = df[col] / base
+    if "ipopt" in logs:
+        ref_pos = logs["ipopt"].state[:, :3]
+        dists = []
+        for method in df.index:
+            pos = logs[method].state[:, :3]
+            n = min(len(pos), len(ref_pos))
+            dists.append(float(np.max(np.linalg.norm(pos[:n] - ref_pos[:n], axis=1))))
+        df["max_distance_to_ipopt"] = dists
+    else:
+        df["max_distance_to_ipopt"] = math.nan
+    df.attrs.update(duration=duration, transient=transient, reference=reference.describe(),
+                    disturbance=dist.describe() if dist is not None else {"name": "none"}, options=options)
+    return df
+
+
+TABLE_COLUMNS = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "step_median_ms", "step_p95_ms",
+                 "iterations_mean", "fallbacks", "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
+
+
+def format_table(df: pd.DataFrame) -> str:
+    """The benchmark's table as markdown (the columns ``mpcbench bench-nmpc`` prints)."""
+    return df[TABLE_COLUMNS].to_markdown(floatfmt=".4g")

@@ -1,0 +1,258 @@
+"""The open-loop QP benchmark (``mpcbench bench-qp``): qpbenchmark's view, for MPC.
+
+1. **Record** the QP sequence of a closed-loop run: the tuned MPC-SMC cascade
+   (DAQP) flies the seed's helix from rest, and at every MPC step the QP of the
+   requested preset is built from the controller's state. For ``tuned`` these
+   are the QPs the loop solved; for ``seed`` they are the seed's QPs (Np = Nc =
+   5) at the same states, because the seed preset's own loop diverges within a
+   second. The start transient makes many bounds active.
+2. **Solve** the sequence with each backend, *cold* (``reset()`` before every
+   call: a fresh setup, no warm start) and *warm* (one persistent backend, native
+   update, warm start from the previous solution shifted by one move).
+3. **Score** every answer against a high-accuracy reference
+   (:func:`mpcbench.core.problems.reference_solution`, independent of the backends)
+   with :func:`mpcbench.core.scoring.score`:
+   relative cost gap, constraint violation, first-move error; and time it.
+
+Reported per backend and mode: success rate (a solution with violation <= 1e-6
+and relative cost gap <= 1e-6 for exact backends; any solution for the others),
+median / p95 / max wall time per call, median setup time, deadline misses
+against Ts, median and max cost gap, max violation, and the **shifted geometric
+mean** of the wall times, ``exp(mean(log(t + s))) - s`` with ``s = 10 us``:
+general QP benchmarks shift by 10 s, which flattens everything below a
+millisecond; 10 us is about a tenth of the fastest MPC solves here, so it damps
+timer noise without hiding differences.
+
+Also measured, side by side in the same run: the raw native call of each native
+backend on the same QPs (the overhead ratio of mpcbench's call), and the full MPC
+step (QP build + solve) of the fastest exact backend.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from mpcbench.backends.base import Kind
+from mpcbench.core.conversions import to_qpsolvers_problem
+from mpcbench.core.qp import QP
+from mpcbench.core.scoring import score
+
+__all__ = ["record_qps", "RecordedSequence", "bench_qp", "export_qpsolvers", "shifted_geomean", "SHIFT"]
+
+SHIFT = 1e-5  # s, shift of the geometric mean
+
+
+def shifted_geomean(t, shift: float = SHIFT) -> float:
+    """Shifted geometric mean ``exp(mean(log(t + shift))) - shift`` of positive times (s)."""
+    t = np.asarray(t, dtype=float)
+    t = t[np.isfinite(t)]
+    if t.size == 0:
+        return math.nan
+    return float(np.exp(np.mean(np.log(t + shift))) - shift)
+
+
+@dataclass
+class RecordedSequence:
+    """QPs of consecutive MPC steps, the inputs that built them, and reference solutions."""
+
+    preset: str
+    qps: list[QP]
+    inputs: list[tuple]            # (eta_e, u_prev, eta_d, vartheta_d) per step
+    reference: list[np.ndarray]    # high-accuracy optimum per QP
+    sample_time: float
+
+    @property
+    def active_fraction(self) -> float:
+        """Fraction of the QPs with at least one active constraint at the optimum."""
+        n = 0
+        for qp, x in zip(self.qps, self.reference):
+            Ax = qp.A @ x
+            if np.any(np.minimum(Ax - qp.lb, qp.ub - Ax) < 1e-7):
+                n += 1
+        return n / max(1, len(self.qps))
+
+
+def record_qps(n_steps: int = 2000, preset: str = "tuned", reference=None) -> RecordedSequence:
+    """Record ``n_steps`` consecutive MPC QPs along the tuned cascade's closed loop on ``reference``."""
+    from mpcbench.control.cascade import PRESETS, make_mpc_smc
+    from mpcbench.control.mpc.builder import QPBuilder
+    from mpcbench.core.problems import reference_solution
+    from mpcbench.errors import ParameterError
+    from mpcbench.model.references import Helix
+    from mpcbench.simulation.simulate import simulate
+
+    if preset not in PRESETS:
+
+        raise ParameterError(f"unknown preset '{preset}'; known: {', '.join(PRESETS)}")
+    reference = reference or Helix()
+    ctrl = make_mpc_smc("tuned", "daqp")
+    target = QPBuilder(PRESETS[preset].mpc, validate=True)
+    qps, inputs = [], []
+    original = ctrl.builder.build
+
+    def build(eta_e, u_prev, eta_d, vd):
+        args = tuple(np.array(a, dtype=float) for a in (eta_e, u_prev, eta_d, vd))
+        qps.append(target.build(*args))
+        inputs.append(args)
+        return original(eta_e, u_prev, eta_d, vd)
+
+    ctrl.builder.build = build
+    log = simulate(ctrl, reference, duration=n_steps * ctrl.period)
+    if log.status.value != "completed":
+        raise RuntimeError(f"the recording run ended early: {log.status.value} ({log.reason})")
+    qps, inputs = qps[:n_steps], inputs[:n_steps]
+    return RecordedSequence(preset, qps, inputs, [reference_solution(q) for q in qps], ctrl.period)
+
+
+def export_qpsolvers(seq: RecordedSequence, directory: str | Path) -> list[Path]:
+    """Write every QP as a ``qpsolvers.Problem`` ``.npz`` file (``P, q, G, h, A, b, lb, ub``),
+    loadable with ``qpsolvers.Problem.load``, in the form of
+    :func:`mpcbench.core.conversions.to_qpsolvers_problem`."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k, qp in enumerate(seq.qps):
+        p = directory / f"mpc_{seq.preset}_{k:05d}.npz"
+        to_qpsolvers_problem(qp).save(str(p))
+        paths.append(p)
+    return paths
+
+
+def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
+    rows = []
+    x_prev = None
+    backend.reset()
+    for qp, x_ref in zip(seq.qps, seq.reference):
+        if not warm:
+            backend.reset()
+        ws = np.concatenate([x_prev[6:], np.zeros(6)]) if (warm and x_prev is not None) else None
+        r = backend.solve(qp, warm_start=ws)
+        x_prev = r.x if r.ok else None
+        s = score(qp, r.x, x_ref, 6)
+        gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
+        rows.append((r.wall_time, r.setup_time, r.solve_time, r.status.value, r.ok, gap, r.violation, fme))
+    return pd.DataFrame(rows, columns=["wall", "setup", "solve", "status", "ok", "gap", "violation", "fme"])
+
+
+def _summarise(name, kind, mode, df, ts):
+    exact = kind is Kind.EXACT_QP
+    good = df["ok"] & (df["violation"] <= 1e-6) & (~exact | (df["gap"].abs() <= 1e-6))
+    w = df["wall"]
+    return {
+        "backend": name, "kind": kind.value, "mode": mode, "qps": len(df),
+        "success_rate": float(good.mean()), "median_us": 1e6 * float(w.median()),
+        "p95_us": 1e6 * float(w.quantile(0.95)), "max_us": 1e6 * float(w.max()),
+        "shifted_geomean_us": 1e6 * shifted_geomean(w), "setup_median_us": 1e6 * float(df["setup"].median()),
+        "deadline_misses": int((w > ts).sum()), "gap_median": float(df["gap"].median()),
+        "gap_max": float(df["gap"].max()), "violation_max": float(df["violation"].max()),
+        "first_move_error_max": float(df["fme"].max()),
+    }
+
+
+def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: int = 20,
+             include_raw: bool = True) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Solve ``seq`` with every backend in ``names`` (default: every installed QP backend).
+
+    Returns ``(table, overhead, step)``: the per-backend/mode table, the raw-call overhead
+    table for native backends, and the full-MPC-step timing of each exact backend.
+    """
+    from mpcbench.backends.registry import available_solvers, get_solver, solver_class
+    from mpcbench.bench.raw_calls import make_raw
+
+    if names is None:
+        names = [n for n in available_solvers()
+                 if solver_class(n).kind in (Kind.EXACT_QP, Kind.METAHEURISTIC)
+                 and not n.startswith("mealpy:")]
+    warm_seq = RecordedSequence(seq.preset, seq.qps[:warmup], seq.inputs[:warmup], seq.reference[:warmup],
+                                seq.sample_time)
+    rows, over, steps = [], [], []
+    for name in names:
+        cls = solver_class(name)
+        b = get_solver(name)
+        _solve_sequence(b, warm_seq, True)  # compile / import / first-call costs out of the timing
+        modes = ("cold", "warm") if cls.kind is Kind.EXACT_QP else ("warm",)
+        for mode in modes:
+            rows.append(_summarise(name, cls.kind, mode, _solve_sequence(b, seq, mode == "warm"), seq.sample_time))
+        if cls.kind is Kind.EXACT_QP:
+            steps.append(_full_step(name, seq))
+            if include_raw:
+                raw = make_raw(name, b.options)
+                if raw is not None:
+                    over.append(_overhead(name, b, raw, seq))
+    table = pd.DataFrame(rows)
+    return table, pd.DataFrame(over), pd.DataFrame(steps)
+
+
+def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
+    """Median per-call time of mpcbench's warm call and of the raw native call, interleaved
+    QP by QP so that machine noise hits both alike. The order alternates from one QP to the
+    next: whichever call comes first after the other solver's workspace was touched pays
+    for the cache misses (about 15 % for DAQP here), so a fixed order would bias the ratio."""
+    backend.reset()
+    raw.reset()
+    for qp in seq.qps[:20]:
+        backend.solve(qp)
+        raw.solve(qp)
+    backend.reset()
+    raw.reset()
+    t_mb, t_raw = [], []
+    calls = [(backend.solve, t_mb), (raw.solve, t_raw)]
+    for k, qp in enumerate(seq.qps):
+        for solve, times in (calls if k % 2 == 0 else calls[::-1]):
+            t0 = time.perf_counter()
+            solve(qp)
+            times.append(time.perf_counter() - t0)
+    m_mb, m_raw = float(np.median(t_mb)), float(np.median(t_raw))
+    return {"backend": name, "mpcbench_median_us": 1e6 * m_mb, "raw_median_us": 1e6 * m_raw,
+            "ratio": m_mb / m_raw, "target": "<= 1.15"}
+
+
+def _full_step(name: str, seq: RecordedSequence) -> dict:
+    """QP build + warm solve per MPC step, as the cascade does it (trusted build path)."""
+    from mpcbench.backends.registry import get_solver
+    from mpcbench.control.cascade import PRESETS
+    from mpcbench.control.mpc.builder import QPBuilder
+
+    builder = QPBuilder(PRESETS[seq.preset].mpc, validate=False)
+    b = get_solver(name)
+    for args in seq.inputs[:20]:
+        b.solve(builder.build(*args))
+    b.reset()
+    builder.reset()
+    times, builds = [], []
+    x_prev = None
+    for args in seq.inputs:
+        t0 = time.perf_counter()
+        qp = builder.build(*args)
+        t1 = time.perf_counter()
+        ws = np.concatenate([x_prev[6:], np.zeros(6)]) if x_prev is not None else None
+        r = b.solve(qp, warm_start=ws)
+        t2 = time.perf_counter()
+        x_prev = r.x if r.ok else None
+        times.append(t2 - t0)
+        builds.append(t1 - t0)
+    return {"backend": name, "step_median_us": 1e6 * float(np.median(times)),
+            "step_p95_us": 1e6 * float(np.percentile(times, 95)),
+            "build_median_us": 1e6 * float(np.median(builds)), "target": "fastest <= 100"}
+
+
+def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
+    lines = [f"# bench-qp: {len(seq.qps)} consecutive MPC QPs, preset '{seq.preset}' "
+             f"({seq.qps[0].n} variables, {seq.qps[0].m} rows; constraints active at the optimum in "
+             f"{100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
+             "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds.", "",
+             table.to_markdown(index=False, floatfmt=".3g"), ""]
+    if len(overhead):
+        lines += ["## mpcbench call against the raw native call (warm, interleaved, order alternating)", "",
+                  overhead.to_markdown(index=False, floatfmt=".3g"), ""]
+    if len(steps):
+        best = steps.sort_values("step_median_us").iloc[0]
+        lines += ["## Full MPC step (QP build + warm solve)", "", steps.to_markdown(index=False, floatfmt=".3g"), "",
+                  f"fastest: {best['backend']} at {best['step_median_us']:.0f} us median (target <= 100 us)", ""]
+    return "\n".join(lines)

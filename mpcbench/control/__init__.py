@@ -1,0 +1,14 @@
+"""Controllers: the interface, the controller-type registry, and the three kinds.
+
+``base`` (:class:`Controller`, :class:`Command`) <- ``standalone`` (the SMC baseline),
+``cascade`` (the seed's MPC-SMC, its MPC in ``mpc``) and ``nmpc`` (the nonlinear MPC
+baseline); ``registry`` says how a study builds each kind.
+"""
+
+from mpcbench.control.base import Command, Controller
+from mpcbench.control.cascade import MPCSMC, PRESETS, make_mpc_smc, mpc_qp
+from mpcbench.control.registry import ControllerType, controller_type, controller_types
+from mpcbench.control.standalone import StandaloneSMC
+
+__all__ = ["Command", "Controller", "MPCSMC", "PRESETS", "make_mpc_smc", "mpc_qp", "ControllerType",
+           "controller_type", "controller_types", "StandaloneSMC"]

@@ -1,0 +1,368 @@
+"""The seed's cascade: velocity-loop MPC (any QP backend) over the sliding-mode inner loop.
+
+Each outer step (period ``T_s``, the MPC's sampling time):
+
+1. **Operating point.** ``psi_d`` and its rate from the reference. Roll/pitch
+   cannot be chosen freely (seed-notes 1-2), so ``phi_d, theta_d`` come from
+   ``attitude_reference``: ``"inner"`` = the SMC's last force-direction attitude
+   (:attr:`~mpcbench.model.smc.SMC.attitude_command`, what the thrust direction is being driven to;
+   the flat attitude at the first step of a run, before the inner loop has run),
+   or ``"flat"`` = the tilt that produces ``m a_ref - G`` at the reference yaw
+   (differential flatness). The desired body velocity is
+   ``v_d = T(delta_d)' V_ref`` and the desired body rates
+   ``omega_d = R(phi_d, theta_d)^-1 delta_d'`` with ``delta_d'`` the flat
+   attitude rate (from the reference jerk; the inner loop's attitude command has
+   no known derivative, so it is used as the feed-forward in both cases).
+2. **Error state.** ``eta_e = [X - X_ref; wrap(delta - delta_d)]`` from the
+   measurement; ``xi = [eta_e; u_prev]`` where ``u_prev`` is the MPC's *own*
+   previous error-velocity command ``vartheta_e(t-1)``, not a measured velocity
+   (seed-notes 5).
+3. **QP** (:class:`~mpcbench.control.mpc.QPBuilder`) solved by the backend, warm-started
+   with the previous solution shifted by one move (zeros appended).
+4. **Receding horizon.** ``vartheta_e(t) = u_prev + dU*(t|t)`` (the seed's
+   ``vartheta_d(t) = vartheta_d(t-1) + d vartheta_e*(t|t)`` read in error
+   coordinates) and the command ``vartheta_cmd = vartheta_d + vartheta_e(t)``.
+   **Fallback:** if the solve fails (``not result.ok``) the increment is zero,
+   i.e. the previous error command is held (the shifted plan's first move is not
+   used: a failing solver says nothing about it); ``info["fallback"] = 1``.
+5. **Command.** The SMC tracks an *inertial* velocity, so the body-frame command
+   is rotated by ``T`` of the measured attitude (``velocity_frame="measured"``:
+   the MPC's own model ``X' = T(delta) v``, so what the MPC predicts is what it
+   asks for) or of ``delta_d`` (``"desired"``). Feed-forward acceleration
+   ``a_ref`` (the inner loop also ramps the command with it over the period). Yaw and yaw rate from the reference. Body
+   rates ``omega_d + omega_e`` only with ``rate_command`` (the seed's structure);
+   otherwise the SMC's attitude loop makes the rate command.
+
+``score_against="daqp"`` (any exact backend) solves every QP a second time with
+that backend, *after* the backend under test, on its own state, and logs
+``cost_gap``, ``violation``, ``first_move_error`` and ``evaluations`` into
+``Command.info``; the control and ``Command.solve`` are those of the backend
+under test alone.
+
+:func:`mpc_qp` returns the QP of one step for a given state and reference without
+flying (the first step of a run: flat attitude reference, no previous command).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mpcbench.backends.base import Backend, Kind
+from mpcbench.backends.registry import get_solver
+from mpcbench.control.base import Command, Controller
+from mpcbench.control.mpc.builder import QPBuilder
+from mpcbench.control.mpc.settings import MPCSettings
+from mpcbench.core.qp import QP
+from mpcbench.core.scoring import score
+from mpcbench.errors import ParameterError
+from mpcbench.model.kinematics import body_rates, flat_attitude, nb_rotation, nb_wrap_angle
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.references import Reference
+from mpcbench.model.smc import SMC, SMCGains
+
+__all__ = ["MPCSMC", "CascadePreset", "PRESETS", "make_mpc_smc", "mpc_qp", "operating_point"]
+
+
+def operating_point(sample: tuple, gravity: float, attitude: tuple[float, float] | None, Td: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(X_ref, V_ref, a_ref, delta_d, vartheta_d, psi_d')`` of one step (module doc, item 1).
+
+    ``sample`` is ``(pos, vel, acc, jerk, yaw, yaw_rate)`` of the reference; ``attitude`` the
+    roll/pitch reference, or None for the flat attitude; ``Td`` (3, 3) receives
+    ``T(delta_d)``.
+    """
+    pos, vel, acc, jerk, psi, dpsi = sample
+    phi_f, theta_f, dphi, dtheta = flat_attitude(acc, jerk, psi, dpsi, gravity)
+    phi_d, theta_d = (phi_f, theta_f) if attitude is None else attitude
+    delta_d = np.array([phi_d, theta_d, psi])
+    nb_rotation(phi_d, theta_d, psi, Td)
+    vd = np.empty(6)
+    vd[:3] = Td.T @ vel
+    vd[3:] = body_rates(math.cos(phi_d), math.sin(phi_d), math.cos(theta_d), math.sin(theta_d), dphi, dtheta, dpsi)
+    return pos, vel, acc, delta_d, vd, dpsi
+
+
+def _pose_error(state: np.ndarray, pos: np.ndarray, delta_d: np.ndarray) -> np.ndarray:
+    """``eta_e = [X - X_ref; wrap(delta - delta_d)]``."""
+    eta_e = np.empty(6)
+    eta_e[:3] = state[:3] - pos
+    for i in range(3):
+        eta_e[3 + i] = nb_wrap_angle(state[3 + i] - delta_d[i])
+    return eta_e
+
+
+class _ReferenceCache:
+    """Samples of a reference on the controller's time grid, evaluated in chunks.
+
+    ``Reference.evaluate`` is vectorised; calling it once per step for one time
+    costs more than the QP build. Times off the grid ``k * period`` are
+    evaluated directly.
+    """
+
+    def __init__(self, period: float, chunk: int = 1000) -> None:
+        self.period = period
+        self.chunk = chunk
+        self.reference = None
+        self.k0 = 0
+        self.sample = None
+
+    def reset(self, reference) -> None:
+        self.reference = reference
+        self.sample = None
+
+    def __call__(self, t: float, reference):
+        """(pos, vel, acc, jerk, yaw, yaw_rate) at ``t``."""
+        k = int(round(t / self.period))
+        if reference is not self.reference or abs(k * self.period - t) > 1e-9 * max(1.0, abs(t)):
+            r = reference.evaluate(t)
+            return r.pos[0], r.vel[0], r.acc[0], r.jerk[0], float(r.yaw[0]), float(r.yaw_rate[0])
+        if self.sample is None or not (self.k0 <= k < self.k0 + self.chunk):
+            self.k0 = k
+            self.sample = reference.evaluate((k + np.arange(self.chunk)) * self.period)
+        i = k - self.k0
+        r = self.sample
+        return r.pos[i], r.vel[i], r.acc[i], r.jerk[i], float(r.yaw[i]), float(r.yaw_rate[i])
+
+
+@dataclass(frozen=True)
+class CascadePreset:
+    """A named cascade configuration: MPC settings and SMC gains."""
+
+    name: str
+    mpc: MPCSettings
+    gains: SMCGains
+    description: str = ""
+
+
+def _presets() -> dict[str, CascadePreset]:
+    return {
+        "seed": CascadePreset("seed", MPCSettings.seed(), SMCGains.seed(),
+                              "the seed's numbers and structure (MPC angular channel as the body-rate command)"),
+        "tuned": CascadePreset("tuned", MPCSettings.tuned(), SMCGains.tuned(),
+                               "separated in bandwidth, 30 variables (docs/tuning.md)"),
+        "tuned-attitude": CascadePreset(
+            "tuned-attitude", MPCSettings.tuned(rate_command=False), SMCGains.tuned(),
+            "the tuned MPC, body rates from the SMC's attitude loop instead of the MPC's angular channel "
+            "(the structure that tolerates inexact solvers, docs/tuning.md)"),
+    }
+
+
+#: the cascade presets by name
+PRESETS: dict[str, CascadePreset] = _presets()
+
+
+class MPCSMC(Controller):
+    """The MPC-SMC cascade with any QP backend.
+
+    Parameters
+    ----------
+    backend : Backend or str
+        A backend instance, or a registered name (``"daqp"``, ``"ssa"``, ...)
+        built with ``backend_options``.
+    settings : MPCSettings, optional
+        Default :meth:`MPCSettings.tuned`.
+    believed : QuadrotorParams, optional
+        Parameters the SMC believes in (default: the seed's airframe).
+    gains : SMCGains, optional
+        Inner-loop gains (default :meth:`SMCGains.tuned`).
+    backend_options : dict, optional
+        Options when ``backend`` is a name.
+    score_against : str, optional
+        An exact backend's name; every QP is also solved by it for scoring (see module doc).
+    warm_start : bool
+        Pass the previous solution shifted by one move (zeros appended) to
+        ``backend.solve`` (default). ``False``: no point is passed; stateful
+        backends still reuse their own state (e.g. DAQP's previous active set).
+    validate_qp : bool
+        ``True``: every QP goes through :class:`~mpcbench.QP`'s validating
+        constructor; ``False`` (default): only the first of a run does, later ones
+        use the builder's trusted fast path (same arrays, checked finite).
+    name : str, optional
+        Name for tables (default ``"mpc-smc:<backend>"``).
+    """
+
+    def __init__(self, backend: Backend | str = "daqp", settings: MPCSettings | None = None, *,
+                 believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
+                 backend_options: dict[str, Any] | None = None, score_against: str | None = None,
+                 warm_start: bool = True, validate_qp: bool = False, name: str | None = None) -> None:
+        if isinstance(backend, str):
+            backend = get_solver(backend, **(backend_options or {}))
+        elif backend_options:
+            raise ParameterError("backend_options are only used when backend is given by name")
+        if not isinstance(backend, Backend):
+            raise ParameterError(f"backend must be a Backend instance or a registered name, got {backend!r}")
+        self.backend = backend
+        self.settings = settings or MPCSettings.tuned()
+        if not isinstance(self.settings, MPCSettings):
+            raise ParameterError(f"settings must be an MPCSettings, got {type(self.settings).__name__}")
+        self.believed = believed or QuadrotorParams()
+        self.inner = SMC(self.believed, gains or SMCGains.tuned())
+        self.period = self.settings.sample_time
+        self.builder = QPBuilder(self.settings, validate=validate_qp)
+        self.reference_backend: Backend | None = None
+        if score_against is not None:
+            ref = get_solver(score_against)
+            if ref.kind is not Kind.EXACT_QP:
+                raise ParameterError(f"score_against must name an exact QP backend, got '{score_against}' "
+                                     f"({ref.kind.value})")
+            self.reference_backend = ref
+        self.score_against = score_against
+        self.warm_start = bool(warm_start)
+        self.name = name or f"mpc-smc:{backend.name}"
+        self._T = np.empty((3, 3))
+        self._Td = np.empty((3, 3))
+        self._ref = _ReferenceCache(self.period)
+        self.reset_state()
+
+    # ------------------------------------------------------------------ state
+    def reset_state(self) -> None:
+        self.u_prev = np.zeros(6)
+        self._x_prev: np.ndarray | None = None
+        self._first = True
+
+    def reset(self, reference: Reference, state0: np.ndarray) -> None:
+        super().reset(reference, state0)
+        self.backend.reset()
+        if self.reference_backend is not None:
+            self.reference_backend.reset()
+        self.builder.reset()
+        self._ref.reset(reference)
+        self.reset_state()
+
+    # ------------------------------------------------------------------- step
+    def operating_point(self, t: float, reference: Reference):
+        """``(X_ref, V_ref, a_ref, delta_d, vartheta_d, psi_d')`` at time ``t`` (see module doc)."""
+        attitude = None
+        if self.settings.attitude_reference == "inner" and not self._first:
+            att = self.inner.attitude_command
+            attitude = (float(att[0]), float(att[1]))
+        return operating_point(self._ref(t, reference), self.believed.gravity, attitude, self._Td)
+
+    def step(self, t: float, state: np.ndarray, reference: Reference) -> Command:
+        s = self.settings
+        pos, vel, acc, delta_d, vd, dpsi = self.operating_point(t, reference)
+        eta_e = _pose_error(state, pos, delta_d)
+        eta_d = np.concatenate([pos, delta_d])
+        qp = self.builder.build(eta_e, self.u_prev, eta_d, vd)
+        warm = None
+        if self.warm_start and self._x_prev is not None:
+            warm = np.concatenate([self._x_prev[6:], np.zeros(6)])
+        result = self.backend.solve(qp, warm_start=warm)
+        info: dict[str, float] = {"build_time": self.builder.last_build_time}
+        if result.ok:
+            x = result.x
+            du = x[:6]
+            self._x_prev = x
+            info["fallback"] = 0.0
+        else:
+            x = None
+            du = np.zeros(6)
+            self._x_prev = None
+            info["fallback"] = 1.0
+        if self.reference_backend is not None:
+            ref = self.reference_backend.solve(qp)
+            if ref.ok:
+                sc = score(qp, x, ref.x, 6)
+                info.update(cost_gap=sc.cost_gap, violation=sc.violation, first_move_error=sc.first_move_error)
+            else:
+                info.update(cost_gap=math.nan, violation=qp.violation(x) if x is not None else math.inf,
+                            first_move_error=math.nan)
+            info["evaluations"] = float(result.evaluations)
+            info["reference_failed"] = 0.0 if ref.ok else 1.0
+        self.u_prev = self.u_prev + du
+        cmd = vd + self.u_prev
+        if s.velocity_frame == "measured":
+            nb_rotation(state[3], state[4], state[5], self._T)
+            T = self._T
+        else:
+            T = self._Td
+        v_cmd = T @ cmd[:3]
+        a_cmd = acc.copy()
+        self._first = False
+        return Command(velocity=v_cmd, acceleration=a_cmd, yaw=float(delta_d[2]), yaw_rate=dpsi,
+                       body_rates=cmd[3:].copy() if s.rate_command else None, solve=result, info=info)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "period": self.period, "backend": self.backend.name,
+                "score_against": self.score_against,
+                "warm_start": self.warm_start, **{f"mpc_{k}": v for k, v in self.settings.describe().items()},
+                **self.inner.describe()}
+
+
+def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
+                 believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
+                 switching: str | None = None, score_against: str | None = None, warm_start: bool = True,
+                 **backend_options) -> MPCSMC:
+    """The MPC-SMC cascade of a named preset (``"seed"`` or ``"tuned"``) with a backend.
+
+    Parameters
+    ----------
+    preset : str
+        ``"seed"`` or ``"tuned"`` (:data:`PRESETS`, ``docs/tuning.md``).
+    backend : Backend or str
+        A backend instance or a registered name.
+    believed : QuadrotorParams, optional
+        Parameters the SMC believes in (default: the seed's airframe).
+    gains : SMCGains, optional
+        Replaces the preset's SMC gains.
+    switching : str, optional
+        ``"sat"`` or ``"sign"``: the switching function of the (preset's or given) gains.
+    score_against, warm_start
+        See :class:`MPCSMC`.
+    **backend_options
+        Options of the backend when it is given by name.
+    """
+    try:
+        p = PRESETS[preset]
+    except KeyError:
+        raise ParameterError(f"unknown preset '{preset}'; known: {', '.join(PRESETS)}") from None
+    if not isinstance(backend, str) and backend_options:
+        raise ParameterError("backend options are only used when backend is given by name")
+    g = gains or p.gains
+    if switching is not None:
+        g = dataclasses.replace(g, switching=switching)
+    label = backend if isinstance(backend, str) else backend.name
+    return MPCSMC(backend, p.mpc, believed=believed, gains=g, backend_options=backend_options or None,
+                  score_against=score_against, warm_start=warm_start, name=f"mpc-smc[{preset}]:{label}")
+
+
+def mpc_qp(state, reference: Reference, t: float = 0.0, *, preset: str = "tuned",
+           settings: MPCSettings | None = None, u_prev=None, gravity: float = 9.81) -> QP:
+    """The QP the cascade's MPC solves at time ``t`` for the measured ``state`` on ``reference``.
+
+    As at the first step of a run: the roll/pitch reference is the flat attitude of the
+    reference (the inner loop has not run yet) and the MPC's previous error-velocity command
+    is ``u_prev`` (default zero). ``mpcbench.get_solver(name).solve(mpc_qp(...))`` solves it.
+
+    Parameters
+    ----------
+    state : (12,) array_like
+        The measured state ``[x, y, z, phi, theta, psi, vx, vy, vz (body), p, q, r]``.
+    reference : Reference
+    t : float
+        Time (s).
+    preset : str
+        A cascade preset (:data:`PRESETS`) whose MPC settings are used, unless ``settings``.
+    settings : MPCSettings, optional
+    u_prev : (6,) array_like, optional
+        The previous error-velocity command ``vartheta_e(t-1)``.
+    gravity : float
+        Gravity of the flat attitude (m/s^2).
+    """
+    if settings is None:
+        if preset not in PRESETS:
+            raise ParameterError(f"unknown preset '{preset}'; known: {', '.join(PRESETS)}")
+        settings = PRESETS[preset].mpc
+    x = np.asarray(state, dtype=np.float64)
+    if x.shape != (12,) or not np.all(np.isfinite(x)):
+        raise ParameterError(f"state must be a finite vector of shape (12,), got shape {np.shape(state)}")
+    r = reference.evaluate(float(t))
+    sample = (r.pos[0], r.vel[0], r.acc[0], r.jerk[0], float(r.yaw[0]), float(r.yaw_rate[0]))
+    pos, _, _, delta_d, vd, _ = operating_point(sample, gravity, None, np.empty((3, 3)))
+    u = np.zeros(6) if u_prev is None else np.asarray(u_prev, dtype=np.float64)
+    return QPBuilder(settings).build(_pose_error(x, pos, delta_d), u, np.concatenate([pos, delta_d]), vd)

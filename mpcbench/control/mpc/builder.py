@@ -1,0 +1,193 @@
+"""The seed's velocity-loop MPC, posed as one dense QP per step: :class:`QPBuilder`.
+
+``QPBuilder(settings).build(eta_e, u_prev, eta_d, vartheta_d)`` returns the QP in the
+increments ``dU`` (``6 N_c`` variables, ``12 N_c`` rows) whose ``cost`` is the seed's J
+exactly. The maths (linearisation of ``eta' = J(eta) vartheta``, exact ZOH, the augmented
+model, the prediction and the cost) is written out in :mod:`mpcbench.control.mpc.kernels`,
+which also holds the compiled code; :mod:`mpcbench.control.mpc.analysis` forms the
+prediction matrices explicitly. A controller that wants the QP of a given state and
+reference without flying (the README's example) calls :func:`mpcbench.mpc_qp`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from mpcbench.control.mpc.kernels import nb_build, nb_jacobian, nb_zoh
+from mpcbench.control.mpc.settings import MPCSettings
+from mpcbench.core.qp import QP
+from mpcbench.errors import ParameterError
+
+__all__ = ["QPBuilder", "kinematics_jacobians", "discretise"]
+
+
+def _vec(name: str, v, n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ParameterError(f"{name} must be a finite vector of shape ({n},), got shape {np.shape(v)}")
+    return a
+
+
+def kinematics_jacobians(eta_d, vartheta_d) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_c, B_c)`` of the kinematics linearised at ``(eta_d, vartheta_d)`` (6-vectors)."""
+    eta_d, vartheta_d = _vec("eta_d", eta_d, 6), _vec("vartheta_d", vartheta_d, 6)
+    A, B = np.empty((6, 6)), np.empty((6, 6))
+    nb_jacobian(eta_d[3], eta_d[4], eta_d[5], vartheta_d, A, B)
+    return A, B
+
+
+def discretise(Ac, Bc, ts: float, method: str = "series") -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation ``(A, B)`` of ``x' = A_c x + B_c u`` at ``ts`` (s)."""
+    Ac = np.ascontiguousarray(Ac, dtype=np.float64)
+    Bc = np.ascontiguousarray(Bc, dtype=np.float64)
+    n, m = Ac.shape[0], Bc.shape[1]
+    if method == "expm":
+        from scipy.linalg import expm
+
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = Ac, Bc
+        E = expm(M * ts)
+        return E[:n, :n].copy(), E[:n, n:].copy()
+    if method != "series":
+        raise ParameterError(f"discretisation must be 'series' or 'expm', got {method!r}")
+    if Ac.shape != (n, n) or Bc.shape != (n, n):
+        raise ParameterError(f"the series discretisation needs square A_c and B_c of equal size, "
+                             f"got {Ac.shape} and {Bc.shape}")
+    Ad, Bd = np.empty((n, n)), np.empty((n, n))
+    nb_zoh(Ac, Bc, float(ts), Ad, Bd)
+    return Ad, Bd
+
+
+def _trusted_qp(H, g, A, lb, ub, offset: float) -> QP:
+    """A :class:`QP` from arrays the builder made valid by construction (skips the checks).
+
+    Sets exactly the attributes :meth:`QP.__init__` sets; ``tests/test_mpc.py``
+    checks that both paths give the same attributes, so a change of the QP
+    type cannot go unnoticed.
+    """
+    qp = QP.__new__(QP)
+    qp.n = g.shape[0]
+    qp.H = H
+    qp.g = g
+    qp.m = A.shape[0]
+    qp.A = A
+    qp.lb = lb
+    qp.ub = ub
+    qp.offset = offset
+    return qp
+
+
+class QPBuilder:
+    """Builds the seed's QP at each step; everything constant is cached.
+
+    Parameters
+    ----------
+    settings : MPCSettings
+    validate : bool
+        ``True`` (default): every QP goes through the validating constructor
+        :class:`~mpcbench.QP` (about 25 us for the seed's 30 x 60 QP, more than the
+        rest of the build). ``False``: the first QP after construction or
+        :meth:`reset` does, later ones are assembled directly from the compiled
+        builder's arrays, which are symmetric, shaped and ordered (``lb <= ub``)
+        by construction and checked finite by the kernel (a non-finite build
+        falls back to the validating constructor, which raises
+        :class:`~mpcbench.ProblemError`).
+
+    Attributes
+    ----------
+    A_inq : (12 N_c, 6 N_c) ndarray
+        Constraint matrix, shared by every QP built (velocity rows, then increment rows).
+    A, B : (6, 6) ndarray
+        The discrete model of the last :meth:`build`.
+    last_build_time : float
+        Seconds spent in the last :meth:`build` (model, H, g, bounds and QP constructor).
+    """
+
+    def __init__(self, settings: MPCSettings | None = None, *, validate: bool = True) -> None:
+        s = settings or MPCSettings.seed()
+        self.settings = s
+        self.validate = bool(validate)
+        self._checked = False
+        Np, Nc = s.prediction_horizon, s.control_horizon
+        self.Np, self.Nc, self.n, self.m = Np, Nc, 6 * Nc, 12 * Nc
+        cum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(6))
+        self.A_inq = np.ascontiguousarray(np.vstack([cum, np.eye(6 * Nc)]))
+        self._q = np.array(s.q)
+        self._r = np.array(s.r)
+        self._vb = np.array(s.velocity_bound)
+        self._db = np.array(s.increment_bound)
+        self._bound_cmd = s.bound_on == "command"
+        self._series = s.discretisation == "series"
+        self._ts = s.sample_time
+        self._Ac = np.empty((6, 6))
+        self._Bc = np.empty((6, 6))
+        self.A = np.eye(6)
+        self.B = np.zeros((6, 6))
+        self._S = np.empty((6 * Np, 6))
+        self._QS = np.empty((6 * Np, 6))
+        self._QE = np.empty(6 * Np)
+        self.last_build_time = float("nan")
+
+    def reset(self) -> None:
+        """Validate the next QP built (with ``validate=False``)."""
+        self._checked = False
+
+    @property
+    def Qbar(self) -> np.ndarray:
+        return np.kron(np.eye(self.Np), np.diag(self._q))
+
+    @property
+    def Rbar(self) -> np.ndarray:
+        return np.kron(np.eye(self.Nc), np.diag(self._r))
+
+    def linearise(self, eta_d, vartheta_d) -> tuple[np.ndarray, np.ndarray]:
+        """Discrete ``(A, B)`` at ``(eta_d, vartheta_d)``, stored as :attr:`A`, :attr:`B`."""
+        nb_jacobian(float(eta_d[3]), float(eta_d[4]), float(eta_d[5]), vartheta_d, self._Ac, self._Bc)
+        if self._series:
+            A, B = np.empty((6, 6)), np.empty((6, 6))
+            nb_zoh(self._Ac, self._Bc, self._ts, A, B)
+        else:
+            A, B = discretise(self._Ac, self._Bc, self._ts, "expm")
+        self.A, self.B = A, B
+        return A, B
+
+    def build(self, eta_e, u_prev, eta_d, vartheta_d) -> QP:
+        """The QP in ``dU`` (6 N_c) at the current step.
+
+        Parameters
+        ----------
+        eta_e : (6,) array_like
+            Pose error ``eta - eta_d`` (m, rad; angles wrapped).
+        u_prev : (6,) array_like
+            The MPC's own previous error-velocity command ``vartheta_e(t-1)``.
+        eta_d : (6,) array_like
+            Desired pose (only the attitude enters the model).
+        vartheta_d : (6,) array_like
+            Desired body velocity and body rates (m/s, rad/s).
+        """
+        t0 = time.perf_counter()
+        eta_e = np.asarray(eta_e, dtype=np.float64)
+        u_prev = np.asarray(u_prev, dtype=np.float64)
+        vd = np.asarray(vartheta_d, dtype=np.float64)
+        A, B = self.linearise(eta_d, vd)
+        H = np.empty((self.n, self.n))
+        g = np.empty(self.n)
+        lb = np.empty(self.m)
+        ub = np.empty(self.m)
+        offset, finite = nb_build(A, B, eta_e, u_prev, vd, self._q, self._r, self._vb, self._db, self._bound_cmd,
+                           self.Np, self.Nc, self._S, self._QS, self._QE, H, g, lb, ub)
+        if self.validate or not self._checked or not finite:
+            qp = QP(H, g, self.A_inq, lb, ub, offset=offset)
+            self._checked = True
+        else:
+            qp = _trusted_qp(H, g, self.A_inq, lb, ub, offset)
+        self.last_build_time = time.perf_counter() - t0
+        return qp
+
+    def prediction_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Psi, Theta)`` of the last linearisation (explicit, for checks)."""
+        from mpcbench.control.mpc.analysis import prediction_matrices
+
+        return prediction_matrices(self.A, self.B, self.Np, self.Nc)

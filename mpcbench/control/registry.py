@@ -1,0 +1,201 @@
+"""The controller types a study can name, one object per kind: ``smc``, ``mpc-smc``, ``nmpc``.
+
+A :class:`ControllerType` says everything the study machinery needs: its presets (each
+with the SMC gains it starts from), which kinds of backend it takes (none, QP backends, NMPC
+backends), how to build the controller of one run, and the per-step numbers its controllers
+log (:class:`StepInfo`, which become metrics a study table can ask for). Study validation,
+the runner and the metric table derive from these objects; adding a controller type is one
+more entry in :func:`_builtin_types` here (or :func:`register_controller_type` at run time,
+for notebooks and tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+from mpcbench.backends.base import Kind
+from mpcbench.control.base import Controller
+from mpcbench.errors import ParameterError
+from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.smc import SMCGains
+
+__all__ = ["StepInfo", "BuildRequest", "ControllerType", "controller_types", "controller_type",
+           "register_controller_type", "unregister_controller_type", "EXACT_REFERENCES"]
+
+#: exact backends that score a non-exact one in the cascade (``score_against``): the first installed
+EXACT_REFERENCES = ("daqp", "proxqp", "clarabel", "osqp")
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """A number a controller logs at every step (``Command.info[name]``).
+
+    It becomes the metrics ``<name>_mean``, ``<name>_p95`` and ``<name>_max`` over the whole run.
+    """
+
+    name: str
+    """Key in ``Command.info``."""
+    unit: str
+    """SI unit (``""`` for a count, a flag or a ratio)."""
+    description: str
+    """One line."""
+    aggregate: str = "completed"
+    """Which runs a study summary averages its metrics over: ``"completed"`` or ``"all"``."""
+    timing: bool = False
+    """Whether it measures wall-clock time."""
+
+
+@dataclass(frozen=True)
+class BuildRequest:
+    """What one run asks of a controller type (plain data, from the study's run spec)."""
+
+    preset: str
+    """A preset name of the type (``"-"`` for a type without presets)."""
+    backend: str
+    """A registered backend name (``"-"`` for a type without backends)."""
+    options: dict[str, Any]
+    """Options of the backend (the runner adds ``seed`` for a stochastic one)."""
+    gains: SMCGains | None
+    """The preset's SMC gains with the scenario's overrides (None for a type without presets)."""
+    believed: QuadrotorParams
+    """The parameters the controller believes in."""
+
+
+@dataclass(frozen=True)
+class ControllerType:
+    """One kind of controller a study can name in ``[[controllers]] type``."""
+
+    name: str
+    """The ``type`` of a study's ``[[controllers]]`` entry."""
+    description: str
+    """One line, for listings and docs."""
+    build: Callable[[BuildRequest], Controller]
+    """Builds the controller of one run."""
+    presets: Mapping[str, SMCGains] = field(default_factory=dict)
+    """Preset name -> the SMC gains it starts from; empty: the type takes no presets."""
+    default_presets: tuple[str, ...] = ()
+    """Presets of a ``[[controllers]]`` entry that lists none."""
+    backend_kinds: frozenset[Kind] = frozenset()
+    """Kinds of backend it takes; empty: the type takes no backends (it has no optimiser)."""
+    step_info: tuple[StepInfo, ...] = ()
+    """The per-step numbers its controllers log."""
+
+    def gains(self, preset: str, switching: str, overrides: Mapping[str, Any]) -> SMCGains | None:
+        """The SMC gains of ``preset`` with the scenario's switching function and gain overrides."""
+        if not self.presets:
+            return None
+        return dataclasses.replace(self.presets[preset], switching=switching, **overrides)
+
+
+# ----------------------------------------------------------------- per-step numbers
+_FALLBACK = StepInfo("fallback", "", "1 when the solve gave no usable point and the controller fell back",
+                     aggregate="all")
+_CASCADE_INFO = (
+    StepInfo("build_time", "s", "wall time of the QP build (linearisation, H, g, bounds)", timing=True),
+    _FALLBACK,
+    StepInfo("cost_gap", "", "relative cost gap (J - J*) / |J*| to the exact optimum of the same QP",
+             aggregate="all"),
+    StepInfo("violation", "", "largest constraint violation of the returned point (row units)", aggregate="all"),
+    StepInfo("first_move_error", "", "largest deviation of the applied first move from the exact one",
+             aggregate="all"),
+    StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)", aggregate="all"),
+    StepInfo("reference_failed", "", "1 when the exact reference solver failed on the step's QP"),
+)
+_NMPC_INFO = (
+    _FALLBACK,
+    StepInfo("cost", "", "the NLP objective at the solution"),
+    StepInfo("plan_thrust_min", "N", "smallest rotor thrust of the planned inputs used"),
+    StepInfo("plan_thrust_max", "N", "largest rotor thrust of the planned inputs used"),
+    StepInfo("step_norm", "", "infinity norm of the real-time iteration's SQP step"),
+    *(StepInfo(f"dist_{c}", u, f"disturbance estimate, {what}") for c, u, what in (
+        ("fx", "N", "force x (inertial)"), ("fy", "N", "force y (inertial)"), ("fz", "N", "force z (inertial)"),
+        ("mx", "N m", "torque x (body)"), ("my", "N m", "torque y (body)"), ("mz", "N m", "torque z (body)"))),
+    StepInfo("dist_force_norm", "N", "norm of the disturbance-force estimate"),
+)
+
+
+# --------------------------------------------------------------------- build functions
+def _build_smc(req: BuildRequest) -> Controller:
+    from mpcbench.control.standalone import StandaloneSMC
+
+    return StandaloneSMC(believed=req.believed, gains=req.gains)
+
+
+def _exact_reference() -> str:
+    from mpcbench.backends.registry import available_solvers
+
+    names = available_solvers()
+    for n in EXACT_REFERENCES:
+        if n in names:
+            return n
+    raise ParameterError(f"no exact QP backend installed to score against (one of {', '.join(EXACT_REFERENCES)})")
+
+
+def _build_cascade(req: BuildRequest) -> Controller:
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.control.cascade import make_mpc_smc
+
+    score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
+    return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed, gains=req.gains,
+                        score_against=score, **req.options)
+
+
+def _build_nmpc(req: BuildRequest) -> Controller:
+    from mpcbench.control.nmpc.controller import make_nmpc
+
+    return make_nmpc(method=req.backend, believed=req.believed, **req.options)
+
+
+def _builtin_types() -> list[ControllerType]:
+    from mpcbench.control.cascade import PRESETS
+
+    return [
+        ControllerType("smc", "the standalone SMC: velocity command from the position error, no optimiser",
+                       _build_smc, presets={"seed": SMCGains.seed(), "tuned": SMCGains.tuned()},
+                       default_presets=("tuned",)),
+        ControllerType("mpc-smc", "the seed's cascade: velocity-loop MPC (a QP backend) over the SMC",
+                       _build_cascade, presets={name: p.gains for name, p in PRESETS.items()},
+                       default_presets=("tuned",), backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC}),
+                       step_info=_CASCADE_INFO),
+        ControllerType("nmpc", "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
+                       _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO),
+    ]
+
+
+# --------------------------------------------------------------------------- registry
+_EXTRA: dict[str, ControllerType] = {}
+
+
+@lru_cache(maxsize=1)
+def _builtins() -> dict[str, ControllerType]:
+    return {t.name: t for t in _builtin_types()}
+
+
+def controller_types() -> dict[str, ControllerType]:
+    """Every controller type by name (the built-in ones, then those registered at run time)."""
+    return {**_builtins(), **_EXTRA}
+
+
+def controller_type(name: str) -> ControllerType:
+    """The controller type ``name`` (``ParameterError`` listing the known ones otherwise)."""
+    types = controller_types()
+    try:
+        return types[name]
+    except KeyError:
+        raise ParameterError(f"unknown controller type '{name}'; known: {', '.join(types)}") from None
+
+
+def register_controller_type(ctype: ControllerType) -> None:
+    """Add a controller type for this process (notebooks, tests; spawned workers do not see it)."""
+    if not isinstance(ctype, ControllerType):
+        raise TypeError(f"register_controller_type needs a ControllerType, got {ctype!r}")
+    _EXTRA[ctype.name] = ctype
+
+
+def unregister_controller_type(name: str) -> None:
+    """Remove a controller type added with :func:`register_controller_type`."""
+    _EXTRA.pop(name, None)

@@ -1,0 +1,217 @@
+"""The one QP type of mpcbench, and the protocol every backend's problem follows.
+
+    minimise    1/2 x' H x + g' x + offset
+    subject to  lb <= A x <= ub          (two-sided rows; +/-inf allowed)
+
+Every QP backend, exact or metaheuristic, receives a :class:`QP`. Its ``cost``
+and ``violation`` are computed here, never taken from a solver's own claim, so
+that all backends are scored by the same yardstick. Backends of other problem
+classes (the NMPC's nonlinear programs, :class:`mpcbench.control.nmpc.NMPCProblem`)
+receive objects that follow the same :class:`Problem` protocol.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.errors import ProblemError
+
+__all__ = ["QP", "Problem"]
+
+_SYM_RTOL = 1e-9
+
+
+@runtime_checkable
+class Problem(Protocol):
+    """What every backend's ``solve`` receives and what its answer is scored by.
+
+    ``n`` is the length of the decision vector; ``structure_key`` is equal for
+    problems a stateful backend may solve by updating its previous setup;
+    ``cost(x)`` and ``violation(x)`` score a point (NaN and inf for a missing or
+    non-finite one). :class:`QP` is the problem of every QP backend.
+    """
+
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def structure_key(self) -> Any: ...
+
+    def cost(self, x: Any) -> float: ...
+
+    def violation(self, x: Any) -> float: ...
+
+
+def _as_matrix(name: str, M, shape: tuple[int, int]):
+    """Return ``M`` as a float64 dense array or CSC matrix of the expected shape."""
+    if sp.issparse(M):
+        M = sp.csc_matrix(M, dtype=np.float64)
+        data = M.data
+    else:
+        M = np.asarray(M, dtype=np.float64)
+        if M.ndim != 2:
+            raise ProblemError(f"{name} must be a 2-D array of shape {shape}, got {M.ndim}-D shape {M.shape}")
+        data = M
+    if M.shape != shape:
+        raise ProblemError(f"{name} must have shape {shape}, got {M.shape}")
+    if not np.all(np.isfinite(data)):
+        raise ProblemError(f"{name} must be finite (found NaN or inf)")
+    return M
+
+
+def _as_vector(name: str, v, n: int, *, allow_inf: bool) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    if v.ndim == 2 and 1 in v.shape:
+        v = v.reshape(-1)
+    if v.shape != (n,):
+        raise ProblemError(f"{name} must have shape ({n},), got {v.shape}")
+    if allow_inf:
+        if np.any(np.isnan(v)):
+            raise ProblemError(f"{name} must not contain NaN")
+    elif not np.all(np.isfinite(v)):
+        raise ProblemError(f"{name} must be finite (found NaN or inf)")
+    return v
+
+
+class QP:
+    """A convex quadratic program with two-sided linear constraints.
+
+    Parameters
+    ----------
+    H : (n, n) array_like or sparse matrix
+        Symmetric positive semi-definite cost matrix.
+    g : (n,) array_like
+        Linear cost vector.
+    A : (m, n) array_like or sparse matrix, optional
+        Constraint matrix; ``None`` means no constraint rows (m = 0).
+    lb, ub : (m,) array_like, optional
+        Row bounds; ``-inf`` / ``+inf`` mark a one-sided or free row. Default: free.
+    offset : float, optional
+        Constant added to the objective (keyword only). The MPC builder puts the
+        part of the seed's cost J that does not depend on the decision here, so
+        that ``cost(x)`` equals J and relative cost gaps are meaningful.
+
+    Raises
+    ------
+    ProblemError
+        On a wrong shape, a non-finite entry, an asymmetric ``H`` or ``lb > ub``.
+        The message names the array, the expected and the found shape.
+
+    Notes
+    -----
+    The arrays are stored as given (dense stays dense, sparse becomes CSC) and
+    must not be modified afterwards; backends never modify them either.
+    """
+
+    __slots__ = ("H", "g", "A", "lb", "ub", "n", "m", "offset", "__dict__")
+
+    def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0):
+        g_arr = np.asarray(g, dtype=np.float64)
+        n = g_arr.reshape(-1).shape[0] if g_arr.ndim <= 2 else -1
+        if g_arr.ndim > 2 or (g_arr.ndim == 2 and 1 not in g_arr.shape):
+            raise ProblemError(f"g must be a vector of shape (n,), got {g_arr.shape}")
+        self.n = n
+        self.H = _as_matrix("H", H, (n, n))
+        self.g = _as_vector("g", g_arr, n, allow_inf=False)
+        if A is None:
+            if lb is not None or ub is not None:
+                raise ProblemError("lb/ub given without A: bounds need constraint rows A of shape (m, n)")
+            A = np.zeros((0, n))
+        m = A.shape[0] if hasattr(A, "shape") and len(A.shape) == 2 else np.asarray(A).shape[0]
+        self.m = int(m)
+        self.A = _as_matrix("A", A, (self.m, n))
+        self.lb = _as_vector("lb", -np.inf * np.ones(self.m) if lb is None else lb, self.m, allow_inf=True)
+        self.ub = _as_vector("ub", np.inf * np.ones(self.m) if ub is None else ub, self.m, allow_inf=True)
+        bad = np.flatnonzero(self.lb > self.ub)
+        if bad.size:
+            i = int(bad[0])
+            raise ProblemError(f"lb must be <= ub, but lb[{i}] = {self.lb[i]:g} > ub[{i}] = {self.ub[i]:g}")
+        self._check_symmetric()
+        self.offset = float(offset)
+        if not np.isfinite(self.offset):
+            raise ProblemError(f"offset must be finite, got {offset!r}")
+
+    def _check_symmetric(self) -> None:
+        H = self.H
+        if sp.issparse(H):
+            asym = abs(H - H.T).max() if H.nnz else 0.0
+            scale = abs(H).max() if H.nnz else 0.0
+        else:
+            asym = float(np.max(np.abs(H - H.T))) if H.size else 0.0
+            scale = float(np.max(np.abs(H))) if H.size else 0.0
+        if asym > _SYM_RTOL * max(scale, 1.0):
+            raise ProblemError(f"H must be symmetric, max |H - H'| = {asym:.3g}")
+
+    # ------------------------------------------------------------------ views
+    @cached_property
+    def is_sparse(self) -> bool:
+        """Whether ``H`` or ``A`` is stored sparse (cached: backends ask on every call)."""
+        return sp.issparse(self.H) or sp.issparse(self.A)
+
+    @cached_property
+    def H_dense(self) -> np.ndarray:
+        """``H`` as a dense array (cached)."""
+        return self.H.toarray() if sp.issparse(self.H) else self.H
+
+    @cached_property
+    def A_dense(self) -> np.ndarray:
+        """``A`` as a dense array (cached)."""
+        return self.A.toarray() if sp.issparse(self.A) else self.A
+
+    @cached_property
+    def H_csc(self) -> sp.csc_matrix:
+        """``H`` as a CSC matrix (cached)."""
+        return self.H if sp.issparse(self.H) else sp.csc_matrix(self.H)
+
+    @cached_property
+    def H_upper_csc(self) -> sp.csc_matrix:
+        """The upper triangle of ``H`` as a CSC matrix (OSQP's convention, cached)."""
+        return sp.triu(self.H_csc, format="csc")
+
+    @cached_property
+    def A_csc(self) -> sp.csc_matrix:
+        """``A`` as a CSC matrix (cached)."""
+        return self.A if sp.issparse(self.A) else sp.csc_matrix(self.A)
+
+    @cached_property
+    def structure_key(self) -> tuple:
+        """A key equal for QPs that share dimensions and sparsity pattern.
+
+        Stateful backends set up once and call their native update while the
+        key stays the same; dense QPs of equal shape share a key.
+        """
+        if not self.is_sparse:
+            return ("dense", self.n, self.m)
+        Hu, A = self.H_upper_csc, self.A_csc
+        return ("csc", self.n, self.m, Hu.indptr.tobytes(), Hu.indices.tobytes(),
+                A.indptr.tobytes(), A.indices.tobytes())
+
+    # ---------------------------------------------------------------- scoring
+    def cost(self, x) -> float:
+        """Objective ``1/2 x' H x + g' x + offset`` at ``x`` (NaN if ``x`` is not finite)."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.n,) or not np.all(np.isfinite(x)):
+            return float("nan")
+        return float(0.5 * x @ (self.H @ x) + self.g @ x) + self.offset
+
+    def violation(self, x) -> float:
+        """Largest constraint violation ``max(lb - A x, A x - ub, 0)`` (inf if ``x`` is not finite)."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.n,) or not np.all(np.isfinite(x)):
+            return float("inf")
+        if self.m == 0:
+            return 0.0
+        Ax = self.A @ x
+        return float(max(0.0, np.max(self.lb - Ax), np.max(Ax - self.ub)))
+
+    def unconstrained_minimiser(self) -> np.ndarray:
+        """``-H^{-1} g`` (requires ``H`` positive definite)."""
+        return -np.linalg.solve(self.H_dense, self.g)
+
+    def __repr__(self) -> str:
+        kind = "sparse" if self.is_sparse else "dense"
+        return f"QP(n={self.n}, m={self.m}, {kind})"

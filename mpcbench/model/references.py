@@ -1,0 +1,186 @@
+"""Reference trajectories with analytic derivatives.
+
+Every reference is vectorised over time: ``reference.evaluate(t)`` takes an
+array of times (s) and returns a :class:`RefSample` with position and its first
+three derivatives, yaw and its first two derivatives. The controllers and the
+metrics evaluate references only through this method.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from mpcbench.errors import ParameterError
+from mpcbench.model.named import make_named
+
+__all__ = ["RefSample", "Reference", "Helix", "Hover", "Step", "Lemniscate", "make_reference", "REFERENCES"]
+
+
+@dataclass(frozen=True)
+class RefSample:
+    """A reference sampled at ``t`` (n,): positions (n, 3) in m and derivatives, yaw (n,) in rad."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    jerk: np.ndarray
+    yaw: np.ndarray
+    yaw_rate: np.ndarray
+    yaw_acc: np.ndarray
+
+    def head(self, n: int) -> RefSample:
+        """The first ``n`` samples."""
+        return RefSample(*(getattr(self, f.name)[:n] for f in fields(self)))
+
+
+class Reference(abc.ABC):
+    """A smooth desired trajectory (position and yaw)."""
+
+    name: str = "reference"
+
+    @abc.abstractmethod
+    def evaluate(self, t) -> RefSample:
+        """Sample the reference at the times ``t`` (s, scalar or array)."""
+
+    def describe(self) -> dict:
+        return {"name": self.name}
+
+
+def _t(t) -> np.ndarray:
+    return np.atleast_1d(np.asarray(t, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class Helix(Reference):
+    """The seed's helix ``x = R sin(w t), y = R - R cos(w t), z = c t, psi = w t``.
+
+    Seed values: R = 20 m, w = 0.2 rad/s, c = 1 m/s. It starts at the origin
+    with velocity (R w, 0, c) = (4, 0, 1) m/s, about 4.1 m/s.
+    """
+
+    radius: float = 20.0
+    omega: float = 0.2
+    climb: float = 1.0
+    yaw_follows: bool = True
+    name: str = "helix"
+
+    def __post_init__(self):
+        if not self.radius > 0 or not math.isfinite(self.radius):
+            raise ParameterError(f"helix radius must be positive, got {self.radius!r}")
+        if not math.isfinite(self.omega) or not math.isfinite(self.climb):
+            raise ParameterError("helix omega and climb must be finite")
+
+    def evaluate(self, t) -> RefSample:
+        t = _t(t)
+        R, w = self.radius, self.omega
+        s, c = np.sin(w * t), np.cos(w * t)
+        z0 = np.zeros_like(t)
+        pos = np.stack([R * s, R - R * c, self.climb * t], axis=1)
+        vel = np.stack([R * w * c, R * w * s, self.climb + z0], axis=1)
+        acc = np.stack([-R * w**2 * s, R * w**2 * c, z0], axis=1)
+        jerk = np.stack([-R * w**3 * c, -R * w**3 * s, z0], axis=1)
+        if self.yaw_follows:
+            yaw, yaw_rate = w * t, w + z0
+        else:
+            yaw, yaw_rate = z0, z0
+        return RefSample(t, pos, vel, acc, jerk, yaw, yaw_rate, z0.copy())
+
+    def describe(self) -> dict:
+        return {"name": self.name, "radius": self.radius, "omega": self.omega, "climb": self.climb}
+
+
+@dataclass(frozen=True)
+class Hover(Reference):
+    """Hold a fixed position and yaw."""
+
+    position: tuple = (0.0, 0.0, 0.0)
+    yaw: float = 0.0
+    name: str = "hover"
+
+    def __post_init__(self):
+        p = np.asarray(self.position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ParameterError(f"hover position must be a finite 3-vector, got {self.position!r}")
+        object.__setattr__(self, "position", tuple(float(v) for v in p))
+
+    def evaluate(self, t) -> RefSample:
+        t = _t(t)
+        z = np.zeros((t.size, 3))
+        pos = np.tile(np.asarray(self.position), (t.size, 1))
+        z1 = np.zeros(t.size)
+        return RefSample(t, pos, z, z.copy(), z.copy(), z1 + self.yaw, z1, z1.copy())
+
+    def describe(self) -> dict:
+        return {"name": self.name, "position": list(self.position), "yaw": self.yaw}
+
+
+@dataclass(frozen=True)
+class Step(Reference):
+    """Hover at ``start``, then at ``end`` from ``t_step`` on (a position step; derivatives zero)."""
+
+    start: tuple = (0.0, 0.0, 0.0)
+    end: tuple = (1.0, 1.0, 1.0)
+    t_step: float = 1.0
+    yaw: float = 0.0
+    name: str = "step"
+
+    def __post_init__(self):
+        for key in ("start", "end"):
+            p = np.asarray(getattr(self, key), dtype=float)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ParameterError(f"step {key} must be a finite 3-vector, got {getattr(self, key)!r}")
+            object.__setattr__(self, key, tuple(float(v) for v in p))
+
+    def evaluate(self, t) -> RefSample:
+        t = _t(t)
+        after = (t >= self.t_step)[:, None]
+        pos = np.where(after, np.asarray(self.end), np.asarray(self.start))
+        z = np.zeros((t.size, 3))
+        z1 = np.zeros(t.size)
+        return RefSample(t, pos, z, z.copy(), z.copy(), z1 + self.yaw, z1, z1.copy())
+
+    def describe(self) -> dict:
+        return {"name": self.name, "start": list(self.start), "end": list(self.end), "t_step": self.t_step}
+
+
+@dataclass(frozen=True)
+class Lemniscate(Reference):
+    """Lemniscate of Gerono at constant height: ``x = a sin(w t), y = (a/2) sin(2 w t), z = h``, yaw fixed."""
+
+    amplitude: float = 10.0
+    omega: float = 0.3
+    height: float = 2.0
+    yaw: float = 0.0
+    name: str = "lemniscate"
+
+    def __post_init__(self):
+        if not self.amplitude > 0:
+            raise ParameterError(f"lemniscate amplitude must be positive, got {self.amplitude!r}")
+
+    def evaluate(self, t) -> RefSample:
+        t = _t(t)
+        a, w = self.amplitude, self.omega
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        z0 = np.zeros_like(t)
+        pos = np.stack([a * s1, 0.5 * a * s2, z0 + self.height], axis=1)
+        vel = np.stack([a * w * c1, a * w * c2, z0], axis=1)
+        acc = np.stack([-a * w**2 * s1, -2 * a * w**2 * s2, z0], axis=1)
+        jerk = np.stack([-a * w**3 * c1, -4 * a * w**3 * c2, z0], axis=1)
+        return RefSample(t, pos, vel, acc, jerk, z0 + self.yaw, z0.copy(), z0.copy())
+
+    def describe(self) -> dict:
+        return {"name": self.name, "amplitude": self.amplitude, "omega": self.omega, "height": self.height}
+
+
+REFERENCES: dict[str, type[Reference]] = {"helix": Helix, "hover": Hover, "step": Step, "lemniscate": Lemniscate}
+
+
+def make_reference(name: str, **params) -> Reference:
+    """Build a reference by name (``helix``, ``hover``, ``step``, ``lemniscate``) with keyword parameters."""
+    return make_named("reference", REFERENCES, name, params)

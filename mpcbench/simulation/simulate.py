@@ -1,0 +1,267 @@
+"""The closed-loop simulator: a plain function that returns a log.
+
+Multi-rate: the controller's ``step`` runs every ``controller.period`` (the
+seed's Ts = 0.01 s); the inner loop (SMC) and the plant (RK4) run every
+``dt`` (1 ms by default) inside one compiled kernel per outer period. The
+disturbance is sampled once, up front, on the integrator's half-step grid.
+
+Divergence (non-finite state, roll or pitch beyond a limit, position error
+beyond a limit) ends the run with status ``diverged`` and its time; a
+controller that raises ends it with ``controller_error``. Nothing raises out
+of :func:`simulate` for a failing run. No plotting or file writing happens here.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+from mpcbench.control.base import Controller
+from mpcbench.errors import ParameterError
+from mpcbench.model.disturbances import Disturbance, NoDisturbance
+from mpcbench.model.params import P_FMAX, P_FMIN, P_TAU, QuadrotorParams
+from mpcbench.model.plant import N_STATE, nb_rk4
+from mpcbench.model.references import Reference, RefSample
+from mpcbench.model.smc import (C_MODE, C_THRUST, CMD_LEN, GAINS_LEN, MODE_THRUST, S_ATT, SMC_STATE_LEN, nb_smc,
+                                pack_command)
+
+__all__ = ["ExitStatus", "DivergenceLimits", "SimLog", "simulate"]
+
+
+class ExitStatus(str, enum.Enum):
+    """Why a run ended."""
+
+    COMPLETED = "completed"
+    DIVERGED = "diverged"
+    CONTROLLER_ERROR = "controller_error"
+    TIME_LIMIT = "time_limit"
+
+
+@dataclass(frozen=True)
+class DivergenceLimits:
+    """When a run counts as diverged."""
+
+    #: largest |roll| or |pitch| (rad)
+    max_tilt: float = 1.4
+    #: largest position error norm (m)
+    max_position_error: float = 50.0
+
+    def __post_init__(self):
+        if not (0 < self.max_tilt < math.pi / 2):
+            raise ParameterError(f"max_tilt must be in (0, pi/2) rad, got {self.max_tilt!r}")
+        if not self.max_position_error > 0:
+            raise ParameterError(f"max_position_error must be positive, got {self.max_position_error!r}")
+
+
+@dataclass
+class SimLog:
+    """Everything a run produced. Inner-rate arrays have one row per inner sample
+    (``t``), outer-rate arrays one row per controller step (``outer_t``)."""
+
+    t: np.ndarray                 # (N,) s
+    state: np.ndarray             # (N, 12)
+    thrust_cmd: np.ndarray        # (N-1, 4) N, commanded over [t[k], t[k+1]) (after allocation/saturation)
+    thrust: np.ndarray            # (N-1, 4) N, mean thrust acting on the plant over the step (motor lag)
+    attitude_cmd: np.ndarray      # (N-1, 3) rad, attitude the inner loop asked for (NaN without inner loop)
+    reference: RefSample          # at t
+    disturbance: np.ndarray       # (N, 6)
+    outer_t: np.ndarray           # (K,) s
+    velocity_cmd: np.ndarray      # (K, 3) m/s
+    rate_cmd: np.ndarray          # (K, 3) rad/s (NaN where the inner attitude loop made it)
+    solve_time: np.ndarray        # (K,) s, NaN for controllers without an optimiser
+    solve_status: list            # (K,) status strings ("" without an optimiser)
+    iterations: np.ndarray        # (K,)
+    info: dict                    # name -> (K,) array of per-step numbers
+    status: ExitStatus
+    reason: str
+    t_end: float
+    period: float
+    dt: float
+    wall_time: float
+    hover_thrust: float = float("nan")   # per rotor, of the true plant (N)
+    controller: dict = field(default_factory=dict)
+
+    @property
+    def diverged(self) -> bool:
+        return self.status is ExitStatus.DIVERGED
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """(N, 3) position minus reference (m)."""
+        return self.state[:, :3] - self.reference.pos
+
+
+@nb.njit(cache=True, nogil=True)
+def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog, attlog):
+    """Run n_sub inner steps from global inner index k0; log rows k0+1..k0+n_sub.
+    Returns the number of steps completed (< n_sub if the state diverged)."""
+    Fc = np.empty(4)
+    Fm = np.empty(4)
+    xn = np.empty(x.shape[0])
+    tau_m = pp[P_TAU]
+    lag = math.exp(-dt / tau_m) if tau_m > 0 else 0.0
+    avg = tau_m / dt * (1.0 - lag) if tau_m > 0 else 0.0
+    mode = cmd[C_MODE]
+    for j in range(n_sub):
+        k = k0 + j
+        if mode == MODE_THRUST:
+            for i in range(4):
+                Fc[i] = cmd[C_THRUST + i]
+            for i in range(3):
+                attlog[k, i] = np.nan
+        else:
+            nb_smc(x, j * dt, cmd, pb, gains, dt, cs, Fc)
+            for i in range(3):
+                attlog[k, i] = cs[S_ATT + i]
+        # physical rotor limits of the true plant
+        for i in range(4):
+            v = Fc[i]
+            Fc[i] = pp[P_FMIN] if v < pp[P_FMIN] else (pp[P_FMAX] if v > pp[P_FMAX] else v)
+            Fclog[k, i] = Fc[i]
+        # first-order motor lag, integrated exactly; RK4 uses the mean thrust over the step
+        if tau_m > 0:
+            for i in range(4):
+                Fm[i] = Fc[i] + (Fact[i] - Fc[i]) * avg
+                Fact[i] = Fc[i] + (Fact[i] - Fc[i]) * lag
+        else:
+            for i in range(4):
+                Fm[i] = Fc[i]
+                Fact[i] = Fc[i]
+        for i in range(4):
+            Falog[k, i] = Fm[i]
+        nb_rk4(x, Fm, dist[2 * k], dist[2 * k + 1], dist[2 * k + 2], dt, pp, xn)
+        ok = True
+        for i in range(x.shape[0]):
+            x[i] = xn[i]
+            xlog[k + 1, i] = xn[i]
+            if not math.isfinite(xn[i]):
+                ok = False
+        if not ok or abs(x[3]) > max_tilt or abs(x[4]) > max_tilt:
+            return j + 1
+    return n_sub
+
+
+def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
+             disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
+             state0=None, limits: DivergenceLimits | None = None, time_limit: float | None = None) -> SimLog:
+    """Run ``controller`` on the plant along ``reference`` and return a :class:`SimLog`.
+
+    Parameters
+    ----------
+    controller : Controller
+        Its ``period`` must be a multiple of ``dt``.
+    reference : Reference
+    plant : QuadrotorParams, optional
+        The plant's *true* parameters (default: the seed's airframe).
+    disturbance : Disturbance, optional
+        Default: none.
+    duration : float
+        Simulated time (s).
+    dt : float
+        Inner-loop and integrator step (s); 1 ms (1 kHz) by default.
+    state0 : (12,) array_like, optional
+        Initial state; default at rest at the origin, level.
+    limits : DivergenceLimits, optional
+    time_limit : float, optional
+        Wall-clock budget (s); exceeding it ends the run with ``time_limit``.
+    """
+    plant = plant or QuadrotorParams()
+    disturbance = disturbance or NoDisturbance()
+    limits = limits or DivergenceLimits()
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ParameterError(f"duration must be positive and finite, got {duration!r}")
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ParameterError(f"dt must be positive, got {dt!r}")
+    n_sub = int(round(controller.period / dt))
+    if n_sub < 1 or abs(n_sub * dt - controller.period) > 1e-9 * max(1.0, controller.period):
+        raise ParameterError(f"controller period ({controller.period} s) must be a multiple of dt ({dt} s)")
+    n_outer = int(math.ceil(duration / controller.period - 1e-9))
+    n_inner = n_outer * n_sub
+    t = np.arange(n_inner + 1) * dt
+    x = np.zeros(N_STATE) if state0 is None else np.array(state0, dtype=np.float64)
+    if x.shape != (N_STATE,) or not np.all(np.isfinite(x)):
+        raise ParameterError(f"state0 must be a finite vector of shape ({N_STATE},), got {np.shape(state0)}")
+
+    dist = np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1) * (0.5 * dt)))
+    ref = reference.evaluate(t)
+    pp = plant.as_array()
+    inner = controller.inner
+    pb = inner.p_array if inner is not None else pp
+    gains = inner.g_array if inner is not None else np.zeros(GAINS_LEN)
+    cs = inner.state if inner is not None else np.zeros(SMC_STATE_LEN)
+
+    xlog = np.full((n_inner + 1, N_STATE), np.nan)
+    xlog[0] = x
+    Fclog = np.full((n_inner, 4), np.nan)
+    Falog = np.full((n_inner, 4), np.nan)
+    attlog = np.full((n_inner, 3), np.nan)
+    outer_t = np.arange(n_outer) * controller.period
+    vcmd = np.full((n_outer, 3), np.nan)
+    rcmd = np.full((n_outer, 3), np.nan)
+    stime = np.full(n_outer, np.nan)
+    sstatus = [""] * n_outer
+    iters = np.zeros(n_outer, dtype=np.int64)
+    info: dict[str, np.ndarray] = {}
+    cmd_arr = np.zeros(CMD_LEN)
+    Fact = np.full(4, plant.hover_thrust)  # rotors spinning at hover when the run starts
+
+    status, reason, k_end = ExitStatus.COMPLETED, "", n_outer
+    wall0 = time.perf_counter()
+    try:
+        controller.reset(reference, x.copy())
+    except Exception as exc:  # noqa: BLE001 - recorded, never raised
+        status, reason, k_end = ExitStatus.CONTROLLER_ERROR, f"reset: {type(exc).__name__}: {exc}", 0
+    last_inner = 0
+    for k in range(k_end):
+        i0 = k * n_sub
+        try:
+            cmd = controller.step(float(outer_t[k]), x.copy(), reference)
+            pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
+                         yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
+        except Exception as exc:  # noqa: BLE001
+            status, reason, k_end = ExitStatus.CONTROLLER_ERROR, f"t={outer_t[k]:.3f} s: {type(exc).__name__}: {exc}", k
+            break
+        if cmd.velocity is not None:
+            vcmd[k] = cmd.velocity
+        if cmd.body_rates is not None:
+            rcmd[k] = cmd.body_rates
+        if cmd.solve is not None:
+            stime[k] = cmd.solve.wall_time
+            sstatus[k] = cmd.solve.status.value
+            iters[k] = cmd.solve.iterations
+        for key, val in cmd.info.items():
+            arr = info.get(key)
+            if arr is None:
+                arr = info[key] = np.full(n_outer, np.nan)
+            arr[k] = val
+        done = _nb_run(x, cs, Fact, cmd_arr, i0, n_sub, dt, dist, pp, pb, gains, limits.max_tilt,
+                       xlog, Fclog, Falog, attlog)
+        last_inner = i0 + done
+        if done < n_sub:
+            bad = "non-finite state" if not np.all(np.isfinite(x)) else \
+                f"tilt {max(abs(x[3]), abs(x[4])):.2f} rad > {limits.max_tilt} rad"
+            status, reason, k_end = ExitStatus.DIVERGED, bad, k + 1
+            break
+        err = float(np.linalg.norm(x[:3] - ref.pos[last_inner]))
+        if not err <= limits.max_position_error:
+            status, reason, k_end = ExitStatus.DIVERGED, f"position error {err:.1f} m > {limits.max_position_error} m", k + 1
+            break
+        if time_limit is not None and time.perf_counter() - wall0 > time_limit:
+            status, reason, k_end = ExitStatus.TIME_LIMIT, f"wall time over {time_limit} s", k + 1
+            break
+    wall = time.perf_counter() - wall0
+    n_keep = last_inner + 1
+    ref_keep = ref.head(n_keep)
+    return SimLog(
+        t=t[:n_keep], state=xlog[:n_keep], thrust_cmd=Fclog[:last_inner], thrust=Falog[:last_inner],
+        attitude_cmd=attlog[:last_inner], reference=ref_keep, disturbance=dist[0:2 * n_keep:2],
+        outer_t=outer_t[:k_end], velocity_cmd=vcmd[:k_end], rate_cmd=rcmd[:k_end], solve_time=stime[:k_end],
+        solve_status=sstatus[:k_end], iterations=iters[:k_end], info={a: b[:k_end] for a, b in info.items()},
+        status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
+        wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
+    )

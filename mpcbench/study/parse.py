@@ -1,0 +1,338 @@
+"""Reading and validating a study file into a :class:`~mpcbench.study.schema.Study`.
+
+The study is validated completely before anything runs; every error is one line naming
+the file, the key and what was expected (:class:`~mpcbench.errors.StudyError`). What a
+controller entry may contain (presets, backends and their kinds) comes from its controller
+type (:mod:`mpcbench.control.registry`), the metric names of a table from the metric table
+(:func:`mpcbench.simulation.metrics.metric_table`). The schema, key by key, is
+``docs/studies.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from mpcbench.backends.base import Kind
+from mpcbench.errors import MpcbenchError, StudyError
+from mpcbench.study.schema import (BELIEF_KEYS, CONTROLLER_KEYS, NO_PRESET, SCENARIO_KEYS, STUDY_KEYS, TABLE_KEYS,
+                                   TOP_KEYS, ControllerGroup, Scenario, Study, TableSpec)
+
+__all__ = ["parse_study", "load_study", "shipped_studies"]
+
+#: a backend name in a study that stands for every installed backend of a kind
+BACKEND_ALIASES = {"exact": Kind.EXACT_QP}
+
+
+class _Ctx:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, expected: str, got: Any = None) -> None:
+        found = "" if got is None else f", got {got!r}"
+        raise StudyError(f"{self.path}: {key}: expected {expected}{found}")
+
+
+def _check_keys(ctx: _Ctx, table: Any, where: str, keys: tuple[set[str], set[str]]) -> None:
+    allowed, required = keys
+    if not isinstance(table, dict):
+        ctx.fail(where, "a table", table)
+    for k in table:
+        if k not in allowed:
+            ctx.fail(f"{where}.{k}" if where else k, f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
+    for k in sorted(required):
+        if k not in table:
+            raise StudyError(f"{ctx.path}: {where + '.' if where else ''}{k}: missing required key")
+
+
+def _number(ctx, key, v, *, positive=False, nonneg=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        ctx.fail(key, "a finite number", v)
+    if positive and not v > 0:
+        ctx.fail(key, "a positive number", v)
+    if nonneg and v < 0:
+        ctx.fail(key, "a non-negative number", v)
+    return float(v)
+
+
+def _str(ctx, key, v):
+    if not isinstance(v, str) or not v:
+        ctx.fail(key, "a non-empty string", v)
+    return v
+
+
+def _str_list(ctx, key, v, *, allow_empty=False):
+    if not isinstance(v, list) or (not v and not allow_empty) or not all(isinstance(s, str) and s for s in v):
+        ctx.fail(key, "a non-empty list of strings", v)
+    return tuple(v)
+
+
+def _window(ctx, key, v):
+    if not isinstance(v, list) or len(v) != 2:
+        ctx.fail(key, "a list [start, end] of two numbers", v)
+    a, b = (_number(ctx, key, x, nonneg=True) for x in v)
+    if b <= a:
+        ctx.fail(key, "end > start", v)
+    return (a, b)
+
+
+def _named_table(ctx, key, v, default_name=None):
+    if isinstance(v, str):
+        return {"name": v}
+    if isinstance(v, dict):
+        if "name" not in v:
+            raise StudyError(f"{ctx.path}: {key}.name: missing required key")
+        _str(ctx, f"{key}.name", v["name"])
+        return dict(v)
+    ctx.fail(key, "a name or a table with a 'name' key", v)
+
+
+def _validate_scenario_objects(ctx, key, sc: Scenario):
+    """Build the reference, disturbance and parameters once, to fail before running."""
+    from mpcbench.model.disturbances import make_disturbance
+    from mpcbench.model.params import QuadrotorParams
+    from mpcbench.model.references import make_reference
+
+    try:
+        r = dict(sc.reference)
+        make_reference(r.pop("name"), **r)
+    except (MpcbenchError, TypeError, ValueError) as exc:
+        raise StudyError(f"{ctx.path}: {key}.reference: {exc}") from None
+    try:
+        d = dict(sc.disturbance)
+        make_disturbance(d.pop("name"), **d)
+    except (MpcbenchError, TypeError, ValueError) as exc:
+        raise StudyError(f"{ctx.path}: {key}.disturbance: {exc}") from None
+    try:
+        QuadrotorParams(**sc.plant)
+    except TypeError as exc:
+        bad = str(exc).split("'")[1] if "'" in str(exc) else str(exc)
+        raise StudyError(f"{ctx.path}: {key}.plant.{bad}: unknown parameter of the quadrotor") from None
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
+
+
+def _validate_gains(ctx, key, gains: dict) -> None:
+    from mpcbench.model.smc import SMCGains
+
+    names = {f.name for f in dataclasses.fields(SMCGains)}
+    for k in gains:
+        if k not in names:
+            ctx.fail(f"{key}.{k}", f"an SMC gain among {', '.join(sorted(names))}")
+    try:
+        SMCGains.tuned(**gains)
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
+
+
+def _validate_backend(ctx, key, name: str, ctype, options: dict) -> None:
+    from mpcbench.backends.registry import solver_class
+
+    try:
+        cls = solver_class(name)
+        cls.check_installed()
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
+    if cls.kind not in ctype.backend_kinds:
+        kinds = " or ".join(sorted(k.value for k in ctype.backend_kinds))
+        ctx.fail(key, f"a backend of kind {kinds} for an {ctype.name} controller ('{name}' is {cls.kind.value})")
+    try:
+        cls.parse_options(dict(options))
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
+
+
+def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
+    from mpcbench.control.registry import controller_types
+
+    _check_keys(ctx, c, key, CONTROLLER_KEYS)
+    types = controller_types()
+    if c["type"] not in types:
+        ctx.fail(f"{key}.type", f"one of {', '.join(types)}", c["type"])
+    ctype = types[c["type"]]
+    if not ctype.presets:
+        if "presets" in c:
+            ctx.fail(f"{key}.presets", f"no presets for an {ctype.name} controller (set its backend options)")
+        presets: tuple[str, ...] = (NO_PRESET,)
+    else:
+        presets = _str_list(ctx, f"{key}.presets", c.get("presets", list(ctype.default_presets)))
+        for p in presets:
+            if p not in ctype.presets:
+                ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
+    options = c.get("options", {})
+    if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+        ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
+    if not ctype.backend_kinds:
+        if "backends" in c:
+            ctx.fail(f"{key}.backends", f"no backends for an {ctype.name} controller (it has no optimiser)",
+                     c["backends"])
+        backends: tuple[str, ...] = ()
+    else:
+        if "backends" not in c:
+            raise StudyError(f"{ctx.path}: {key}.backends: missing required key "
+                             f"(a {ctype.name} controller needs backends)")
+        raw = _str_list(ctx, f"{key}.backends", c["backends"])
+        backends = tuple(_expand_backends(raw))
+        if not backends:
+            ctx.fail(f"{key}.backends", "at least one installed backend", list(raw))
+        for j, b in enumerate(backends):
+            _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype, options.get(b, {}))
+    for b in options:
+        if b not in backends:
+            ctx.fail(f"{key}.options.{b}", f"options only for the listed backends ({', '.join(backends) or 'none'})")
+    return ControllerGroup(ctype.name, presets, backends, {k: dict(v) for k, v in options.items()})
+
+
+def parse_study(text: str, path: str | Path = "<study>") -> Study:
+    """Parse and validate a study from TOML text (``path`` is used in messages)."""
+    path = Path(path)
+    ctx = _Ctx(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{path}: TOML syntax error: {exc}") from None
+    _check_keys(ctx, data, "", TOP_KEYS)
+    st = data["study"]
+    _check_keys(ctx, st, "study", STUDY_KEYS)
+    name = _str(ctx, "study.name", st["name"])
+    description = st.get("description", "")
+    if not isinstance(description, str):
+        ctx.fail("study.description", "a string", description)
+    duration = _number(ctx, "study.duration", st["duration"], positive=True)
+    dt = _number(ctx, "study.dt", st.get("dt", 1e-3), positive=True)
+    seeds = st.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                                                          for s in seeds):
+        ctx.fail("study.seeds", "a non-empty list of non-negative integers", seeds)
+    if len(set(seeds)) != len(seeds):
+        ctx.fail("study.seeds", "distinct seeds", seeds)
+    time_limit = st.get("time_limit")
+    if time_limit is not None:
+        time_limit = _number(ctx, "study.time_limit", time_limit, positive=True)
+    window = _window(ctx, "study.window", st["window"]) if "window" in st else (0.0, duration)
+    settle_tol = _number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
+
+    ctrls = data["controllers"]
+    if not isinstance(ctrls, list) or not ctrls:
+        ctx.fail("controllers", "a non-empty array of tables [[controllers]]", ctrls)
+    groups = [_controller_group(ctx, f"controllers[{i}]", c) for i, c in enumerate(ctrls)]
+
+    scs = data["scenarios"]
+    if not isinstance(scs, list) or not scs:
+        ctx.fail("scenarios", "a non-empty array of tables [[scenarios]]", scs)
+    scenarios = []
+    for i, s in enumerate(scs):
+        key = f"scenarios[{i}]"
+        _check_keys(ctx, s, key, SCENARIO_KEYS)
+        sname = _str(ctx, f"{key}.name", s["name"])
+        ref = _named_table(ctx, f"{key}.reference", s["reference"])
+        dist = _named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
+        plant = s.get("plant", {})
+        if not isinstance(plant, dict):
+            ctx.fail(f"{key}.plant", "a table of quadrotor parameters", plant)
+        belief = s.get("belief", {})
+        _check_keys(ctx, belief, f"{key}.belief", BELIEF_KEYS)
+        belief = {k: _number(ctx, f"{key}.belief.{k}", v, positive=True) for k, v in belief.items()}
+        sw = s.get("switching", "sat")
+        if sw not in ("sat", "sign"):
+            ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
+        win = _window(ctx, f"{key}.window", s["window"]) if "window" in s else None
+        gains = s.get("gains", {})
+        if not isinstance(gains, dict):
+            ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
+        if "switching" in gains:
+            ctx.fail(f"{key}.gains.switching", f"the switching function in {key}.switching, not in gains")
+        _validate_gains(ctx, f"{key}.gains", gains)
+        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains))
+        _validate_scenario_objects(ctx, key, sc)
+        scenarios.append(sc)
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        ctx.fail("scenarios", "unique scenario names", names)
+
+    tbs = data["tables"]
+    if not isinstance(tbs, list) or not tbs:
+        ctx.fail("tables", "a non-empty array of tables [[tables]]", tbs)
+    from mpcbench.simulation.metrics import metric_table
+
+    known_metrics = metric_table()
+    tables = []
+    for i, t in enumerate(tbs):
+        key = f"tables[{i}]"
+        _check_keys(ctx, t, key, TABLE_KEYS)
+        tname = _str(ctx, f"{key}.name", t["name"])
+        metrics = _str_list(ctx, f"{key}.metrics", t["metrics"])
+        for m in metrics:
+            if m not in known_metrics:
+                ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. {', '.join(list(known_metrics)[:6])})",
+                         m)
+        tsc = t.get("scenarios")
+        if tsc is not None:
+            tsc = _str_list(ctx, f"{key}.scenarios", tsc)
+            for s in tsc:
+                if s not in names:
+                    ctx.fail(f"{key}.scenarios", f"scenario names among {', '.join(names)}", s)
+        title = t.get("title", tname)
+        if not isinstance(title, str):
+            ctx.fail(f"{key}.title", "a string", title)
+        baseline = t.get("baseline")
+        if baseline is not None and baseline not in names:
+            ctx.fail(f"{key}.baseline", f"a scenario name among {', '.join(names)}", baseline)
+        tables.append(TableSpec(tname, title, metrics, tsc, baseline))
+
+    study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window, settle_tol,
+                  groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(), text)
+    if window[0] >= duration:
+        ctx.fail("study.window", f"a window starting before the duration ({duration} s)", list(window))
+    if not study.runs():
+        ctx.fail("controllers", "a grid with at least one run")
+    return study
+
+
+def _expand_backends(raw) -> list[str]:
+    """The backend names of a study entry, each alias (:data:`BACKEND_ALIASES`) expanded."""
+    from mpcbench.backends.registry import available_solvers, solver_class
+
+    out: list[str] = []
+    for name in raw:
+        if name in BACKEND_ALIASES:
+            for n in available_solvers():
+                if solver_class(n).kind is BACKEND_ALIASES[name] and n not in out:
+                    out.append(n)
+        elif name not in out:
+            out.append(name)
+    return out
+
+
+def shipped_studies() -> dict[str, Any]:
+    """The study files that ship with mpcbench (the repository's ``studies/``, installed as
+    ``mpcbench.studies``) by name, as ``importlib.resources`` traversables."""
+    from importlib.resources import files
+
+    return {p.name.removesuffix(".toml"): p for p in sorted(files("mpcbench.studies").iterdir(), key=str)
+            if p.name.endswith(".toml")}
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file, or a shipped study given by name (``"default"``).
+
+    An existing file wins; a bare name (no folder, no suffix) that is not a file names a
+    shipped study (:func:`shipped_studies`).
+    """
+    p = Path(path)
+    if not p.exists() and p.suffix == "" and p.name == str(path):
+        shipped = shipped_studies()
+        if str(path) in shipped:
+            return parse_study(shipped[str(path)].read_text(), f"{path} (shipped study)")
+        raise StudyError(f"{path}: no such study file, nor a shipped study (shipped: {', '.join(shipped)})")
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise StudyError(f"{p}: no such study file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StudyError(f"{p}: cannot read the study file: {exc}") from None
+    return parse_study(text, p)

@@ -1,0 +1,60 @@
+"""Provenance of a study's results: code version, machine, libraries and every backend's package."""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from mpcbench.study.schema import Study
+
+__all__ = ["provenance"]
+
+
+def _git_commit() -> str:
+    here = Path(__file__).resolve().parent.parent.parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return (sha + ("+dirty" if dirty else "")) if sha else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip() + f" ({os.cpu_count()} logical CPUs)"
+    except OSError:
+        pass
+    return f"{platform.processor() or platform.machine()} ({os.cpu_count()} logical CPUs)"
+
+
+def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
+    """What produced a study's results (written to ``provenance.json``)."""
+    from importlib import metadata
+
+    from mpcbench import __version__
+    from mpcbench.backends.registry import solver_info
+
+    libs = {}
+    for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite", "qpsolvers",
+                 "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed"):
+        try:
+            libs[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            libs[dist] = None
+    return {
+        "mpcbench_version": __version__, "git_commit": _git_commit(), "python": sys.version.split()[0],
+        "platform": platform.platform(), "cpu": _cpu(), "libraries": libs,
+        "backends": {i.name: {"version": i.version, "package": i.package} for i in solver_info(installed_only=True)},
+        "study_file": str(study.path), "study_sha256": study.sha256, "seeds": list(study.seeds),
+        "executor": executor, "workers": workers, "started": datetime.now(UTC).isoformat(),
+    }
