@@ -69,8 +69,9 @@ def cmd_studies(args) -> int:
     for name, res in shipped_studies().items():
         try:
             study = parse_study(res.read_text(), f"{name} (shipped study)")
+            first = " ".join(study.description.split()).split(". ")[0].rstrip(".")
             rows.append((name, len(study.runs()), f"{study.duration:g} s",
-                         study.description.strip().split(". ")[0].strip().rstrip(".")))
+                         first if len(first) <= 100 else first[:97] + "..."))
         except MpcbenchError as exc:  # e.g. a backend it names is not installed
             rows.append((name, "-", "-", f"not runnable here: {exc}"))
     print(tabulate(rows, headers=["study", "runs", "duration", "description"]))

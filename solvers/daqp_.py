@@ -49,7 +49,7 @@ class DAQPBackend(Backend):
     warm_starts = True
     requires = ("daqp",)
     distribution = "daqp"
-    extra = "qp"
+    extra = None
     Options = DAQPOptions
 
     _EXIT = {1: ("optimal", Status.OPTIMAL), 2: ("soft optimal", Status.OPTIMAL),

@@ -46,7 +46,7 @@ _ACCURATE = {
 # member -> distribution whose version is reported, where it differs from the member's name
 _DISTRIBUTIONS = {"proxqp": "proxsuite", "gurobi": "gurobipy", "highs": "highspy",
                   "hpipm": "hpipm_python", "jaxopt_osqp": "jaxopt", "qpswift": "qpSWIFT"}
-_EXTRA_QP = {"daqp", "piqp", "quadprog"}  # installed by mpcbench[qp]
+_EXTRA_QP = {"piqp", "quadprog"}  # installed by mpcbench[qp]
 
 
 @dataclass(frozen=True)

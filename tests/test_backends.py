@@ -308,11 +308,15 @@ def test_missing_library_names_the_providing_package():
 
 
 def test_native_backend_without_its_library(monkeypatch):
-    cls = solver_class("daqp")
-    monkeypatch.setitem(sys.modules, "daqp", None)  # makes `import daqp` fail
+    cls = solver_class("piqp")  # a library of mpcbench's extra [qp]
+    monkeypatch.setitem(sys.modules, "piqp", None)  # makes `import piqp` fail
     assert not cls.is_installed()
-    with pytest.raises(SolverNotInstalled, match=r"backend 'daqp' needs .*'daqp'.*mpcbench\[qp\]"):
+    with pytest.raises(SolverNotInstalled, match=r"backend 'piqp' needs .*'piqp'.*mpcbench\[qp\]"):
         cls()
+    daqp = solver_class("daqp")  # a dependency of mpcbench itself: the library is named
+    monkeypatch.setitem(sys.modules, "daqp", None)
+    with pytest.raises(SolverNotInstalled, match=r"backend 'daqp' needs .*'daqp'.*: pip install daqp$"):
+        daqp()
 
 
 def test_modules_import_without_solver_libraries():

@@ -1,6 +1,7 @@
-"""Tests of the metaheuristic backends (ssa, ga, pso, mealpy:<algorithm>) and of their scoring.
+"""Tests of the metaheuristic backends and of their scoring: the contract tests run on every
+metaheuristic in the registry (a plugin's included), the rest on the built-in ssa, ga and pso.
 
-No wall-clock thresholds: speed is measured by :mod:`mpcbench.bench_meta`.
+No wall-clock thresholds: speed is measured by :mod:`mpcbench.bench.meta`.
 """
 
 from __future__ import annotations
@@ -9,7 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mpcbench import QP, OptionError, Status, get_solver
+from mpcbench import QP, Kind, OptionError, Status, get_solver
+from mpcbench.backends.population import PopulationBackend
+from mpcbench.backends.registry import available_solvers, solver_class
 from mpcbench.backends.population import PopulationOptions, penalised_fitness, prepare
 from mpcbench.bench.meta import bench_metaheuristics, reference_solutions
 from mpcbench.core.problems import synthetic_mpc_qps
@@ -19,6 +22,20 @@ from mpcbench_solvers.pso import PSOBackend
 from mpcbench_solvers.ssa import SSABackend
 
 OURS = ["ssa", "ga", "pso"]
+#: every registered metaheuristic, plugins included: the contract tests run on each
+METAHEURISTICS = [n for n in available_solvers() if solver_class(n).kind is Kind.METAHEURISTIC]
+#: the large-budget convergence tests: every metaheuristic but mealpy's members, reference
+#: implementations in Python whose cost per evaluation (about 0.1 ms, some 250 times ours)
+#: would make them take minutes; mealpy is cross-checked in test_mealpy_backends_run_on_a_small_problem
+#: and by ``mpcbench bench meta``
+CONVERGENCE = [n for n in METAHEURISTICS if not n.startswith("mealpy:")]
+
+
+def _population_based(name: str) -> None:
+    """Skip a test of the PopulationBackend machinery (box, penalty, search radius) for a plugin
+    metaheuristic built otherwise."""
+    if not issubclass(solver_class(name), PopulationBackend):
+        pytest.skip(f"{name} does not derive from PopulationBackend")
 
 
 def shifted_qp(n: int, rng: np.random.Generator, spd: bool) -> QP:
@@ -40,7 +57,7 @@ def mpc_problems():
 
 
 # ----------------------------------------------------------------------------- convergence
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", CONVERGENCE)
 @pytest.mark.parametrize("spd", [False, True], ids=["identity", "random-spd"])
 def test_converges_on_shifted_problems(name, spd):
     rng = np.random.default_rng(42)
@@ -58,7 +75,7 @@ def test_converges_on_shifted_problems(name, spd):
     assert mean_cost[400] < 0.01 * at_origin, (mean_cost, at_origin)
 
 
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", CONVERGENCE)
 def test_mpc_cost_gap_shrinks_with_budget(name, mpc_problems):
     qps, x_stars = mpc_problems
     mean_gap = {}
@@ -145,7 +162,7 @@ def test_ssa_kernel_follows_the_documented_rules(population, safety_threshold):
 
 
 # ----------------------------------------------------------------------------- randomness
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", METAHEURISTICS)
 def test_same_seed_same_result_different_seed_different_result(name, mpc_problems):
     # interior optima: with active bounds everywhere two seeds may land on the same vertex
     qps = [shifted_qp(10, np.random.default_rng(0), True)] + mpc_problems[0][3:]
@@ -177,6 +194,16 @@ def test_evaluations_equal_budget(population, iterations, mpc_problems):
         assert res.evaluations == expected[name] == type(backend).budget_evaluations(backend.options)
         assert res.iterations == iterations
         assert res.status is Status.ITERATION_LIMIT
+
+
+@pytest.mark.parametrize("name", METAHEURISTICS)
+def test_every_metaheuristic_reports_its_work(name, mpc_problems):
+    """Status, generations and objective evaluations of one solve, as docs/backends.md states them."""
+    qp = mpc_problems[0][0]
+    res = get_solver(name, population=10, iterations=3, seed=2).solve(qp)
+    assert res.ok and res.status is Status.ITERATION_LIMIT
+    assert res.iterations == 3 and res.evaluations >= 10 * 4
+    assert res.x.shape == (qp.n,) and res.violation == qp.violation(res.x) and res.cost == qp.cost(res.x)
 
 
 def test_default_budget_is_the_seed_budget():
@@ -213,8 +240,9 @@ def tight_box_qp(rng: np.random.Generator, n: int = 8) -> tuple[QP, np.ndarray, 
     return QP(H, g, A, lb, ub), lo, hi
 
 
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", METAHEURISTICS)
 def test_box_bounds_are_never_broken_and_violation_is_reported(name):
+    _population_based(name)
     rng = np.random.default_rng(5)
     backend = get_solver(name, iterations=20)
     for _ in range(10):
@@ -230,8 +258,9 @@ def test_box_bounds_are_never_broken_and_violation_is_reported(name):
         assert box.violation(res.x) <= 1e-12
 
 
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", METAHEURISTICS)
 def test_remaining_violation_of_general_rows_is_not_hidden(name):
+    _population_based(name)
     # minimise |x - 5|^2 subject to x1 + x2 <= 0 with a weak penalty: the answer violates
     n = 2
     qp = QP(np.eye(n), -5 * np.ones(n), np.ones((1, n)), [-np.inf], [0.0])
@@ -242,15 +271,16 @@ def test_remaining_violation_of_general_rows_is_not_hidden(name):
     assert strict.violation < res.violation
 
 
-def test_unbounded_variables_are_searched_within_search_radius():
+@pytest.mark.parametrize("name", METAHEURISTICS)
+def test_unbounded_variables_are_searched_within_search_radius(name):
+    _population_based(name)
     qp = QP(np.eye(3), -np.array([30.0, 0.0, -30.0]))  # optimum (30, 0, -30), no rows
-    for name in OURS:
-        res = get_solver(name, search_radius=2.0).solve(qp)
-        assert np.all(np.abs(res.x) <= 2.0)
-        # around the warm start when warm-starting
-        res = get_solver(name, search_radius=2.0, use_warm_start=True).solve(qp, warm_start=np.array([29.0, 0, -29.0]))
-        assert np.all(np.abs(res.x - [29.0, 0.0, -29.0]) <= 2.0)
-        assert res.cost < qp.cost(np.array([29.0, 0.0, -29.0])) + 1e-12
+    res = get_solver(name, search_radius=2.0).solve(qp)
+    assert np.all(np.abs(res.x) <= 2.0)
+    # around the warm start when warm-starting
+    res = get_solver(name, search_radius=2.0, use_warm_start=True).solve(qp, warm_start=np.array([29.0, 0, -29.0]))
+    assert np.all(np.abs(res.x - [29.0, 0.0, -29.0]) <= 2.0)
+    assert res.cost < qp.cost(np.array([29.0, 0.0, -29.0])) + 1e-12
 
 
 def test_box_detection_and_penalised_fitness():
@@ -274,8 +304,9 @@ def test_box_detection_and_penalised_fitness():
 
 
 # ----------------------------------------------------------------------------- options
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", METAHEURISTICS)
 def test_options_are_validated(name):
+    _population_based(name)
     with pytest.raises(OptionError, match="no option 'popsize'"):
         get_solver(name, popsize=10)
     with pytest.raises(OptionError, match="'population' must be >= 2"):
@@ -298,7 +329,7 @@ def test_algorithm_parameters_are_validated(name, option, value):
         get_solver(name, **{option: value})
 
 
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", CONVERGENCE)
 def test_warm_start_is_injected_only_when_asked(name, mpc_problems):
     qps, x_stars = mpc_problems
     assert type(get_solver(name)).warm_starts
@@ -394,7 +425,7 @@ def recorded_mpc_problems():
     return [seq.qps[i] for i in idx], [seq.reference[i] for i in idx]
 
 
-@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("name", CONVERGENCE)
 def test_cost_gap_shrinks_with_budget_on_recorded_mpc_qps(name, recorded_mpc_problems):
     qps, x_stars = recorded_mpc_problems
     mean_gap = {}

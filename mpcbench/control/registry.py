@@ -97,7 +97,7 @@ _FALLBACK = StepInfo("fallback", "", "1 when the solve gave no usable point and 
 _CASCADE_INFO = (
     StepInfo("build_time", "s", "wall time of the QP build (linearisation, H, g, bounds)", timing=True),
     _FALLBACK,
-    StepInfo("cost_gap", "", "relative cost gap (J - J*) / |J*| to the exact optimum of the same QP",
+    StepInfo("cost_gap", "", "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
              aggregate="all"),
     StepInfo("violation", "", "largest constraint violation of the returned point (row units)", aggregate="all"),
     StepInfo("first_move_error", "", "largest deviation of the applied first move from the exact one",

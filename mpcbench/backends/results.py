@@ -1,0 +1,130 @@
+"""What a backend returns: :class:`Status` and :class:`Kind`, the raw answer of a backend's
+``_solve`` (:class:`RawSolution`) and the scored result of ``solve`` (:class:`SolveResult`).
+Every value and field is explained for plugin authors in ``docs/backends.md``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Status", "Kind", "RawSolution", "SolveResult"]
+
+
+class Status(str, enum.Enum):
+    """Normalised solver status."""
+
+    OPTIMAL = "optimal"
+    INACCURATE = "inaccurate"            # solved to reduced accuracy
+    INFEASIBLE = "infeasible"            # primal (or dual) infeasibility detected
+    ITERATION_LIMIT = "iteration_limit"  # stopped at the iteration budget (always so for metaheuristics)
+    TIME_LIMIT = "time_limit"
+    ERROR = "error"                      # the solver failed, raised or returned a non-finite point
+
+    @property
+    def has_solution(self) -> bool:
+        """Whether a point usable as a control move comes with this status."""
+        return self._usable
+
+
+# precomputed per member: Enum comparisons cost about 0.4 us, and this is asked on every solve
+for _s in Status:
+    _s._usable = _s in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT, Status.TIME_LIMIT)
+del _s
+
+
+class Kind(str, enum.Enum):
+    """What kind of method a backend is."""
+
+    EXACT_QP = "exact QP"                # solves a QP to optimality (within its tolerances)
+    METAHEURISTIC = "metaheuristic"      # a stochastic search on a QP, judged by its cost gap
+    NLP = "nonlinear program"            # solves the NMPC's nonlinear program (an NMPCProblem)
+    OTHER = "other"
+
+
+@dataclass
+class RawSolution:
+    """What a backend's ``_solve`` returns: the solver's answer, before scoring.
+
+    Times are in seconds and measured by the backend, which alone knows where
+    setup ends and solving starts.
+    """
+
+    x: np.ndarray | None
+    status: Status
+    iterations: int = 0
+    setup_time: float = 0.0
+    solve_time: float = 0.0
+    evaluations: int = 0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+class SolveResult:
+    """The one result type every backend returns.
+
+    Attributes
+    ----------
+    x : ndarray or None
+        The point returned (``None`` if the backend gave none).
+    status : Status
+        Normalised status.
+    cost : float
+        ``problem.cost(x)`` computed by mpcbench, never taken from the solver
+        (NaN without a point). Computed on first access, so that scoring costs
+        nothing on the control path of a loop that does not look at it.
+    violation : float
+        ``problem.violation(x)`` computed by mpcbench (inf without a point), likewise.
+    iterations : int
+        Solver iterations (metaheuristics: generations).
+    setup_time, solve_time : float
+        Seconds spent in the solver's setup/update and in its solve call.
+    wall_time : float
+        Seconds for the whole :meth:`Backend.solve` call, wrapper included.
+    evaluations : int
+        Objective evaluations (metaheuristics; 0 for exact solvers).
+    extras : dict
+        Solver-specific information (raw status string, duals, error message...).
+    """
+
+    __slots__ = ("x", "status", "iterations", "setup_time", "solve_time", "wall_time", "evaluations", "extras",
+                 "_cost", "_violation", "_problem")
+
+    def __init__(self, x, status: Status, cost: float | None = None, violation: float | None = None,
+                 iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0, wall_time: float = 0.0,
+                 evaluations: int = 0, extras: dict[str, Any] | None = None, *, problem=None) -> None:
+        self.x = x
+        self.status = status
+        self.iterations = iterations
+        self.setup_time = setup_time
+        self.solve_time = solve_time
+        self.wall_time = wall_time
+        self.evaluations = evaluations
+        self.extras = {} if extras is None else extras
+        self._cost = cost
+        self._violation = violation
+        self._problem = problem
+
+    @property
+    def cost(self) -> float:
+        if self._cost is None:
+            self._cost = self._problem.cost(self.x) if (self.x is not None and self._problem is not None) \
+                else float("nan")
+        return self._cost
+
+    @property
+    def violation(self) -> float:
+        if self._violation is None:
+            self._violation = self._problem.violation(self.x) if (self.x is not None and self._problem is not None) \
+                else float("inf")
+        return self._violation
+
+    @property
+    def ok(self) -> bool:
+        return self.x is not None and self.status._usable
+
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, violation={self.violation:.3g}, "
+                f"iterations={self.iterations}, wall_time={self.wall_time:.3g} s)")

@@ -1,0 +1,149 @@
+"""The documentation is held to the code: metric tables, the study schema, the backend contract,
+the README's layout, and every Python block of the README and of docs/backends.md runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mpcbench import Kind, RawSolution, SolveResult, Status
+from mpcbench.backends.base import Backend
+from mpcbench.control.registry import controller_types
+from mpcbench.simulation.metrics import BASE_METRICS
+from mpcbench.study import schema
+from mpcbench.study.parse import parse_study
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+README = ROOT / "README.md"
+
+
+def _section(text: str, heading: str) -> str:
+    """The text under ``heading`` (a markdown heading line) up to the next heading of the same level."""
+    level = heading.split(" ")[0]
+    lines = text.splitlines()
+    start = lines.index(heading) + 1
+    end = next((i for i in range(start, len(lines)) if lines[i].startswith(level + " ")), len(lines))
+    return "\n".join(lines[start:end])
+
+
+def _table(section: str) -> list[list[str]]:
+    """The rows of the first markdown table in ``section`` (cells stripped, header and rule dropped)."""
+    rows = [line for line in section.splitlines() if line.startswith("|")]
+    return [[c.strip() for c in r.strip().strip("|").split("|")] for r in rows[2:]]
+
+
+def _blocks(path: Path, lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", path.read_text(), flags=re.S)
+
+
+# ------------------------------------------------------------------------------ metrics
+def test_metrics_page_lists_every_metric_as_the_table_defines_it():
+    text = (DOCS / "metrics.md").read_text()
+    rows = {r[0].strip("`"): r for r in _table(_section(text, "## Metrics of every run"))}
+    assert list(rows) == [m.name for m in BASE_METRICS]
+    for m in BASE_METRICS:
+        _, unit, scope, aggregate, timing, definition = rows[m.name]
+        assert (unit, scope, aggregate, timing) == (m.unit or "-", m.scope, m.aggregate,
+                                                    "yes" if m.timing else "no"), m.name
+        assert definition
+
+
+def test_metrics_page_lists_every_per_step_number_of_every_controller_type():
+    text = (DOCS / "metrics.md").read_text()
+    rows = {r[0].strip("`"): r for r in _table(_section(text, "## Per-step numbers a controller logs"))}
+    declared: dict[str, tuple] = {}
+    for ctype in controller_types().values():
+        for info in ctype.step_info:
+            declared.setdefault(info.name, (info, []))[1].append(ctype.name)
+    assert set(rows) == set(declared)
+    for name, (info, types) in declared.items():
+        _, unit, aggregate, timing, logged_by, definition = rows[name]
+        assert (unit, aggregate, timing) == (info.unit or "-", info.aggregate, "yes" if info.timing else "no"), name
+        assert sorted(t.strip() for t in logged_by.split(",")) == sorted(types), name
+        assert definition
+
+
+# ------------------------------------------------------------------------------ studies
+@pytest.mark.parametrize("heading, keys", [
+    ("## [study]", schema.STUDY_KEYS), ("## [[controllers]]", schema.CONTROLLER_KEYS),
+    ("## [[scenarios]]", schema.SCENARIO_KEYS), ("## [[tables]]", schema.TABLE_KEYS),
+])
+def test_study_schema_page_documents_every_key(heading, keys):
+    allowed, required = keys
+    rows = {r[0].strip("`"): r for r in _table(_section((DOCS / "studies.md").read_text(), heading))}
+    assert set(rows) == allowed
+    for key, row in rows.items():
+        assert (row[2] == "required") == (key in required), f"{heading} {key}: default column {row[2]!r}"
+        assert row[1] and row[3], f"{heading} {key}: type and meaning must be given"
+
+
+def test_study_schema_examples_are_valid_studies():
+    blocks = [b for b in _blocks(DOCS / "studies.md", "toml") if "[study]" in b]
+    assert len(blocks) >= 3
+    types = set()
+    for text in blocks:
+        study = parse_study(text, "docs/studies.md")
+        assert study.runs()
+        types |= {g.type for g in study.controllers}
+    assert types >= set(controller_types())  # an example per controller type
+
+
+# ------------------------------------------------------------------------------ backends
+def test_backend_contract_names_every_status_kind_and_field():
+    text = (DOCS / "backends.md").read_text()
+    names = [s.value for s in Status] + [s.name for s in Status] + [k.name for k in Kind]
+    names += [f.name for f in dataclasses.fields(RawSolution)]
+    names += [s for s in SolveResult.__slots__ if not s.startswith("_")] + ["cost", "violation", "ok"]
+    names += ["name", "kind", "problem_type", "warm_starts", "stochastic", "requires", "distribution", "extra",
+              "Options", "structure_key", "reset", "_solve", "seed", "population", "iterations"]
+    missing = [n for n in names if f"`{n}`" not in text and f"`{n}=" not in text and f".{n}`" not in text]
+    assert not missing, f"docs/backends.md does not mention {missing}"
+    backend_attrs = [a for a in vars(Backend) if not a.startswith("_") and not callable(getattr(Backend, a))]
+    assert not [a for a in backend_attrs if f"`{a}`" not in text]
+
+
+def _run_blocks(path: Path, tmp_path: Path) -> None:
+    blocks = _blocks(path, "python")
+    assert blocks, f"{path.name} has no Python block"
+    for k, code in enumerate(blocks):
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=600)
+        assert done.returncode == 0, f"{path.name}, Python block {k + 1}:\n{code}\n{done.stderr[-2000:]}"
+
+
+def test_every_python_block_of_the_backend_contract_runs(tmp_path):
+    _run_blocks(DOCS / "backends.md", tmp_path)
+
+
+def test_every_python_block_of_the_readme_runs(tmp_path):
+    _run_blocks(README, tmp_path)
+
+
+# ------------------------------------------------------------------------------ README
+def test_readme_links_the_contracts():
+    text = README.read_text()
+    for page in ("docs/backends.md", "docs/studies.md", "docs/metrics.md", "docs/deviations.md"):
+        assert f"]({page})" in text, page
+        assert (ROOT / page).exists()
+
+
+def test_readme_layout_matches_the_tree():
+    """Every package of the framework is in the README's layout block, every folder named there
+    exists, and so do the modules it names."""
+    block = _section(README.read_text(), "## Layout and data flow")
+    tree = re.search(r"```text\n(.*?)```", block, flags=re.S).group(1)
+    listed = re.findall(r"^\s*([a-z_]+)/", tree, flags=re.M)
+    packages = {p.parent.name for p in (ROOT / "mpcbench").rglob("__init__.py")}
+    top = {"solvers", "studies", "results", "tests", "docs"}
+    assert not sorted(packages - set(listed)), f"packages missing from the README's layout: {packages - set(listed)}"
+    assert not sorted(set(listed) - packages - top), f"folders in the README's layout that do not exist: " \
+                                                     f"{set(listed) - packages - top}"
+    assert top <= set(listed) and all((ROOT / f).is_dir() for f in top)
+    modules = {p.stem for p in (ROOT / "mpcbench").rglob("*.py")} | {p.stem for p in (ROOT / "solvers").glob("*.py")}
+    named = set(re.findall(r"\b([a-z_]+)\.py\b", tree))
+    assert named <= modules, f"modules in the README's layout that do not exist: {named - modules}"

@@ -1,0 +1,87 @@
+"""mpcbench as an installed package: the wheel's contents, and a fresh virtual environment in
+which the shipped studies run by name from an empty directory."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_the_package_list_matches_the_tree():
+    setup = PYPROJECT["tool"]["setuptools"]
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "mpcbench").rglob("__init__.py")}
+    assert set(setup["packages"]) == found | {"mpcbench.studies", "mpcbench_solvers"}
+    assert setup["package-dir"] == {"mpcbench_solvers": "solvers", "mpcbench.studies": "studies"}
+    for target in PYPROJECT["project"]["entry-points"]["mpcbench.solvers"].values():
+        module = target.split(":")[0]
+        assert module.startswith("mpcbench_solvers."), target
+        assert (ROOT / "solvers" / (module.split(".", 1)[1] + ".py")).exists(), target
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (whl,) = out.glob("mpcbench-*.whl")
+    return whl
+
+
+def test_the_wheel_installs_project_specific_names_only(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {n.split("/")[0] for n in names}
+    assert tops == {"mpcbench", "mpcbench_solvers", wheel.name.split("-py3")[0] + ".dist-info"}
+    shipped = {Path(n).stem for n in names if n.startswith("mpcbench/studies/") and n.endswith(".toml")}
+    assert shipped == {p.stem for p in (ROOT / "studies").glob("*.toml")}
+    assert "mpcbench/py.typed" in names
+
+
+@pytest.fixture(scope="module")
+def fresh_env(wheel, tmp_path_factory) -> Path:
+    """A new virtual environment with the wheel and its dependencies (pip's cache makes this quick
+    after the project's own install)."""
+    env = tmp_path_factory.mktemp("venv")
+    subprocess.run([sys.executable, "-m", "venv", str(env)], check=True, timeout=300)
+    done = subprocess.run([str(env / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
+                          capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return env
+
+
+def _clean_environ() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["PYTHONNOUSERSITE"] = "1"
+    return env
+
+
+def test_a_shipped_study_runs_by_name_from_an_empty_directory(fresh_env, tmp_path):
+    mpcbench = str(fresh_env / "bin" / "mpcbench")
+    where = subprocess.run([str(fresh_env / "bin" / "python"), "-c",
+                            "import mpcbench, mpcbench_solvers; print(mpcbench.__file__, mpcbench_solvers.__file__)"],
+                           capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(), timeout=120)
+    assert where.returncode == 0 and str(ROOT) not in where.stdout and str(fresh_env) in where.stdout, where
+    listed = subprocess.run([mpcbench, "studies"], capture_output=True, text=True, cwd=tmp_path,
+                            env=_clean_environ(), timeout=300)
+    assert listed.returncode == 0, listed.stderr
+    for p in (ROOT / "studies").glob("*.toml"):
+        assert p.stem in listed.stdout
+    assert "not runnable" not in listed.stdout  # every shipped study runs with the core dependencies
+    run = subprocess.run([mpcbench, "run", "smoke", "--workers", "1", "--quiet"], capture_output=True, text=True,
+                         cwd=tmp_path, env=_clean_environ(), timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = tmp_path / "out" / "smoke"
+    assert (out / "summary.md").exists() and (out / "runs.csv").exists()
+    assert "3 runs, 3 completed" in (out / "summary.md").read_text()
+    bad = subprocess.run([mpcbench, "run", "no-such-study"], capture_output=True, text=True, cwd=tmp_path,
+                         env=_clean_environ(), timeout=120)
+    assert bad.returncode == 2 and "shipped: " in bad.stderr and "Traceback" not in bad.stderr
