@@ -19,7 +19,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/mpcbench run
 
+# The gates first (lint, types), then the whole test suite.
 test: $(STAMP)
+	$(BIN)/ruff check mpcbench solvers tests docs/plugin_example
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 bench: benchmarks
