@@ -31,8 +31,15 @@ __version__ = "0.2.0"
 from mpcbench.backends.base import Backend, BackendFamily, Kind, RawSolution, SolveResult, Status
 from mpcbench.backends.registry import available_solvers, get_solver, solver_info
 from mpcbench.core.qp import QP, Problem
-from mpcbench.errors import (MpcbenchError, OptionError, ParameterError, ProblemError, SolverNotFound,
-                             SolverNotInstalled, StudyError)
+from mpcbench.errors import (
+    MpcbenchError,
+    OptionError,
+    ParameterError,
+    ProblemError,
+    SolverNotFound,
+    SolverNotInstalled,
+    StudyError,
+)
 
 # name -> module of the names imported on first use (PEP 562)
 _LAZY = {
@@ -42,8 +49,10 @@ _LAZY = {
     "Helix": "mpcbench.model.references", "Hover": "mpcbench.model.references",
     "Step": "mpcbench.model.references", "Lemniscate": "mpcbench.model.references",
     "make_reference": "mpcbench.model.references",
-    "SeedDisturbance": "mpcbench.model.disturbances", "ConstantDisturbance": "mpcbench.model.disturbances",
-    "NoDisturbance": "mpcbench.model.disturbances", "make_disturbance": "mpcbench.model.disturbances",
+    "SeedDisturbance": "mpcbench.model.disturbances",
+    "ConstantDisturbance": "mpcbench.model.disturbances",
+    "NoDisturbance": "mpcbench.model.disturbances",
+    "make_disturbance": "mpcbench.model.disturbances",
     "StandaloneSMC": "mpcbench.control.standalone",
     "MPCSMC": "mpcbench.control.cascade", "make_mpc_smc": "mpcbench.control.cascade",
     "mpc_qp": "mpcbench.control.cascade",
@@ -55,9 +64,10 @@ _LAZY = {
 }
 
 __all__ = [
-    "__version__", "QP", "Problem", "Backend", "BackendFamily", "Kind", "RawSolution", "SolveResult", "Status",
-    "available_solvers", "get_solver", "solver_info", "MpcbenchError", "OptionError", "ParameterError",
-    "ProblemError", "SolverNotFound", "SolverNotInstalled", "StudyError", *_LAZY,
+    "__version__", "QP", "Problem", "Backend", "BackendFamily", "Kind", "RawSolution",
+    "SolveResult", "Status", "available_solvers", "get_solver", "solver_info", "MpcbenchError",
+    "OptionError", "ParameterError", "ProblemError", "SolverNotFound", "SolverNotInstalled",
+    "StudyError", *_LAZY,
 ]
 
 
@@ -75,18 +85,27 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # pragma: no cover
-    from mpcbench.control.cascade import MPCSMC, make_mpc_smc, mpc_qp
-    from mpcbench.control.mpc.builder import QPBuilder
-    from mpcbench.control.mpc.settings import MPCSettings
-    from mpcbench.control.nmpc.controller import make_nmpc
-    from mpcbench.control.standalone import StandaloneSMC
-    from mpcbench.core.scoring import score
-    from mpcbench.model.disturbances import ConstantDisturbance, NoDisturbance, SeedDisturbance, make_disturbance
-    from mpcbench.model.params import QuadrotorParams
-    from mpcbench.model.references import Helix, Hover, Lemniscate, Step, make_reference
-    from mpcbench.model.smc import SMCGains
-    from mpcbench.simulation.metrics import compute_metrics
-    from mpcbench.simulation.simulate import simulate
-    from mpcbench.study.parse import load_study
-    from mpcbench.study.report import write_report
-    from mpcbench.study.runner import run_study
+    from mpcbench.control.cascade import MPCSMC as MPCSMC
+    from mpcbench.control.cascade import make_mpc_smc as make_mpc_smc
+    from mpcbench.control.cascade import mpc_qp as mpc_qp
+    from mpcbench.control.mpc.builder import QPBuilder as QPBuilder
+    from mpcbench.control.mpc.settings import MPCSettings as MPCSettings
+    from mpcbench.control.nmpc.controller import make_nmpc as make_nmpc
+    from mpcbench.control.standalone import StandaloneSMC as StandaloneSMC
+    from mpcbench.core.scoring import score as score
+    from mpcbench.model.disturbances import ConstantDisturbance as ConstantDisturbance
+    from mpcbench.model.disturbances import NoDisturbance as NoDisturbance
+    from mpcbench.model.disturbances import SeedDisturbance as SeedDisturbance
+    from mpcbench.model.disturbances import make_disturbance as make_disturbance
+    from mpcbench.model.params import QuadrotorParams as QuadrotorParams
+    from mpcbench.model.references import Helix as Helix
+    from mpcbench.model.references import Hover as Hover
+    from mpcbench.model.references import Lemniscate as Lemniscate
+    from mpcbench.model.references import Step as Step
+    from mpcbench.model.references import make_reference as make_reference
+    from mpcbench.model.smc import SMCGains as SMCGains
+    from mpcbench.simulation.metrics import compute_metrics as compute_metrics
+    from mpcbench.simulation.simulate import simulate as simulate
+    from mpcbench.study.parse import load_study as load_study
+    from mpcbench.study.report import write_report as write_report
+    from mpcbench.study.runner import run_study as run_study

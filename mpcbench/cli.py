@@ -51,8 +51,8 @@ def cmd_run(args) -> int:
     if args.resume and not (out / "runs").is_dir():
         raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
     t0 = time.perf_counter()
-    runs = run_study(study, out, workers=args.workers, executor=args.executor, scheduler=args.scheduler,
-                     resume=args.resume, progress=not args.quiet)
+    runs = run_study(study, out, workers=args.workers, executor=args.executor,
+                     scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
     write_report(out, study)
     n_ok = int((runs["status"] == "completed").sum())
     print((out / "summary.md").read_text())
@@ -103,8 +103,8 @@ def cmd_bench(args) -> int:
     from mpcbench.bench.sim import bench_sim
 
     if args.what == "sim":
-        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat, controller=args.controller,
-                        backend=args.backend))
+        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat,
+                        controller=args.controller, backend=args.backend))
     elif args.what == "meta":
         from mpcbench.backends.registry import available_solvers
         from mpcbench.bench.meta import bench_metaheuristics
@@ -113,11 +113,13 @@ def cmd_bench(args) -> int:
         seq = record_qps(2000, "seed")
         idx = np.linspace(0, len(seq.qps) - 1, args.qps).astype(int)
         qps = [seq.qps[i] for i in idx]
-        names = ["ssa", "ga", "pso"] + [n for n in ("mealpy:originalssa", "mealpy:originalpso", "mealpy:basega")
+        names = ["ssa", "ga", "pso"] + [n for n in ("mealpy:originalssa", "mealpy:originalpso",
+                                                    "mealpy:basega")
                                         if n in available_solvers()]
         df = bench_metaheuristics(qps, names, population=20, iterations=50, seed=0)
-        text = (f"# Metaheuristics on {len(qps)} of the seed's MPC QPs (30 variables, 60 rows), sampled evenly "
-                f"from 2000 consecutive steps on the helix; population 20, 50 iterations, seed 0\n\n"
+        text = (f"# Metaheuristics on {len(qps)} of the seed's MPC QPs (30 variables, 60 rows), "
+                f"sampled evenly from 2000 consecutive steps on the helix; population 20, "
+                f"50 iterations, seed 0\n\n"
                 + df.to_markdown(floatfmt=".3g") + "\n")
         ssa = df.loc["ssa"]
         lines = [f"ssa median {ssa['median_ms']:.3f} ms per solve (target <= 1 ms)"]
@@ -125,8 +127,9 @@ def cmd_bench(args) -> int:
             lines.append(f"{n}: {df.loc[n, 'time_vs_ssa']:.2f}x ssa's time (target <= 2x)")
         if "mealpy:originalssa" in df.index:
             m = df.loc["mealpy:originalssa"]
-            lines.append(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time (target >= 100x); mean cost gap "
-                         f"ssa {ssa['mean_gap']:.3g} vs mealpy {m['mean_gap']:.3g} (target: ssa no worse)")
+            lines.append(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time (target >= 100x);"
+                         f" mean cost gap ssa {ssa['mean_gap']:.3g} vs mealpy {m['mean_gap']:.3g} "
+                         f"(target: ssa no worse)")
         text += "\n" + "\n".join(lines) + "\n"
         print(text)
         if args.out:
@@ -146,8 +149,9 @@ def cmd_bench_nmpc(args) -> int:
     from mpcbench.model.params import QuadrotorParams
 
     params = QuadrotorParams(kappa=args.kappa) if args.kappa is not None else None
-    df = bench_nmpc(args.duration, disturbance=args.disturbance, transient=args.transient, horizon=args.horizon,
-                    step=args.step, plant=params, believed=params, compare=args.compare)
+    df = bench_nmpc(args.duration, disturbance=args.disturbance, transient=args.transient,
+                    horizon=args.horizon, step=args.step, plant=params, believed=params,
+                    compare=args.compare)
     print(format_table(df))
     return 0
 
@@ -184,107 +188,138 @@ def cmd_solvers(args) -> int:
 
     from mpcbench.backends.registry import solver_info
 
-    rows = [(i.name, i.kind, i.version, i.package, "yes" if i.warm_starts else "no", "yes" if i.stochastic else "no",
+    rows = [(i.name, i.kind, i.version, i.package, "yes" if i.warm_starts else "no",
+             "yes" if i.stochastic else "no",
              "yes" if i.installed else f"no ({i.install_hint})" if i.install_hint else "no")
             for i in solver_info(installed_only=False)]
-    print(tabulate(rows, headers=["backend", "kind", "library version", "package", "warm-starts", "stochastic",
-                                  "installed"]))
+    print(tabulate(rows, headers=["backend", "kind", "library version", "package", "warm-starts",
+                                  "stochastic", "installed"]))
     return 0
 
 
 # --------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mpcbench", description="Compare optimisation backends in a cascaded "
-                                "MPC-SMC quadrotor controller: closed-loop studies, QP benchmarks, tables.")
+    p = argparse.ArgumentParser(prog="mpcbench", description="Compare optimisation backends in a "
+                                "cascaded MPC-SMC quadrotor controller: closed-loop studies, QP "
+                                "benchmarks, tables.")
     from mpcbench import __version__
 
     p.add_argument("--version", action="version", version=f"mpcbench {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    r = sub.add_parser("run", help="run a study (a TOML file, or a shipped study by name) and write its tables",
-                       description="Run every grid point of a study, store each run as it ends, then write "
-                                   "runs.csv, summary.csv, summary.md and figures.")
+    r = sub.add_parser("run", help="run a study (a TOML file, or a shipped study by name) and "
+                       "write its tables",
+                       description="Run every grid point of a study, store each run as it ends, "
+                                   "then write runs.csv, summary.csv, summary.md and figures.")
     r.add_argument("study", nargs="?", default="default",
-                   help="a study TOML file, or the name of a shipped study (see 'mpcbench studies'; default: default)")
-    r.add_argument("--out", help="results directory (default: out/<study name> in the current directory)")
+                   help="a study TOML file, or the name of a shipped study (see 'mpcbench "
+                        "studies'; default: default)")
+    r.add_argument("--out",
+                   help="results directory (default: out/<study name> in the current directory)")
     r.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help=f"parallel runs (default: the number of CPUs, {os.cpu_count() or 1} here)")
     r.add_argument("--executor", choices=["local", "dask"], default="local",
                    help="local process pool (default) or a Dask distributed cluster")
     r.add_argument("--scheduler", help="address of a running Dask scheduler (with --executor dask)")
-    r.add_argument("--resume", action="store_true", help="run only the grid points missing from --out")
+    r.add_argument("--resume", action="store_true",
+                   help="run only the grid points missing from --out")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
     st = sub.add_parser("studies", help="list the shipped studies (runnable by name)",
-                        description="List the studies that ship with mpcbench: name, number of runs, duration.")
+                        description="List the studies that ship with mpcbench: name, number of "
+                                    "runs, duration.")
     st.set_defaults(func=cmd_studies)
 
     rp = sub.add_parser("report", help="rebuild tables and figures from stored runs",
-                        description="Rebuild summary.csv, summary.md and figures of a results directory "
-                                    "without rerunning anything.")
+                        description="Rebuild summary.csv, summary.md and figures of a results "
+                                    "directory without rerunning anything.")
     rp.add_argument("dir", help="a results directory written by 'mpcbench run'")
     rp.add_argument("--no-figures", action="store_true", help="tables only")
     rp.set_defaults(func=cmd_report)
 
-    s = sub.add_parser("simulate", help="one closed-loop run, metrics printed (and written with --out)",
+    s = sub.add_parser("simulate",
+                       help="one closed-loop run, metrics printed (and written with --out)",
                        description="Run one closed-loop simulation and print its metrics.")
     s.add_argument("--controller", choices=["smc"], default="smc", help="controller (default smc)")
-    s.add_argument("--gains", choices=["tuned", "seed"], default="tuned", help="SMC gain preset (default tuned)")
+    s.add_argument("--gains", choices=["tuned", "seed"], default="tuned",
+                   help="SMC gain preset (default tuned)")
     s.add_argument("--reference", choices=["helix", "hover", "step", "lemniscate"], default="helix")
     s.add_argument("--disturbance", choices=["none", "seed"], default="none")
     s.add_argument("--kappa", type=_positive_float, default=None,
                    help="rotor drag-to-thrust ratio of plant and model (m; default 0.016)")
-    s.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
-    s.add_argument("--dt", type=_positive_float, default=1e-3, help="inner-loop step (s, default 0.001)")
+    s.add_argument("--duration", type=_positive_float, default=60.0,
+                   help="simulated seconds (default 60)")
+    s.add_argument("--dt", type=_positive_float, default=1e-3,
+                   help="inner-loop step (s, default 0.001)")
     s.add_argument("--out", help="directory for metrics.csv and figures")
     s.set_defaults(func=cmd_simulate)
 
-    b = sub.add_parser("bench", help="performance benchmarks (ratios against their reference, one run)",
-                       description="Performance benchmarks. 'sim': 60 s of the standalone SMC on the helix "
-                                   "at a 1 kHz inner rate against real time. 'runner': an 8-run study with 1 "
-                                   "and 2 workers. 'meta': SSA/GA/PSO against mealpy.")
-    b.add_argument("what", choices=["sim", "runner", "meta"], help="which benchmark: sim (real-time factor), "
-                   "runner (throughput with 1 and 2 workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
-    b.add_argument("--qps", type=_positive_int, default=20, help="meta: number of recorded QPs (default 20)")
+    b = sub.add_parser("bench",
+                       help="performance benchmarks (ratios against their reference, one run)",
+                       description="Performance benchmarks. 'sim': 60 s of the standalone SMC on "
+                                   "the helix at a 1 kHz inner rate against real time. 'runner': "
+                                   "an 8-run study with 1 and 2 workers. 'meta': SSA/GA/PSO "
+                                   "against mealpy.")
+    b.add_argument("what", choices=["sim", "runner", "meta"],
+                   help="which benchmark: sim (real-time factor), runner (throughput with 1 and 2 "
+                        "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
+    b.add_argument("--qps", type=_positive_int, default=20,
+                   help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.csv/.md")
-    b.add_argument("--duration", type=_positive_float, default=60.0, help="simulated seconds (default 60)")
+    b.add_argument("--duration", type=_positive_float, default=60.0,
+                   help="simulated seconds (default 60)")
     b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")
     b.add_argument("--controller", choices=["smc", "mpc-smc"], default="smc",
                    help="sim: standalone SMC (default) or the tuned MPC-SMC cascade")
-    b.add_argument("--backend", default="daqp", help="sim with mpc-smc: the QP backend (default daqp)")
+    b.add_argument("--backend", default="daqp",
+                   help="sim with mpc-smc: the QP backend (default daqp)")
     b.set_defaults(func=cmd_bench)
 
-    q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend, cold and warm",
-                       description="Open-loop QP benchmark: record consecutive MPC QPs of a closed-loop run on the "
-                                   "helix, solve them with each backend cold and warm, and report success rate, "
-                                   "solve times, deadline misses, cost gaps and violations (CSV and markdown).")
-    q.add_argument("--steps", type=_positive_int, default=2000, help="consecutive MPC steps to record (default 2000)")
-    q.add_argument("--preset", choices=["tuned", "seed"], default="seed", help="whose QPs (default seed)")
-    q.add_argument("--backends", help="comma-separated backend names (default: every installed QP backend)")
+    q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend,"
+                       " cold and warm",
+                       description="Open-loop QP benchmark: record consecutive MPC QPs of a "
+                                   "closed-loop run on the helix, solve them with each backend "
+                                   "cold and warm, and report success rate, solve times, deadline "
+                                   "misses, cost gaps and violations (CSV and markdown).")
+    q.add_argument("--steps", type=_positive_int, default=2000,
+                   help="consecutive MPC steps to record (default 2000)")
+    q.add_argument("--preset", choices=["tuned", "seed"], default="seed",
+                   help="whose QPs (default seed)")
+    q.add_argument("--backends",
+                   help="comma-separated backend names (default: every installed QP backend)")
     q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
-    q.add_argument("--export", help="directory to write the sequence as qpsolvers Problem .npz files")
+    q.add_argument("--export",
+                   help="directory to write the sequence as qpsolvers Problem .npz files")
     q.set_defaults(func=cmd_bench_qp)
 
-    nm = sub.add_parser("bench-nmpc", help="the NMPC with IPOPT against the real-time iteration on one closed loop",
-                        description="Run the standalone NMPC with IPOPT and with the RTI on the same closed loop "
-                                    "(the seed's helix from rest) and tabulate time per step and tracking, with "
-                                    "ratios against IPOPT.")
-    nm.add_argument("--duration", type=_positive_float, default=20.0, help="simulated seconds per run (default 20)")
-    nm.add_argument("--transient", type=float, default=5.0, help="start of the RMSE window (s, default 5)")
+    nm = sub.add_parser("bench-nmpc", help="the NMPC with IPOPT against the real-time iteration on "
+                        "one closed loop",
+                        description="Run the standalone NMPC with IPOPT and with the RTI on the "
+                                    "same closed loop (the seed's helix from rest) and tabulate "
+                                    "time per step and tracking, with ratios against IPOPT.")
+    nm.add_argument("--duration", type=_positive_float, default=20.0,
+                    help="simulated seconds per run (default 20)")
+    nm.add_argument("--transient", type=float, default=5.0,
+                    help="start of the RMSE window (s, default 5)")
     nm.add_argument("--disturbance", choices=("none", "seed"), default="none")
-    nm.add_argument("--horizon", type=_positive_int, default=20, help="shooting intervals N (default 20)")
-    nm.add_argument("--step", type=_positive_float, default=0.05, help="interval length h (s, default 0.05)")
+    nm.add_argument("--horizon", type=_positive_int, default=20,
+                    help="shooting intervals N (default 20)")
+    nm.add_argument("--step", type=_positive_float, default=0.05,
+                    help="interval length h (s, default 0.05)")
     nm.add_argument("--kappa", type=_positive_float, default=None,
-                    help="drag-to-thrust ratio (m) of both the plant and the believed model (default: 0.016)")
+                    help="drag-to-thrust ratio (m) of both the plant and the believed model "
+                         "(default: 0.016)")
     nm.add_argument("--compare", action="store_true",
-                    help="also run each method without disturbance estimation (rows <method>-no-est)")
+                    help="also run each method without disturbance estimation "
+                         "(rows <method>-no-est)")
     nm.set_defaults(func=cmd_bench_nmpc)
 
     so = sub.add_parser("solvers", help="list every registered backend",
-                        description="List every registered backend with its version, kind and warm-start support.")
+                        description="List every registered backend with its version, kind and "
+                                    "warm-start support.")
     so.set_defaults(func=cmd_solvers)
     return p
 

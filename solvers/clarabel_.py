@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
-
 from mpcbench.core.conversions import DensePattern, canonical_csc, row_kinds
 
 
@@ -59,11 +59,11 @@ class ClarabelBackend(Backend):
     extra = None
     Options = ClarabelOptions
 
-    _STATUS = {"Solved": Status.OPTIMAL, "AlmostSolved": Status.INACCURATE,
-               "PrimalInfeasible": Status.INFEASIBLE, "DualInfeasible": Status.INFEASIBLE,
-               "AlmostPrimalInfeasible": Status.INFEASIBLE,
-               "AlmostDualInfeasible": Status.INFEASIBLE,
-               "MaxIterations": Status.ITERATION_LIMIT, "MaxTime": Status.TIME_LIMIT}
+    _STATUS: ClassVar[dict[str, Status]] = {
+        "Solved": Status.OPTIMAL, "AlmostSolved": Status.INACCURATE,
+        "PrimalInfeasible": Status.INFEASIBLE, "DualInfeasible": Status.INFEASIBLE,
+        "AlmostPrimalInfeasible": Status.INFEASIBLE, "AlmostDualInfeasible": Status.INFEASIBLE,
+        "MaxIterations": Status.ITERATION_LIMIT, "MaxTime": Status.TIME_LIMIT}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -52,14 +53,15 @@ class DAQPBackend(Backend):
     extra = None
     Options = DAQPOptions
 
-    _EXIT = {1: ("optimal", Status.OPTIMAL), 2: ("soft optimal", Status.OPTIMAL),
-             -1: ("infeasible", Status.INFEASIBLE), -2: ("cycling", Status.ERROR),
-             -3: ("unbounded", Status.INFEASIBLE), -4: ("iteration limit", Status.ITERATION_LIMIT),
-             -5: ("nonconvex", Status.ERROR),
-             -6: ("overdetermined initial active set", Status.ERROR),
-             -7: ("time limit", Status.TIME_LIMIT)}
+    _EXIT: ClassVar[dict[int, tuple[str, Status]]] = {
+        1: ("optimal", Status.OPTIMAL), 2: ("soft optimal", Status.OPTIMAL),
+        -1: ("infeasible", Status.INFEASIBLE), -2: ("cycling", Status.ERROR),
+        -3: ("unbounded", Status.INFEASIBLE), -4: ("iteration limit", Status.ITERATION_LIMIT),
+        -5: ("nonconvex", Status.ERROR), -6: ("overdetermined initial active set", Status.ERROR),
+        -7: ("time limit", Status.TIME_LIMIT)}
     # exit flag -> (raw status string, Status, has a solution), built once
-    _EXITS = {f: (f"{r} ({f})", st, st.has_solution) for f, (r, st) in _EXIT.items()}
+    _EXITS: ClassVar[dict[int, tuple[str, Status, bool]]] = {
+        f: (f"{r} ({f})", st, st.has_solution) for f, (r, st) in _EXIT.items()}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

@@ -43,15 +43,23 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from mpcbench.backends.population import (PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population,
-                          randint)
+from mpcbench.backends.population import (
+    PopulationBackend,
+    PopulationOptions,
+    SearchProblem,
+    argmin,
+    evaluate,
+    init_population,
+    randint,
+)
 
 __all__ = ["GABackend", "ga_kernel"]
 
 
 @dataclass(frozen=True)
 class GAOptions(PopulationOptions):
-    """Options of the GA backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
+    """Options of the GA backend (shared ones: see
+    :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     tournament_size: int = 3
     """Individuals per tournament (>= 1; 1 = random selection)."""
@@ -71,11 +79,13 @@ class GAOptions(PopulationOptions):
         if self.tournament_size < 1:
             raise ValueError(f"option 'tournament_size' must be >= 1, got {self.tournament_size}")
         if not 0.0 <= self.crossover_rate <= 1.0:
-            raise ValueError(f"option 'crossover_rate' must be in [0, 1], got {self.crossover_rate}")
+            raise ValueError(f"option 'crossover_rate' must be in [0, 1], "
+                             f"got {self.crossover_rate}")
         if not self.eta_c >= 0.0:
             raise ValueError(f"option 'eta_c' must be >= 0, got {self.eta_c}")
         if self.mutation_rate is not None and not 0.0 <= self.mutation_rate <= 1.0:
-            raise ValueError(f"option 'mutation_rate' must be in [0, 1] or None, got {self.mutation_rate}")
+            raise ValueError(f"option 'mutation_rate' must be in [0, 1] or None, got "
+                             f"{self.mutation_rate}")
         if not self.eta_m >= 0.0:
             raise ValueError(f"option 'eta_m' must be >= 0, got {self.eta_m}")
         if not 0 <= self.elites < self.population:
@@ -169,7 +179,8 @@ def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
 
 
 class GABackend(PopulationBackend):
-    """Real-coded GA: tournament selection, SBX, polynomial mutation, elitism; see the module doc."""
+    """Real-coded GA: tournament selection, SBX, polynomial mutation, elitism; see the module
+    doc."""
 
     name = "ga"
     Options = GAOptions

@@ -43,10 +43,14 @@ from typing import ClassVar
 import numpy as np
 
 from mpcbench.backends.base import BackendFamily, Kind
+from mpcbench.backends.population import (
+    PopulationBackend,
+    PopulationOptions,
+    SearchProblem,
+    penalised_fitness,
+)
 
-from mpcbench.backends.population import PopulationBackend, PopulationOptions, SearchProblem, penalised_fitness
-
-__all__ = ["MealpyFamily", "MealpyBackend", "MEMBERS"]
+__all__ = ["MEMBERS", "MealpyBackend", "MealpyFamily"]
 
 #: member name -> (module, class, smallest population mealpy accepts)
 MEMBERS: dict[str, tuple[str, str, int]] = {
@@ -60,7 +64,8 @@ MEMBERS: dict[str, tuple[str, str, int]] = {
 
 @dataclass(frozen=True)
 class MealpyOptions(PopulationOptions):
-    """Options of a ``mealpy:<algorithm>`` backend (see :class:`~mpcbench.backends.population.PopulationOptions`)."""
+    """Options of a ``mealpy:<algorithm>`` backend (see
+    :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     #: smallest population the mealpy optimiser works with
     min_population: ClassVar[int] = 5
@@ -68,14 +73,15 @@ class MealpyOptions(PopulationOptions):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.population < self.min_population:
-            raise ValueError(f"option 'population' must be >= {self.min_population} for this mealpy "
-                             f"optimiser, got {self.population}")
+            raise ValueError(f"option 'population' must be >= {self.min_population} for this "
+                             f"mealpy optimiser, got {self.population}")
         if self.iterations < 1:
             raise ValueError(f"option 'iterations' must be >= 1 for mealpy, got {self.iterations}")
 
 
 class MealpyBackend(PopulationBackend):
-    """One mealpy optimiser on the penalised, boxed QP; subclassed per member by :class:`MealpyFamily`."""
+    """One mealpy optimiser on the penalised, boxed QP; subclassed per member by
+    :class:`MealpyFamily`."""
 
     requires: ClassVar[tuple[str, ...]] = ("mealpy",)
     extra: ClassVar[str | None] = "mealpy"
@@ -136,7 +142,8 @@ class MealpyFamily(BackendFamily):
         self._classes: dict[str, type[MealpyBackend]] = {}
 
     def members(self) -> list[str]:
-        """The members, if mealpy is importable (else an ImportError, which the registry handles)."""
+        """The members, if mealpy is importable (else an ImportError, which the registry
+        handles)."""
         importlib.import_module("mealpy")
         return list(MEMBERS)
 
@@ -152,6 +159,7 @@ class MealpyFamily(BackendFamily):
             self._classes[key] = type(f"Mealpy{cls_name}Backend", (MealpyBackend,), {
                 "name": f"mealpy:{key}", "target": (module, cls_name), "distribution": "mealpy",
                 "Options": options,
-                "__doc__": f"mealpy's {module}.{cls_name} on the penalised, boxed QP (see mpcbench_solvers.mealpy_).",
+                "__doc__": f"mealpy's {module}.{cls_name} on the penalised, boxed QP "
+                           f"(see mpcbench_solvers.mealpy_).",
                 "__module__": __name__})
         return self._classes[key]

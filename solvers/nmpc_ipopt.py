@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -50,10 +51,12 @@ class NMPCIpopt(NMPCBackend):
     name = "nmpc-ipopt"
     Options = NMPCIpoptOptions
 
-    _STATUS = {"Solve_Succeeded": Status.OPTIMAL, "Solved_To_Acceptable_Level": Status.INACCURATE,
-               "Maximum_Iterations_Exceeded": Status.ITERATION_LIMIT,
-               "Infeasible_Problem_Detected": Status.INFEASIBLE,
-               "Maximum_CpuTime_Exceeded": Status.TIME_LIMIT, "Maximum_WallTime_Exceeded": Status.TIME_LIMIT}
+    _STATUS: ClassVar[dict[str, Status]] = {
+        "Solve_Succeeded": Status.OPTIMAL, "Solved_To_Acceptable_Level": Status.INACCURATE,
+        "Maximum_Iterations_Exceeded": Status.ITERATION_LIMIT,
+        "Infeasible_Problem_Detected": Status.INFEASIBLE,
+        "Maximum_CpuTime_Exceeded": Status.TIME_LIMIT,
+        "Maximum_WallTime_Exceeded": Status.TIME_LIMIT}
 
     @classmethod
     def map_status(cls, return_status: str) -> Status:
@@ -70,16 +73,19 @@ class NMPCIpopt(NMPCBackend):
         if o.max_wall_time > 0:
             ip["max_wall_time"] = o.max_wall_time
         if warm:
-            ip.update(warm_start_init_point="yes", mu_init=o.mu_init_warm, warm_start_bound_push=1e-6,
-                      warm_start_bound_frac=1e-6, warm_start_slack_bound_push=1e-6,
+            ip.update(warm_start_init_point="yes", mu_init=o.mu_init_warm,
+                      warm_start_bound_push=1e-6, warm_start_bound_frac=1e-6,
+                      warm_start_slack_bound_push=1e-6,
                       warm_start_slack_bound_frac=1e-6, warm_start_mult_bound_push=1e-6)
         return {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ip}
 
     def _build(self, formulation):
         import casadi as ca
 
-        self._cold = ca.nlpsol("nmpc_ipopt_cold", "ipopt", formulation.nlp, self._ipopt_options(False))
-        self._warm = ca.nlpsol("nmpc_ipopt_warm", "ipopt", formulation.nlp, self._ipopt_options(True))
+        self._cold = ca.nlpsol("nmpc_ipopt_cold", "ipopt", formulation.nlp,
+                               self._ipopt_options(False))
+        self._warm = ca.nlpsol("nmpc_ipopt_warm", "ipopt", formulation.nlp,
+                               self._ipopt_options(True))
 
     def _solve(self, problem: NMPCProblem, warm_start):
         f = problem.formulation

@@ -77,7 +77,7 @@ class NMPCRTI(NMPCBackend):
         raw = ""
         t0 = time.perf_counter()
         it = 0
-        for it in range(1, n_iter + 1):
+        for it in range(1, n_iter + 1):  # noqa: B007 - the count is read after the loop
             ta = time.perf_counter()
             H, grad, A, c = self._lin(w, problem.p)
             c = np.asarray(c).reshape(-1)

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
-
-from mpcbench.core.conversions import DensePattern, canonical_csc
 from mpcbench.backends.silence import silenced_stdout
+from mpcbench.core.conversions import DensePattern, canonical_csc
 
 
 @dataclass(frozen=True)
@@ -65,17 +65,17 @@ class OSQPBackend(Backend):
 
     # osqp.SolverStatus values: solved, solved inaccurate, primal infeasible (inaccurate),
     # dual infeasible (inaccurate), max iter reached, time limit reached; others are errors
-    _STATUS = {1: Status.OPTIMAL, 2: Status.INACCURATE, 3: Status.INFEASIBLE,
-               4: Status.INFEASIBLE, 5: Status.INFEASIBLE, 6: Status.INFEASIBLE,
-               7: Status.ITERATION_LIMIT, 8: Status.TIME_LIMIT}
+    _STATUS: ClassVar[dict[int, Status]] = {
+        1: Status.OPTIMAL, 2: Status.INACCURATE, 3: Status.INFEASIBLE, 4: Status.INFEASIBLE,
+        5: Status.INFEASIBLE, 6: Status.INFEASIBLE, 7: Status.ITERATION_LIMIT, 8: Status.TIME_LIMIT}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
         o = self.options
-        self._settings = dict(eps_abs=o.eps_abs, eps_rel=o.eps_rel, max_iter=o.max_iter,
-                              polishing=o.polishing, rho=o.rho, adaptive_rho=o.adaptive_rho,
-                              time_limit=o.time_limit if o.time_limit > 0 else 1e10,
-                              verbose=o.verbose, warm_starting=True)
+        self._settings = {"eps_abs": o.eps_abs, "eps_rel": o.eps_rel, "max_iter": o.max_iter,
+                          "polishing": o.polishing, "rho": o.rho, "adaptive_rho": o.adaptive_rho,
+                          "time_limit": o.time_limit if o.time_limit > 0 else 1e10,
+                          "verbose": o.verbose, "warm_starting": True}
         self._quiet = o.polishing and not o.verbose
         self.reset()
 

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
-
 from mpcbench.core.conversions import canonical_csc, row_kinds
 
 
@@ -52,9 +52,9 @@ class PIQPBackend(Backend):
     extra = "qp"
     Options = PIQPOptions
 
-    _STATUS = {"PIQP_SOLVED": Status.OPTIMAL, "PIQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
-               "PIQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE,
-               "PIQP_DUAL_INFEASIBLE": Status.INFEASIBLE}
+    _STATUS: ClassVar[dict[str, Status]] = {
+        "PIQP_SOLVED": Status.OPTIMAL, "PIQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
+        "PIQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE, "PIQP_DUAL_INFEASIBLE": Status.INFEASIBLE}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

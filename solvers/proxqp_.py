@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
-from mpcbench.errors import OptionError
-
 from mpcbench.core.conversions import canonical_csc
+from mpcbench.errors import OptionError
 
 
 @dataclass(frozen=True)
@@ -70,10 +70,10 @@ class ProxQPBackend(Backend):
     extra = None
     Options = ProxQPOptions
 
-    _STATUS = {"PROXQP_SOLVED": Status.OPTIMAL, "PROXQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
-               "PROXQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE,
-               "PROXQP_DUAL_INFEASIBLE": Status.INFEASIBLE,
-               "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.INFEASIBLE}
+    _STATUS: ClassVar[dict[str, Status]] = {
+        "PROXQP_SOLVED": Status.OPTIMAL, "PROXQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
+        "PROXQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE, "PROXQP_DUAL_INFEASIBLE": Status.INFEASIBLE,
+        "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.INFEASIBLE}
 
     _GUESSES = ("cold_start_with_previous_result", "warm_start_with_previous_result",
                 "equality_constrained_initial_guess", "no_initial_guess")

@@ -1,4 +1,5 @@
-"""Particle swarm optimisation (PSO) with constriction, compiled with numba: the seed's PSO baseline.
+"""Particle swarm optimisation (PSO) with constriction, compiled with numba: the seed's PSO
+baseline.
 
 Global-best PSO (Kennedy & Eberhart 1995, "Particle swarm optimization", Proc. ICNN)
 with Clerc & Kennedy's constriction coefficients (M. Clerc and J. Kennedy 2002, "The
@@ -7,7 +8,8 @@ space", IEEE Trans. Evol. Comput. 6(1), 58-73): ``chi = 0.7298`` for ``phi = 4.1
 written in the equivalent inertia form (Eberhart & Shi 2000, "Comparing inertia weights
 and constriction factors in particle swarm optimization", Proc. CEC)::
 
-    v <- w v + c1 r1 (p_i - x) + c2 r2 (p_g - x),   w = chi = 0.7298,  c1 = c2 = chi * 2.05 = 1.49618,
+    v <- w v + c1 r1 (p_i - x) + c2 r2 (p_g - x),   w = chi = 0.7298,
+                                                    c1 = c2 = chi * 2.05 = 1.49618,
     v <- clip(v, -v_max, v_max),                    v_max = vmax_fraction * (hi - lo),
     x <- clip(x + v, lo, hi),
 
@@ -28,14 +30,22 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from mpcbench.backends.population import PopulationBackend, PopulationOptions, SearchProblem, argmin, evaluate, init_population
+from mpcbench.backends.population import (
+    PopulationBackend,
+    PopulationOptions,
+    SearchProblem,
+    argmin,
+    evaluate,
+    init_population,
+)
 
 __all__ = ["PSOBackend", "pso_kernel"]
 
 
 @dataclass(frozen=True)
 class PSOOptions(PopulationOptions):
-    """Options of the PSO backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
+    """Options of the PSO backend (shared ones: see
+    :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     inertia: float = 0.7298
     """w (here Clerc & Kennedy's constriction factor chi), in [0, 1)."""
@@ -55,7 +65,8 @@ class PSOOptions(PopulationOptions):
         if not self.c2 >= 0.0:
             raise ValueError(f"option 'c2' must be >= 0, got {self.c2}")
         if not (np.isfinite(self.vmax_fraction) and self.vmax_fraction > 0.0):
-            raise ValueError(f"option 'vmax_fraction' must be finite and > 0, got {self.vmax_fraction}")
+            raise ValueError(f"option 'vmax_fraction' must be finite and > 0, got "
+                             f"{self.vmax_fraction}")
 
 
 @numba.njit(cache=True)

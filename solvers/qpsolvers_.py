@@ -24,23 +24,21 @@ an infeasible QP comes back as ``ERROR``.
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 import warnings
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, BackendFamily, Kind, RawSolution, Status
-
 from mpcbench.backends.silence import silenced_stdout
 from mpcbench.core.conversions import to_qpsolvers_problem
 
 # High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
 _ACCURATE = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": 1e-9,
-               "eps_duality_gap_rel": 0.0},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True,
+               "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},
     "daqp": {"primal_tol": 1e-9},
 }
 # member -> distribution whose version is reported, where it differs from the member's name
@@ -79,8 +77,10 @@ class _QpsolversBackend(Backend):
         import qpsolvers
 
         t0 = time.perf_counter()
-        # OSQP's C code prints its polishing note whatever `verbose` says (see mpcbench.backends.silence)
-        quiet = silenced_stdout() if self.solver == "osqp" and not self.options.verbose else nullcontext()
+        # OSQP's C code prints its polishing note whatever `verbose` says
+        # (see mpcbench.backends.silence)
+        quiet = silenced_stdout() if self.solver == "osqp" and not self.options.verbose \
+            else nullcontext()
         with warnings.catch_warnings(), quiet:
             warnings.simplefilter("ignore")
             problem = to_qpsolvers_problem(qp, sparse=self.solver in qpsolvers.sparse_solvers,

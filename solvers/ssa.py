@@ -51,8 +51,17 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from mpcbench.backends.population import (PopulationBackend, PopulationOptions, SearchProblem, argmax, argmin,
-                          clip_row, evaluate, init_population, sample_without_replacement)
+from mpcbench.backends.population import (
+    PopulationBackend,
+    PopulationOptions,
+    SearchProblem,
+    argmax,
+    argmin,
+    clip_row,
+    evaluate,
+    init_population,
+    sample_without_replacement,
+)
 
 __all__ = ["SSABackend", "ssa_kernel"]
 
@@ -61,7 +70,8 @@ _EPS = 1e-50
 
 @dataclass(frozen=True)
 class SSAOptions(PopulationOptions):
-    """Options of the SSA backend (shared ones: see :class:`~mpcbench.backends.population.PopulationOptions`)."""
+    """Options of the SSA backend (shared ones: see
+    :class:`~mpcbench.backends.population.PopulationOptions`)."""
 
     producers: float = 0.2
     """PD: fraction of producers in (0, 1) (Xue & Shen: 0.2); at least one producer."""
@@ -77,13 +87,14 @@ class SSAOptions(PopulationOptions):
         if not 0.0 <= self.scouts <= 1.0:
             raise ValueError(f"option 'scouts' must be in [0, 1], got {self.scouts}")
         if not 0.5 <= self.safety_threshold <= 1.0:
-            raise ValueError(f"option 'safety_threshold' must be in [0.5, 1], got {self.safety_threshold}")
+            raise ValueError(f"option 'safety_threshold' must be in [0.5, 1], got "
+                             f"{self.safety_threshold}")
 
 
 def _counts(options: SSAOptions) -> tuple[int, int]:
     n = options.population
-    n_prod = min(max(1, int(round(options.producers * n))), n - 1)
-    n_scout = 0 if options.scouts == 0 else min(max(1, int(round(options.scouts * n))), n)
+    n_prod = min(max(1, round(options.producers * n)), n - 1)
+    n_scout = 0 if options.scouts == 0 else min(max(1, round(options.scouts * n)), n)
     return n_prod, n_scout
 
 

@@ -25,8 +25,13 @@ import mpcbench
 from mpcbench import Backend, Kind, OptionError, SolverNotFound, SolverNotInstalled, Status
 from mpcbench.backends.base import RawSolution
 from mpcbench.backends.registry import solver_class
-from mpcbench.core.problems import (infeasible_qp, random_box_qp, random_qp, random_qp_sequence,
-                              reference_solution)
+from mpcbench.core.problems import (
+    infeasible_qp,
+    random_box_qp,
+    random_qp,
+    random_qp_sequence,
+    reference_solution,
+)
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
 NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp"]
@@ -140,8 +145,8 @@ def test_inputs_not_mutated(name, cases, sequences):
     for qp in qps:
         backend.solve(qp)
         backend.solve(qp, warm_start=np.zeros(qp.n))
-    for qp, (before, after) in zip(qps, snaps):
-        for b, a in zip(before, after):
+    for qp, (before, after) in zip(qps, snaps, strict=True):
+        for b, a in zip(before, after, strict=True):
             assert b.dtype == a.dtype and np.array_equal(b, a), \
                 f"{name} modified an input of {qp!r}"
 
@@ -150,7 +155,7 @@ def test_inputs_not_mutated(name, cases, sequences):
 def test_warm_start_does_not_change_optimum(name, cases, sequences):
     rng = np.random.default_rng(11)
     backend = mpcbench.get_solver(name)
-    for qp, x_ref in [cases[0], cases[10]] + sequences[(False, False)][:3]:
+    for qp, x_ref in [cases[0], cases[10], *sequences[(False, False)][:3]]:
         for label, x0 in [("good", x_ref), ("zero", np.zeros(qp.n)),
                           ("bad", 10.0 * rng.standard_normal(qp.n))]:
             assert_agrees(backend.solve(qp, warm_start=x0), qp, x_ref, f"{name} warm start {label}")
@@ -315,7 +320,8 @@ def test_native_backend_without_its_library(monkeypatch):
         cls()
     daqp = solver_class("daqp")  # a dependency of mpcbench itself: the library is named
     monkeypatch.setitem(sys.modules, "daqp", None)
-    with pytest.raises(SolverNotInstalled, match=r"backend 'daqp' needs .*'daqp'.*: pip install daqp$"):
+    with pytest.raises(SolverNotInstalled, match=r"backend 'daqp' needs .*'daqp'.*: pip install "
+                                                 r"daqp$"):
         daqp()
 
 
@@ -393,7 +399,7 @@ def test_agrees_on_recorded_mpc_qps(name, preset, recorded_sequences):
     assert seq.active_fraction > 0.3
     b = mpcbench.get_solver(name)
     x_prev = None
-    for k, (qp, x_ref) in enumerate(zip(seq.qps, seq.reference)):
+    for k, (qp, x_ref) in enumerate(zip(seq.qps, seq.reference, strict=True)):
         ws = None if x_prev is None else np.concatenate([x_prev[6:], np.zeros(6)])
         r = b.solve(qp, warm_start=ws)
         assert_agrees(r, qp, x_ref, f"{name} {preset} step {k}")

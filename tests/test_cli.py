@@ -7,11 +7,12 @@ import pytest
 
 from mpcbench.cli import build_parser, main
 
-SUBCOMMANDS = [a for a in build_parser()._subparsers._group_actions[0].choices]
+SUBCOMMANDS = list(build_parser()._subparsers._group_actions[0].choices)
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
+                          text=True)
 
 
 @pytest.mark.parametrize("sub", SUBCOMMANDS)

@@ -8,8 +8,13 @@ import pytest
 from mpcbench import ParameterError
 from mpcbench.control.base import Command, Controller
 from mpcbench.control.standalone import StandaloneSMC
-from mpcbench.model.disturbances import (ConstantDisturbance, FunctionDisturbance, SeedDisturbance, SumOfTerms,
-                                         make_disturbance)
+from mpcbench.model.disturbances import (
+    ConstantDisturbance,
+    FunctionDisturbance,
+    SeedDisturbance,
+    SumOfTerms,
+    make_disturbance,
+)
 from mpcbench.model.kinematics import reference_attitude
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.references import Helix, Hover, Lemniscate, Step, make_reference
@@ -73,7 +78,8 @@ def test_smc_with_wrong_believed_mass_and_inertia_still_tracks(factor):
 
 def test_seed_disturbance_is_rejected_on_a_yaw_capable_airframe():
     plant = QuadrotorParams(kappa=0.05)
-    log = simulate(StandaloneSMC(believed=plant), Helix(), plant=plant, disturbance=SeedDisturbance(), duration=25.0)
+    log = simulate(StandaloneSMC(believed=plant), Helix(), plant=plant,
+                   disturbance=SeedDisturbance(), duration=25.0)
     assert log.status is ExitStatus.COMPLETED
     m = compute_metrics(log, window=(10.0, 25.0))
     assert max(m["rmse_x"], m["rmse_y"], m["rmse_z"]) < 0.1
@@ -101,7 +107,8 @@ def test_seed_gains_diverge_and_the_run_ends_cleanly():
 
 def test_non_finite_command_diverges_without_raising():
     log = simulate(Thrusts([np.nan] * 4), Hover(), duration=1.0)
-    # NaN thrusts are clipped by the plant's limits? No: NaN survives clipping and poisons the state.
+    # NaN thrusts are clipped by the plant's limits? No: NaN survives clipping and poisons the
+    # state.
     assert log.status is ExitStatus.DIVERGED and "non-finite" in log.reason
 
 
@@ -117,7 +124,8 @@ def test_disturbance_reaches_the_plant():
     log = simulate(Thrusts(np.zeros(4)), Hover(), disturbance=d, duration=1.0)
     assert np.max(np.abs(log.state[:, :3])) < 1e-9
     # a user function works the same way
-    f = FunctionDisturbance(lambda t: np.column_stack([np.zeros((t.size, 2)), np.full(t.size, P.mass * P.gravity),
+    f = FunctionDisturbance(lambda t: np.column_stack([np.zeros((t.size, 2)),
+                                                       np.full(t.size, P.mass * P.gravity),
                                                        np.zeros((t.size, 3))]))
     log2 = simulate(Thrusts(np.zeros(4)), Hover(), disturbance=f, duration=1.0)
     np.testing.assert_allclose(log2.state, log.state)
@@ -128,7 +136,7 @@ def test_motor_lag_is_first_order():
     plant = QuadrotorParams(motor_time_constant=tau)
     F1 = 1.2 * plant.hover_thrust
     log = simulate(Thrusts([F1] * 4), Hover(), plant=plant, duration=0.3)
-    k = int(round(tau / 1e-3))
+    k = round(tau / 1e-3)
     # mean thrust over step k-1..k is close to the exponential at t = tau - dt/2
     F0 = plant.hover_thrust
     expected = F1 + (F0 - F1) * math.exp(-(tau - 0.5e-3) / tau)
@@ -169,15 +177,16 @@ def test_seed_disturbance_exactly_as_written():
     d = SeedDisturbance().evaluate(np.array([5.0, 10.0, 33.3, 60.0, 60.5]))
     assert np.all(d[[0, 4]] == 0)
     t = 33.3
-    np.testing.assert_allclose(d[2], [0.5, 0.2 * np.cos(5 * t) - 0.2 * np.sin(5 * t), 0.2 * np.sin(5 * t),
-                                      0.5 * np.cos(2 * t), 0.5 * np.sin(3 * t) - 0.1 * np.cos(2 * t),
+    np.testing.assert_allclose(d[2], [0.5, 0.2 * np.cos(5 * t) - 0.2 * np.sin(5 * t),
+                                      0.2 * np.sin(5 * t), 0.5 * np.cos(2 * t),
+                                      0.5 * np.sin(3 * t) - 0.1 * np.cos(2 * t),
                                       0.5 * np.sin(2 * t)])
 
 
 def test_sum_of_terms_and_bad_terms():
     d = make_disturbance("terms", terms=[{"channel": "fx", "amplitude": 1.0},
-                                         {"channel": "mz", "amplitude": 0.5, "omega": 2.0, "phase": 0.0,
-                                          "t_start": 1.0, "t_end": 2.0}])
+                                         {"channel": "mz", "amplitude": 0.5, "omega": 2.0,
+                                          "phase": 0.0, "t_start": 1.0, "t_end": 2.0}])
     v = d.evaluate(np.array([0.0, 1.5]))
     np.testing.assert_allclose(v[:, 0], 1.0)
     np.testing.assert_allclose(v[:, 5], [0.0, 0.5 * np.sin(3.0)])
@@ -232,7 +241,8 @@ def test_gains_validation_names_the_field():
 
 def test_metrics_on_a_known_run():
     # start 1 m off a hover point: the settling time is when the error last exceeds 0.1 m
-    log = simulate(StandaloneSMC(), Hover(position=(0, 0, 0)), duration=12.0, state0=np.r_[1.0, np.zeros(11)])
+    log = simulate(StandaloneSMC(), Hover(position=(0, 0, 0)), duration=12.0,
+                   state0=np.r_[1.0, np.zeros(11)])
     m = compute_metrics(log)
     err = np.linalg.norm(log.position_error, axis=1)
     last = np.flatnonzero(err > 0.1)[-1]

@@ -26,7 +26,8 @@ LAYERS = ["errors", "core", "backends", "model", "control", "simulation", "study
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:
-    """Every module imported by ``path`` (absolute names; relative imports resolved), anywhere in it."""
+    """Every module imported by ``path`` (absolute names; relative imports resolved), anywhere in
+    it."""
     tree = ast.parse(path.read_text())
     package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
     out = []
@@ -53,7 +54,8 @@ def test_the_framework_never_imports_its_plugin_package(path):
     for name, line in _imports(path):
         top = name.split(".")[0]
         assert top not in ("solvers", "mpcbench_solvers"), \
-            f"{path.relative_to(ROOT)}:{line} imports {name}: the framework reaches backends only through the registry"
+            f"{path.relative_to(ROOT)}:{line} imports {name}: the framework reaches backends " \
+            f"only through the registry"
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(ROOT)))
@@ -68,7 +70,8 @@ def test_modules_import_only_their_own_layer_and_lower_ones(path):
             continue
         if layer is not None:
             assert LAYERS.index(layer) <= LAYERS.index(own), \
-                f"{path.relative_to(ROOT)}:{line}: layer '{own}' imports {name} (layer '{layer}', above it)"
+                f"{path.relative_to(ROOT)}:{line}: layer '{own}' imports {name} " \
+                f"(layer '{layer}', above it)"
 
 
 @pytest.mark.parametrize("path", sorted(PLUGINS.glob("*.py")), ids=lambda p: p.name)
@@ -81,7 +84,8 @@ def test_the_plugin_package_holds_only_backends(path):
             f"solvers/{path.name}:{line} imports {name}"
 
 
-@pytest.mark.parametrize("path", MODULES + sorted(PLUGINS.glob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("path", MODULES + sorted(PLUGINS.glob("*.py")),
+                         ids=lambda p: str(p.relative_to(ROOT)))
 def test_no_module_is_over_400_lines(path):
     n = len(path.read_text().splitlines())
     assert n <= 400, f"{path.relative_to(ROOT)} has {n} lines: split it by concern"
@@ -111,7 +115,8 @@ def _documented_fields(cls: type) -> dict[str, bool]:
             if name in out:
                 continue
             after = i + 1 < len(body) and isinstance(body[i + 1], ast.Expr) \
-                and isinstance(body[i + 1].value, ast.Constant) and isinstance(body[i + 1].value.value, str)
+                and isinstance(body[i + 1].value, ast.Constant) \
+                and isinstance(body[i + 1].value.value, str)
             before = node.lineno >= 2 and lines[node.lineno - 2].strip().startswith("#:")
             out[name] = after or before
     return out
@@ -125,15 +130,18 @@ def _options_classes():
     return sorted(seen.items(), key=lambda kv: kv[1])
 
 
-@pytest.mark.parametrize("options,backend", _options_classes(), ids=[b for _, b in _options_classes()])
+@pytest.mark.parametrize("options,backend", _options_classes(),
+                         ids=[b for _, b in _options_classes()])
 def test_every_options_field_is_documented(options, backend):
     fields = {f.name for f in dataclasses.fields(options)}
     documented = _documented_fields(options)
     missing = sorted(f for f in fields if not documented.get(f, False))
-    assert not missing, f"backend '{backend}': options {missing} of {options.__name__} have no docstring or #: comment"
+    assert not missing, f"backend '{backend}': options {missing} of {options.__name__} have no " \
+                        f"docstring or #: comment"
 
 
-@pytest.mark.parametrize("cls_path", ["mpcbench.model.params:QuadrotorParams", "mpcbench.model.smc:SMCGains",
+@pytest.mark.parametrize("cls_path", ["mpcbench.model.params:QuadrotorParams",
+                                      "mpcbench.model.smc:SMCGains",
                                       "mpcbench.control.mpc.settings:MPCSettings",
                                       "mpcbench.control.nmpc.options:NMPCOptions",
                                       "mpcbench.simulation.simulate:DivergenceLimits",
@@ -152,7 +160,8 @@ def test_every_parameter_field_is_documented(cls_path):
 def test_every_stochastic_backend_declares_a_seed(name):
     cls = solver_class(name)
     if cls.stochastic:
-        assert "seed" in cls.option_names(), f"backend '{name}' is stochastic but has no option 'seed'"
+        assert "seed" in cls.option_names(), \
+            f"backend '{name}' is stochastic but has no option 'seed'"
         assert get_int_field_default(cls, "seed") is not None
 
 
@@ -168,7 +177,8 @@ def test_every_metaheuristic_takes_the_budget_options(name):
     assert cls.stochastic
     assert {"seed", "population", "iterations"} <= set(cls.option_names())
     backend = mpcbench.get_solver(name, seed=1, population=10, iterations=2)
-    assert (backend.options.seed, backend.options.population, backend.options.iterations) == (1, 10, 2)
+    assert (backend.options.seed, backend.options.population,
+            backend.options.iterations) == (1, 10, 2)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -199,8 +209,8 @@ def test_a_backend_refuses_a_problem_of_another_type():
     (lambda: mpcbench.make_disturbance("seed", scal=1.0), "scal"),
     (lambda: mpcbench.SMCGains.tuned(kv=1.0), "kv"),
     (lambda: mpcbench.MPCSettings.tuned(horizon=5), "horizon"),
-], ids=["get_solver", "make_mpc_smc", "make_nmpc", "make_reference", "make_disturbance", "SMCGains.tuned",
-        "MPCSettings.tuned"])
+], ids=["get_solver", "make_mpc_smc", "make_nmpc", "make_reference", "make_disturbance",
+        "SMCGains.tuned", "MPCSettings.tuned"])
 def test_functions_taking_kwargs_reject_unknown_keywords(call, needle):
     with pytest.raises((OptionError, ParameterError, TypeError), match=needle):
         call()
@@ -211,4 +221,4 @@ def test_public_names_resolve():
     for name in mpcbench.__all__:
         assert getattr(mpcbench, name) is not None, name
     with pytest.raises(AttributeError):
-        mpcbench.no_such_name  # noqa: B018
+        mpcbench.no_such_name

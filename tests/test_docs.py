@@ -24,16 +24,19 @@ README = ROOT / "README.md"
 
 
 def _section(text: str, heading: str) -> str:
-    """The text under ``heading`` (a markdown heading line) up to the next heading of the same level."""
+    """The text under ``heading`` (a markdown heading line) up to the next heading of the same
+    level."""
     level = heading.split(" ")[0]
     lines = text.splitlines()
     start = lines.index(heading) + 1
-    end = next((i for i in range(start, len(lines)) if lines[i].startswith(level + " ")), len(lines))
+    end = next((i for i in range(start, len(lines)) if lines[i].startswith(level + " ")),
+               len(lines))
     return "\n".join(lines[start:end])
 
 
 def _table(section: str) -> list[list[str]]:
-    """The rows of the first markdown table in ``section`` (cells stripped, header and rule dropped)."""
+    """The rows of the first markdown table in ``section`` (cells stripped, header and rule
+    dropped)."""
     rows = [line for line in section.splitlines() if line.startswith("|")]
     return [[c.strip() for c in r.strip().strip("|").split("|")] for r in rows[2:]]
 
@@ -56,7 +59,8 @@ def test_metrics_page_lists_every_metric_as_the_table_defines_it():
 
 def test_metrics_page_lists_every_per_step_number_of_every_controller_type():
     text = (DOCS / "metrics.md").read_text()
-    rows = {r[0].strip("`"): r for r in _table(_section(text, "## Per-step numbers a controller logs"))}
+    rows = {r[0].strip("`"): r
+            for r in _table(_section(text, "## Per-step numbers a controller logs"))}
     declared: dict[str, tuple] = {}
     for ctype in controller_types().values():
         for info in ctype.step_info:
@@ -64,7 +68,8 @@ def test_metrics_page_lists_every_per_step_number_of_every_controller_type():
     assert set(rows) == set(declared)
     for name, (info, types) in declared.items():
         _, unit, aggregate, timing, logged_by, definition = rows[name]
-        assert (unit, aggregate, timing) == (info.unit or "-", info.aggregate, "yes" if info.timing else "no"), name
+        assert (unit, aggregate, timing) == (info.unit or "-", info.aggregate,
+                                             "yes" if info.timing else "no"), name
         assert sorted(t.strip() for t in logged_by.split(",")) == sorted(types), name
         assert definition
 
@@ -76,10 +81,12 @@ def test_metrics_page_lists_every_per_step_number_of_every_controller_type():
 ])
 def test_study_schema_page_documents_every_key(heading, keys):
     allowed, required = keys
-    rows = {r[0].strip("`"): r for r in _table(_section((DOCS / "studies.md").read_text(), heading))}
+    rows = {r[0].strip("`"): r
+            for r in _table(_section((DOCS / "studies.md").read_text(), heading))}
     assert set(rows) == allowed
     for key, row in rows.items():
-        assert (row[2] == "required") == (key in required), f"{heading} {key}: default column {row[2]!r}"
+        assert (row[2] == "required") == (key in required), \
+            f"{heading} {key}: default column {row[2]!r}"
         assert row[1] and row[3], f"{heading} {key}: type and meaning must be given"
 
 
@@ -99,12 +106,16 @@ def test_backend_contract_names_every_status_kind_and_field():
     text = (DOCS / "backends.md").read_text()
     names = [s.value for s in Status] + [s.name for s in Status] + [k.name for k in Kind]
     names += [f.name for f in dataclasses.fields(RawSolution)]
-    names += [s for s in SolveResult.__slots__ if not s.startswith("_")] + ["cost", "violation", "ok"]
-    names += ["name", "kind", "problem_type", "warm_starts", "stochastic", "requires", "distribution", "extra",
-              "Options", "structure_key", "reset", "_solve", "seed", "population", "iterations"]
-    missing = [n for n in names if f"`{n}`" not in text and f"`{n}=" not in text and f".{n}`" not in text]
+    names += [s for s in SolveResult.__slots__ if not s.startswith("_")] \
+        + ["cost", "violation", "ok"]
+    names += ["name", "kind", "problem_type", "warm_starts", "stochastic", "requires",
+              "distribution", "extra", "Options", "structure_key", "reset", "_solve", "seed",
+              "population", "iterations"]
+    missing = [n for n in names
+               if f"`{n}`" not in text and f"`{n}=" not in text and f".{n}`" not in text]
     assert not missing, f"docs/backends.md does not mention {missing}"
-    backend_attrs = [a for a in vars(Backend) if not a.startswith("_") and not callable(getattr(Backend, a))]
+    backend_attrs = [a for a in vars(Backend)
+                     if not a.startswith("_") and not callable(getattr(Backend, a))]
     assert not [a for a in backend_attrs if f"`{a}`" not in text]
 
 
@@ -112,8 +123,10 @@ def _run_blocks(path: Path, tmp_path: Path) -> None:
     blocks = _blocks(path, "python")
     assert blocks, f"{path.name} has no Python block"
     for k, code in enumerate(blocks):
-        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=600)
-        assert done.returncode == 0, f"{path.name}, Python block {k + 1}:\n{code}\n{done.stderr[-2000:]}"
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=600)
+        assert done.returncode == 0, f"{path.name}, Python block " \
+                                     f"{k + 1}:\n{code}\n{done.stderr[-2000:]}"
 
 
 def test_every_python_block_of_the_backend_contract_runs(tmp_path):
@@ -140,10 +153,12 @@ def test_readme_layout_matches_the_tree():
     listed = re.findall(r"^\s*([a-z_]+)/", tree, flags=re.M)
     packages = {p.parent.name for p in (ROOT / "mpcbench").rglob("__init__.py")}
     top = {"solvers", "studies", "results", "tests", "docs"}
-    assert not sorted(packages - set(listed)), f"packages missing from the README's layout: {packages - set(listed)}"
-    assert not sorted(set(listed) - packages - top), f"folders in the README's layout that do not exist: " \
-                                                     f"{set(listed) - packages - top}"
+    assert not sorted(packages - set(listed)), f"packages missing from the README's layout: " \
+                                               f"{packages - set(listed)}"
+    assert not sorted(set(listed) - packages - top), \
+        f"folders in the README's layout that do not exist: {set(listed) - packages - top}"
     assert top <= set(listed) and all((ROOT / f).is_dir() for f in top)
-    modules = {p.stem for p in (ROOT / "mpcbench").rglob("*.py")} | {p.stem for p in (ROOT / "solvers").glob("*.py")}
+    modules = {p.stem for p in (ROOT / "mpcbench").rglob("*.py")} \
+        | {p.stem for p in (ROOT / "solvers").glob("*.py")}
     named = set(re.findall(r"\b([a-z_]+)\.py\b", tree))
     assert named <= modules, f"modules in the README's layout that do not exist: {named - modules}"

@@ -1,4 +1,5 @@
-"""The packed arrays the compiled kernels read: each layout against its packer, one test per layout."""
+"""The packed arrays the compiled kernels read: each layout against its packer, one test per
+layout."""
 
 import numpy as np
 import pytest
@@ -20,8 +21,8 @@ def _covers(spans: list[tuple[int, int]], length: int) -> None:
 
 def test_params_layout():
     I = np.array([[0.031, 0.001, -0.002], [0.001, 0.032, 0.003], [-0.002, 0.003, 0.041]])
-    p = QuadrotorParams(mass=1.7, inertia=I, arm_length=0.23, gravity=9.7, kappa=0.021, thrust_min=0.1,
-                        thrust_max=9.5, motor_time_constant=0.02)
+    p = QuadrotorParams(mass=1.7, inertia=I, arm_length=0.23, gravity=9.7, kappa=0.021,
+                        thrust_min=0.1, thrust_max=9.5, motor_time_constant=0.02)
     a = p.as_array()
     assert a.shape == (pl.PARAMS_LEN,)
     assert a[pl.P_MASS] == 1.7
@@ -29,18 +30,20 @@ def test_params_layout():
     np.testing.assert_allclose(a[pl.P_IINV:pl.P_IINV + 9].reshape(3, 3) @ I, np.eye(3), atol=1e-12)
     assert (a[pl.P_ARM], a[pl.P_KAPPA], a[pl.P_G]) == (0.23, 0.021, 9.7)
     assert (a[pl.P_FMIN], a[pl.P_FMAX], a[pl.P_TAU]) == (0.1, 9.5, 0.02)
-    _covers([(pl.P_MASS, 1), (pl.P_I, 9), (pl.P_IINV, 9), (pl.P_ARM, 1), (pl.P_KAPPA, 1), (pl.P_G, 1),
-             (pl.P_FMIN, 1), (pl.P_FMAX, 1), (pl.P_TAU, 1)], pl.PARAMS_LEN)
+    _covers([(pl.P_MASS, 1), (pl.P_I, 9), (pl.P_IINV, 9), (pl.P_ARM, 1), (pl.P_KAPPA, 1),
+             (pl.P_G, 1), (pl.P_FMIN, 1), (pl.P_FMAX, 1), (pl.P_TAU, 1)], pl.PARAMS_LEN)
 
 
 def test_gains_layout():
-    g = SMCGains(lambda_v=(1.1, 1.2, 1.3), k_v=(2.1, 2.2, 2.3), phi_v=(3.1, 3.2, 3.3), lambda_w=(4.1, 4.2, 4.3),
-                 k_w=(5.1, 5.2, 5.3), phi_w=(6.1, 6.2, 6.3), attitude_gain=(7.1, 7.2, 7.3), switching="sign",
-                 max_tilt=0.5, integral_limit_v=1.5, integral_limit_w=0.4)
+    g = SMCGains(lambda_v=(1.1, 1.2, 1.3), k_v=(2.1, 2.2, 2.3), phi_v=(3.1, 3.2, 3.3),
+                 lambda_w=(4.1, 4.2, 4.3), k_w=(5.1, 5.2, 5.3), phi_w=(6.1, 6.2, 6.3),
+                 attitude_gain=(7.1, 7.2, 7.3), switching="sign", max_tilt=0.5,
+                 integral_limit_v=1.5, integral_limit_w=0.4)
     a = g.as_array()
     assert a.shape == (sl.GAINS_LEN,)
-    for offset, field in ((sl.G_LV, "lambda_v"), (sl.G_KV, "k_v"), (sl.G_PHIV, "phi_v"), (sl.G_LW, "lambda_w"),
-                          (sl.G_KW, "k_w"), (sl.G_PHIW, "phi_w"), (sl.G_KATT, "attitude_gain")):
+    for offset, field in ((sl.G_LV, "lambda_v"), (sl.G_KV, "k_v"), (sl.G_PHIV, "phi_v"),
+                          (sl.G_LW, "lambda_w"), (sl.G_KW, "k_w"), (sl.G_PHIW, "phi_w"),
+                          (sl.G_KATT, "attitude_gain")):
         np.testing.assert_array_equal(a[offset:offset + 3], getattr(g, field))
     assert (a[sl.G_SIGN], a[sl.G_TILT], a[sl.G_ILV], a[sl.G_ILW]) == (1.0, 0.5, 1.5, 0.4)
     assert SMCGains(switching="sat").as_array()[sl.G_SIGN] == 0.0
@@ -65,8 +68,8 @@ def test_command_layout():
     np.testing.assert_array_equal(out[:sl.C_MODE], 0.0)
     with pytest.raises(ValueError, match="neither a velocity nor rotor thrusts"):
         pack_command(out)
-    _covers([(sl.C_VEL, 3), (sl.C_ACC, 3), (sl.C_YAW, 1), (sl.C_YAWRATE, 1), (sl.C_RATES, 3), (sl.C_MODE, 1),
-             (sl.C_THRUST, 4)], sl.CMD_LEN)
+    _covers([(sl.C_VEL, 3), (sl.C_ACC, 3), (sl.C_YAW, 1), (sl.C_YAWRATE, 1), (sl.C_RATES, 3),
+             (sl.C_MODE, 1), (sl.C_THRUST, 4)], sl.CMD_LEN)
     assert len({sl.MODE_ATTITUDE, sl.MODE_RATES, sl.MODE_THRUST}) == 3
 
 
@@ -79,13 +82,15 @@ def test_smc_state_layout():
     smc.step(x, cmd, 1e-3)
     s = smc.state
     assert s.shape == (sl.SMC_STATE_LEN,)
-    np.testing.assert_allclose(s[sl.S_IV:sl.S_IV + 3], np.array([2.0, -1.0, 0.5]) * 1e-3)  # e_v dt, V = 0
+    # e_v dt, V = 0
+    np.testing.assert_allclose(s[sl.S_IV:sl.S_IV + 3], np.array([2.0, -1.0, 0.5]) * 1e-3)
     np.testing.assert_array_equal(smc.force_demand, s[sl.S_FDES:sl.S_FDES + 3])
     np.testing.assert_array_equal(smc.attitude_command, s[sl.S_ATT:sl.S_ATT + 3])
     assert smc.attitude_command[2] == pytest.approx(0.2)       # the yaw command
     assert smc.force_demand[0] > 0 and smc.attitude_command[1] > 0  # +x force: pitch forward
     assert s[sl.S_RATES + 1] > 0  # the attitude loop's pitch-rate command towards the pitch command
-    _covers([(sl.S_IV, 3), (sl.S_IW, 3), (sl.S_FDES, 3), (sl.S_ATT, 3), (sl.S_RATES, 3)], sl.SMC_STATE_LEN)
+    _covers([(sl.S_IV, 3), (sl.S_IW, 3), (sl.S_FDES, 3), (sl.S_ATT, 3), (sl.S_RATES, 3)],
+            sl.SMC_STATE_LEN)
 
 
 def test_state_layout():

@@ -11,9 +11,13 @@ import pandas as pd
 import pytest
 
 from mpcbench import QP, Kind, OptionError, Status, get_solver
-from mpcbench.backends.population import PopulationBackend
+from mpcbench.backends.population import (
+    PopulationBackend,
+    PopulationOptions,
+    penalised_fitness,
+    prepare,
+)
 from mpcbench.backends.registry import available_solvers, solver_class
-from mpcbench.backends.population import PopulationOptions, penalised_fitness, prepare
 from mpcbench.bench.meta import bench_metaheuristics, reference_solutions
 from mpcbench.core.problems import synthetic_mpc_qps
 from mpcbench.core.scoring import Score, score
@@ -26,8 +30,8 @@ OURS = ["ssa", "ga", "pso"]
 METAHEURISTICS = [n for n in available_solvers() if solver_class(n).kind is Kind.METAHEURISTIC]
 #: the large-budget convergence tests: every metaheuristic but mealpy's members, reference
 #: implementations in Python whose cost per evaluation (about 0.1 ms, some 250 times ours)
-#: would make them take minutes; mealpy is cross-checked in test_mealpy_backends_run_on_a_small_problem
-#: and by ``mpcbench bench meta``
+#: would make them take minutes; mealpy is cross-checked in
+#: test_mealpy_backends_run_on_a_small_problem and by ``mpcbench bench meta``
 CONVERGENCE = [n for n in METAHEURISTICS if not n.startswith("mealpy:")]
 
 
@@ -83,7 +87,7 @@ def test_mpc_cost_gap_shrinks_with_budget(name, mpc_problems):
         gaps = []
         for seed in (0, 1):
             backend = get_solver(name, seed=seed, iterations=iters)
-            for qp, xs in zip(qps, x_stars):
+            for qp, xs in zip(qps, x_stars, strict=True):
                 gaps.append(score(qp, backend.solve(qp).x, xs, 6).cost_gap)
         mean_gap[iters] = float(np.mean(gaps))
     assert mean_gap[5] > mean_gap[50] > mean_gap[400], mean_gap
@@ -152,8 +156,8 @@ def test_ssa_kernel_follows_the_documented_rules(population, safety_threshold):
     rng = np.random.default_rng(11)
     qp = shifted_qp(4, rng, True)
     lo, hi = -10 * np.ones(4), 10 * np.ones(4)
-    backend = SSABackend(seed=3, population=population, iterations=8, safety_threshold=safety_threshold,
-                         scouts=0.2)
+    backend = SSABackend(seed=3, population=population, iterations=8,
+                         safety_threshold=safety_threshold, scouts=0.2)
     n_prod, n_scout = max(1, round(0.2 * population)), max(1, round(0.2 * population))
     got = backend.solve(qp).x
     want = ssa_reference(qp, lo, hi, population, 8, n_prod, n_scout, safety_threshold,
@@ -165,14 +169,14 @@ def test_ssa_kernel_follows_the_documented_rules(population, safety_threshold):
 @pytest.mark.parametrize("name", METAHEURISTICS)
 def test_same_seed_same_result_different_seed_different_result(name, mpc_problems):
     # interior optima: with active bounds everywhere two seeds may land on the same vertex
-    qps = [shifted_qp(10, np.random.default_rng(0), True)] + mpc_problems[0][3:]
+    qps = [shifted_qp(10, np.random.default_rng(0), True), *mpc_problems[0][3:]]
     a, b, c = (get_solver(name, seed=s, iterations=10) for s in (7, 7, 8))
     xa = [a.solve(qp).x for qp in qps]
     xb = [b.solve(qp).x for qp in qps]
     xc = [c.solve(qp).x for qp in qps]
-    for u, v in zip(xa, xb):
+    for u, v in zip(xa, xb, strict=True):
         np.testing.assert_array_equal(u, v)
-    assert all(not np.array_equal(u, w) for u, w in zip(xa, xc))
+    assert all(not np.array_equal(u, w) for u, w in zip(xa, xc, strict=True))
     # the generator advances across calls, and reset() re-creates it
     again = a.solve(qps[0]).x
     assert not np.array_equal(again, xa[0])
@@ -191,19 +195,22 @@ def test_evaluations_equal_budget(population, iterations, mpc_problems):
     for name in OURS:
         backend = get_solver(name, population=population, iterations=iterations)
         res = backend.solve(qp)
-        assert res.evaluations == expected[name] == type(backend).budget_evaluations(backend.options)
+        assert res.evaluations == expected[name] \
+            == type(backend).budget_evaluations(backend.options)
         assert res.iterations == iterations
         assert res.status is Status.ITERATION_LIMIT
 
 
 @pytest.mark.parametrize("name", METAHEURISTICS)
 def test_every_metaheuristic_reports_its_work(name, mpc_problems):
-    """Status, generations and objective evaluations of one solve, as docs/backends.md states them."""
+    """Status, generations and objective evaluations of one solve, as docs/backends.md states
+    them."""
     qp = mpc_problems[0][0]
     res = get_solver(name, population=10, iterations=3, seed=2).solve(qp)
     assert res.ok and res.status is Status.ITERATION_LIMIT
     assert res.iterations == 3 and res.evaluations >= 10 * 4
-    assert res.x.shape == (qp.n,) and res.violation == qp.violation(res.x) and res.cost == qp.cost(res.x)
+    assert res.x.shape == (qp.n,) and res.violation == qp.violation(res.x) \
+        and res.cost == qp.cost(res.x)
 
 
 def test_default_budget_is_the_seed_budget():
@@ -278,7 +285,8 @@ def test_unbounded_variables_are_searched_within_search_radius(name):
     res = get_solver(name, search_radius=2.0).solve(qp)
     assert np.all(np.abs(res.x) <= 2.0)
     # around the warm start when warm-starting
-    res = get_solver(name, search_radius=2.0, use_warm_start=True).solve(qp, warm_start=np.array([29.0, 0, -29.0]))
+    res = get_solver(name, search_radius=2.0, use_warm_start=True).solve(
+        qp, warm_start=np.array([29.0, 0, -29.0]))
     assert np.all(np.abs(res.x - [29.0, 0.0, -29.0]) <= 2.0)
     assert res.cost < qp.cost(np.array([29.0, 0.0, -29.0])) + 1e-12
 
@@ -333,7 +341,7 @@ def test_algorithm_parameters_are_validated(name, option, value):
 def test_warm_start_is_injected_only_when_asked(name, mpc_problems):
     qps, x_stars = mpc_problems
     assert type(get_solver(name)).warm_starts
-    for qp, xs in zip(qps[:3], x_stars):
+    for qp, xs in zip(qps[:3], x_stars, strict=False):
         on = get_solver(name, use_warm_start=True, iterations=0)
         res = on.solve(qp, warm_start=xs)
         assert res.extras["warm_started"]
@@ -367,7 +375,8 @@ def test_mealpy_backends_run_on_a_small_problem(capfd):
         assert res.evaluations >= 10 * 6
         backend.reset()
         np.testing.assert_array_equal(backend.solve(qp).x, res.x)
-        assert not np.array_equal(get_solver(name, population=10, iterations=5, seed=4).solve(qp).x, res.x)
+        assert not np.array_equal(get_solver(name, population=10, iterations=5, seed=4).solve(qp).x,
+                                  res.x)
     with pytest.raises(OptionError, match="'population' must be >= 5"):
         get_solver("mealpy:originalssa", population=3)
     with pytest.raises(OptionError, match="'population' must be >= 10"):
@@ -375,9 +384,11 @@ def test_mealpy_backends_run_on_a_small_problem(capfd):
     # warm start injected into mealpy's starting population
     x_in = 0.5 * (lo + hi)
     for name in ("mealpy:originalssa", "mealpy:originalpso", "mealpy:basega"):
-        res = get_solver(name, population=10, iterations=1, use_warm_start=True).solve(qp, warm_start=x_in)
+        res = get_solver(name, population=10, iterations=1, use_warm_start=True).solve(
+            qp, warm_start=x_in)
         assert res.extras["warm_started"]
-        assert res.extras["fitness"] <= penalised_fitness(prepare(qp, PopulationOptions(), None), x_in)[0] + 1e-9
+        assert res.extras["fitness"] \
+            <= penalised_fitness(prepare(qp, PopulationOptions(), None), x_in)[0] + 1e-9
     out, err = capfd.readouterr()
     assert "mealpy" not in out + err  # logging silenced
 
@@ -399,13 +410,14 @@ def test_score():
 
 def test_synthetic_mpc_qps_and_bench(mpc_problems):
     qps, x_stars = mpc_problems
-    for qp, xs in zip(qps, x_stars):
+    for qp, xs in zip(qps, x_stars, strict=True):
         assert (qp.n, qp.m) == (30, 60)
         assert qp.cost(xs) >= 0.0
         assert qp.violation(xs) < 1e-8
     # constraints are often active at the optimum
-    active = [np.sum(np.isclose(qp.A @ xs, qp.lb, atol=1e-7) | np.isclose(qp.A @ xs, qp.ub, atol=1e-7))
-              for qp, xs in zip(qps, x_stars)]
+    active = [np.sum(np.isclose(qp.A @ xs, qp.lb, atol=1e-7)
+                     | np.isclose(qp.A @ xs, qp.ub, atol=1e-7))
+              for qp, xs in zip(qps, x_stars, strict=True)]
     assert max(active) >= 10
     df = bench_metaheuristics(qps[:3], names=("ssa", "pso"), iterations=5)
     assert isinstance(df, pd.DataFrame)
@@ -431,7 +443,7 @@ def test_cost_gap_shrinks_with_budget_on_recorded_mpc_qps(name, recorded_mpc_pro
     mean_gap = {}
     for iters in (5, 50, 400):
         gaps = [score(qp, get_solver(name, seed=seed, iterations=iters).solve(qp).x, xs, 6).cost_gap
-                for seed in (0, 1) for qp, xs in zip(qps, x_stars)]
+                for seed in (0, 1) for qp, xs in zip(qps, x_stars, strict=True)]
         mean_gap[iters] = float(np.mean(gaps))
     assert mean_gap[5] > mean_gap[400], mean_gap
     assert mean_gap[400] < 0.5 * mean_gap[5], mean_gap

@@ -9,7 +9,7 @@ from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
 import mpcbench
-from mpcbench import ParameterError, QP
+from mpcbench import QP, ParameterError
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.registry import solver_class
 from mpcbench.control.cascade import MPCSMC, PRESETS, make_mpc_smc
@@ -23,7 +23,8 @@ from mpcbench.simulation.simulate import ExitStatus, simulate
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
 FAST_EXACT = "daqp" if "daqp" in EXACT else (EXACT[0] if EXACT else None)
-SETTINGS = [MPCSettings.seed(), MPCSettings.tuned(), MPCSettings(prediction_horizon=9, control_horizon=3)]
+SETTINGS = [MPCSettings.seed(), MPCSettings.tuned(),
+            MPCSettings(prediction_horizon=9, control_horizon=3)]
 IDS = ["seed", "tuned", "np9-nc3"]
 
 
@@ -48,8 +49,9 @@ def test_jacobian_matches_finite_differences():
         eta_d, vd = random_point(rng)
         Ac, Bc = kinematics_jacobians(eta_d, vd)
 
-        def f(eta):
-            return np.r_[rotation_matrix(*eta[3:]) @ vd[:3], euler_rate_matrix(eta[3], eta[4]) @ vd[3:]]
+        def f(eta, vd=vd):
+            return np.r_[rotation_matrix(*eta[3:]) @ vd[:3],
+                         euler_rate_matrix(eta[3], eta[4]) @ vd[3:]]
 
         J = np.zeros((6, 6))
         for i in range(6):
@@ -77,7 +79,7 @@ def test_zoh_matches_scipy(ts):
         np.testing.assert_allclose(B, B2, atol=1e-13 * scale)
         np.testing.assert_allclose(A, E[:6, :6], atol=1e-13 * scale)
         np.testing.assert_allclose(B, E[:6, 6:], atol=1e-13 * scale)
-        A3, B3 = discretise(Ac, Bc, ts, "expm")
+        A3, _B3 = discretise(Ac, Bc, ts, "expm")
         np.testing.assert_allclose(A, A3, atol=1e-13 * scale)
 
 
@@ -175,7 +177,7 @@ def test_unconstrained_optimum_is_the_closed_form(settings):
 def test_loose_bounds_qp_solved_exactly_gives_the_closed_form():
     rng = np.random.default_rng(7)
     s = MPCSettings.seed(velocity_bound=1e6, increment_bound=1e6)
-    b, qp, xi = build_random(s, rng)
+    _b, qp, _xi = build_random(s, rng)
     x_star = -np.linalg.solve(qp.H, qp.g)
     assert qp.violation(x_star) == 0
     res = mpcbench.get_solver(FAST_EXACT).solve(qp)
@@ -203,7 +205,8 @@ def test_constraint_rows_are_cumulative_sums_then_identity():
 
 
 def test_bounds_follow_the_previous_input():
-    s = MPCSettings.seed(velocity_bound=(6, 6, 6, 3, 3, 3), increment_bound=(1, 1, 1, 0.5, 0.5, 0.5))
+    s = MPCSettings.seed(velocity_bound=(6, 6, 6, 3, 3, 3),
+                         increment_bound=(1, 1, 1, 0.5, 0.5, 0.5))
     Nc = s.control_horizon
     vb, db = np.array(s.velocity_bound), np.array(s.increment_bound)
     b = QPBuilder(s)
@@ -319,7 +322,8 @@ def test_closed_loop_poles_of_the_presets():
     p_seed = closed_loop_poles(MPCSettings.seed())
     assert np.any(np.isclose(p_seed, -16.17 + 25.92j, atol=0.05))
     p_tuned = closed_loop_poles(MPCSettings.tuned())
-    assert np.any(np.isclose(p_tuned, -1.87, atol=0.05)) and np.any(np.isclose(p_tuned, -20.53, atol=0.05))
+    assert np.any(np.isclose(p_tuned, -1.87, atol=0.05)) \
+        and np.any(np.isclose(p_tuned, -20.53, atol=0.05))
     assert np.all(p_tuned.real < 0) and np.all(p_seed.real < 0)
 
 
@@ -361,7 +365,8 @@ class Recording(Backend):
 
     def _solve(self, qp, warm_start):
         self.warm.append(None if warm_start is None else warm_start.copy())
-        return RawSolution(qp.unconstrained_minimiser() + self.shift, Status.ITERATION_LIMIT, evaluations=123)
+        return RawSolution(qp.unconstrained_minimiser() + self.shift, Status.ITERATION_LIMIT,
+                           evaluations=123)
 
 
 def test_fallback_holds_the_previous_command():
@@ -374,7 +379,7 @@ def test_fallback_holds_the_previous_command():
         assert cmd.solve is not None and not cmd.solve.ok
         np.testing.assert_array_equal(c.u_prev, np.zeros(6))  # zero increment
     # the command is the operating point itself: reference velocity and rates
-    _, vel, _, delta_d, vd, _ = c.operating_point(0.02, ref)
+    _, _, _, _, vd, _ = c.operating_point(0.02, ref)
     np.testing.assert_allclose(cmd.velocity, rotation_matrix(0, 0, 0) @ vd[:3])
     np.testing.assert_allclose(cmd.body_rates, vd[3:])
     log = simulate(MPCSMC(Failing(), MPCSettings.tuned()), ref, duration=0.5)
@@ -390,14 +395,15 @@ def test_receding_horizon_applies_the_first_move_and_shifts_the_warm_start():
     cmd0 = c.step(0.0, state, ref)
     x0 = cmd0.solve.x
     np.testing.assert_allclose(c.u_prev, x0[:6])
-    _, _, acc, delta_d, vd, _ = c.operating_point(0.0, ref)
+    _, _, acc, _, vd, _ = c.operating_point(0.0, ref)
     cmd1 = c.step(0.01, state, ref)
     assert be.warm[0] is None
     np.testing.assert_array_equal(be.warm[1], np.r_[x0[6:], np.zeros(6)])
     np.testing.assert_allclose(c.u_prev, x0[:6] + cmd1.solve.x[:6])
     # inertial velocity command: T(measured attitude) (v_d + v_e); rates: omega_d + omega_e
-    _, _, acc, delta_d, vd, dpsi = c.operating_point(0.01, ref)
-    np.testing.assert_allclose(cmd1.velocity, rotation_matrix(*state[3:6]) @ (vd[:3] + c.u_prev[:3]))
+    _, _, acc, _, vd, _ = c.operating_point(0.01, ref)
+    np.testing.assert_allclose(cmd1.velocity,
+                               rotation_matrix(*state[3:6]) @ (vd[:3] + c.u_prev[:3]))
     np.testing.assert_allclose(cmd1.body_rates, vd[3:] + c.u_prev[3:])
     np.testing.assert_allclose(cmd1.acceleration, acc)
     assert cmd1.yaw == pytest.approx(0.2 * 0.01) and cmd1.yaw_rate == pytest.approx(0.2)
@@ -420,13 +426,15 @@ def test_score_against_an_exact_backend():
     assert cmd.info["evaluations"] == 0
     # a poor (unconstrained, shifted) point has a positive gap; the control uses it regardless
     be = Recording(shift=0.05)
-    c = MPCSMC(be, MPCSettings.seed(velocity_bound=1e6, increment_bound=1e6), score_against=FAST_EXACT)
+    c = MPCSMC(be, MPCSettings.seed(velocity_bound=1e6, increment_bound=1e6),
+               score_against=FAST_EXACT)
     plain = MPCSMC(Recording(shift=0.05), MPCSettings.seed(velocity_bound=1e6, increment_bound=1e6))
     for ctl in (c, plain):
         ctl.reset(ref, state)
     for k in range(3):
         a, b = c.step(0.01 * k, state, ref), plain.step(0.01 * k, state, ref)
-        assert a.info["cost_gap"] > 0 and a.info["first_move_error"] == pytest.approx(0.05, rel=1e-5)
+        assert a.info["cost_gap"] > 0 \
+            and a.info["first_move_error"] == pytest.approx(0.05, rel=1e-5)
         assert a.info["evaluations"] == 123
         assert a.solve.evaluations == 123 and a.solve.status is Status.ITERATION_LIMIT
         np.testing.assert_array_equal(a.velocity, b.velocity)  # scoring does not change the control

@@ -25,8 +25,16 @@ import numpy as np
 import pytest
 
 from mpcbench import OptionError, ParameterError, Status, get_solver
-from mpcbench.control.nmpc import (DisturbanceEstimator, NMPCController, NMPCFormulation, NMPCOptions,
-                                   casadi_dynamics, casadi_rk4, make_nmpc, reference_preview)
+from mpcbench.control.nmpc import (
+    DisturbanceEstimator,
+    NMPCController,
+    NMPCFormulation,
+    NMPCOptions,
+    casadi_dynamics,
+    casadi_rk4,
+    make_nmpc,
+    reference_preview,
+)
 from mpcbench.model.disturbances import ConstantDisturbance, SeedDisturbance
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.plant import rk4_step, state_derivative
@@ -43,8 +51,9 @@ METHODS = ("ipopt", "rti")
 def _random_params(rng):
     M = rng.normal(size=(3, 3)) * 0.01
     inertia = np.diag(rng.uniform(0.01, 0.08, 3)) + 0.5 * (M + M.T) * 0.2
-    return QuadrotorParams(mass=rng.uniform(0.5, 3.0), inertia=inertia, arm_length=rng.uniform(0.1, 0.4),
-                           gravity=rng.uniform(9.0, 10.0), kappa=rng.uniform(0.01, 0.06))
+    return QuadrotorParams(mass=rng.uniform(0.5, 3.0), inertia=inertia,
+                           arm_length=rng.uniform(0.1, 0.4), gravity=rng.uniform(9.0, 10.0),
+                           kappa=rng.uniform(0.01, 0.06))
 
 
 def _thrusts_ok(log, params=P, tol=1e-6):
@@ -68,8 +77,8 @@ def test_casadi_model_equals_the_plant():
             theirs = state_derivative(x, u, params, d[:3], d[3:])
             assert np.max(np.abs(ours - theirs)) <= 1e-10 * max(1.0, np.max(np.abs(theirs)))
             # and without disturbance through the public wrapper's defaults
-            assert np.allclose(np.asarray(f(x, u, np.zeros(6))).ravel(), state_derivative(x, u, params),
-                               rtol=0, atol=1e-10)
+            assert np.allclose(np.asarray(f(x, u, np.zeros(6))).ravel(),
+                               state_derivative(x, u, params), rtol=0, atol=1e-10)
 
 
 def test_casadi_rk4_equals_the_plants_rk4():
@@ -182,13 +191,15 @@ def test_ipopt_status_mapping():
 def test_ipopt_and_one_converged_rti_agree_on_one_problem(form):
     """From a cold start the RTI iterates its SQP to convergence: same optimum as IPOPT."""
     ref = Helix()
-    prob = form.problem(np.zeros(12), reference_preview(ref, 0.0, form, 0.0), np.full(4, P.hover_thrust))
+    prob = form.problem(np.zeros(12), reference_preview(ref, 0.0, form, 0.0),
+                        np.full(4, P.hover_thrust))
     a = NMPCIpopt(tol=1e-10).solve(prob)
     b = NMPCRTI(init_tol=1e-9).solve(prob)
     assert a.status is Status.OPTIMAL and b.status is Status.OPTIMAL
     assert b.iterations > 1 and a.setup_time > 0 and b.setup_time > 0
     assert a.violation < 1e-7 and b.violation < 1e-7
-    # Gauss-Newton and the exact Hessian have the same stationary points here (small residuals aside)
+    # Gauss-Newton and the exact Hessian have the same stationary points here (small residuals
+    # aside)
     assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, a.cost)
     assert np.max(np.abs(a.x - b.x)) < 1e-4
     # a warm-started RTI call is one SQP iteration
@@ -314,8 +325,8 @@ def test_predictions_hold_the_disturbance_parameters(form):
     w[form.x_index] = np.array(X)
     assert prob.violation(w) < 1e-12                        # the rollout with d is feasible
     assert form.problem(x0, preview, u).violation(w) > 1e-3  # and not without it
-    assert prob.violation(form.shift(w, d)) > 0 and form.problem(X[1], preview, u, disturbance=d).violation(
-        form.shift(w, d)) < 1e-12
+    assert prob.violation(form.shift(w, d)) > 0 \
+        and form.problem(X[1], preview, u, disturbance=d).violation(form.shift(w, d)) < 1e-12
     # the steady-state target: the thrust vector balances gravity and the force
     f = np.array([0.0, 0.0, P.mass * P.gravity]) - d[:3]
     assert np.allclose(preview[:, 12], np.linalg.norm(f) / 4)
@@ -330,7 +341,8 @@ def test_estimator_recovers_a_constant_disturbance_of_the_model(form):
     """On the model itself a constant force shrinks the estimate's error by 1 - g_F per step."""
     est = DisturbanceEstimator(form)
     g_f, g_m = est.gain_force, est.gain_torque
-    assert g_f == pytest.approx(1 - math.exp(-0.05 / 0.15)) and g_m == pytest.approx(1 - math.exp(-1.0))
+    assert g_f == pytest.approx(1 - math.exp(-0.05 / 0.15)) \
+        and g_m == pytest.approx(1 - math.exp(-1.0))
     u = np.full(4, P.hover_thrust)
     for d in (np.array([0.5, -0.3, 0.4, 0, 0, 0]), np.array([0.5, -0.3, 0.4, 0.05, -0.04, 0.03])):
         est.reset()
@@ -347,7 +359,8 @@ def test_estimator_recovers_a_constant_disturbance_of_the_model(form):
     # a gap in time holds the estimate
     est.record(t, x, u)
     held = est.estimate.copy()
-    assert np.array_equal(est.update(t + 2 * form.h, np.asarray(form.Fd(x, u, 2 * d)).ravel()), held)
+    assert np.array_equal(est.update(t + 2 * form.h, np.asarray(form.Fd(x, u, 2 * d)).ravel()),
+                          held)
 
 
 def test_estimator_is_clamped(form):
@@ -355,7 +368,8 @@ def test_estimator_is_clamped(form):
     u = np.full(4, P.hover_thrust)
     x = np.zeros(12)
     roll = 2 * P.arm_length * min(P.hover_thrust - P.thrust_min, P.thrust_max - P.hover_thrust)
-    for huge in (np.array([100.0, 0.0, -100.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 50.0, -50.0, 50.0])):
+    for huge in (np.array([100.0, 0.0, -100.0, 0.0, 0.0, 0.0]),
+                 np.array([0.0, 0.0, 0.0, 50.0, -50.0, 50.0])):
         est.reset()
         t = 0.0
         for _ in range(20):  # always from the same state: the prediction error stays large
@@ -364,7 +378,8 @@ def test_estimator_is_clamped(form):
             e = est.update(t, np.asarray(form.Fd(x, u, huge)).ravel())
         if huge[:3].any():
             assert np.linalg.norm(e[:3]) == pytest.approx(0.5 * P.mass * P.gravity)
-            assert np.allclose(e[:3] / np.linalg.norm(e[:3]), huge[:3] / np.linalg.norm(huge[:3]), atol=1e-9)
+            assert np.allclose(e[:3] / np.linalg.norm(e[:3]), huge[:3] / np.linalg.norm(huge[:3]),
+                               atol=1e-9)
         else:
             assert np.allclose(e[3:], [roll, -roll, P.yaw_authority()])
 
@@ -373,7 +388,8 @@ def test_estimator_is_clamped(form):
 def test_a_constant_force_leaves_no_offset_with_estimation(method):
     dist = ConstantDisturbance(force=(0.5, -0.3, 0.4))
     on = simulate(make_nmpc(method), Hover(), disturbance=dist, duration=8.0)
-    off = simulate(make_nmpc(method, disturbance_estimation=False), Hover(), disturbance=dist, duration=8.0)
+    off = simulate(make_nmpc(method, disturbance_estimation=False), Hover(), disturbance=dist,
+                   duration=8.0)
     for log in (on, off):
         assert log.status is ExitStatus.COMPLETED
         _thrusts_ok(log)
@@ -402,9 +418,10 @@ def test_a_wrong_believed_mass_leaves_no_offset_with_estimation():
 def test_seed_disturbance_on_the_helix_estimation_beats_the_plain_nmpc():
     plant = QuadrotorParams(kappa=0.05)
     dist = SeedDisturbance()
-    logs = {name: simulate(make_nmpc(m, believed=plant, disturbance_estimation=on), Helix(), plant=plant,
-                           disturbance=dist, duration=20.0)
-            for name, m, on in (("ipopt", "ipopt", True), ("rti", "rti", True), ("plain", "rti", False))}
+    logs = {name: simulate(make_nmpc(m, believed=plant, disturbance_estimation=on), Helix(),
+                           plant=plant, disturbance=dist, duration=20.0)
+            for name, m, on in (("ipopt", "ipopt", True), ("rti", "rti", True),
+                                ("plain", "rti", False))}
     for log in logs.values():
         assert log.status is ExitStatus.COMPLETED and log.t_end == pytest.approx(20.0)
         _thrusts_ok(log, plant)

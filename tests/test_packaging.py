@@ -18,7 +18,8 @@ PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
 def test_the_package_list_matches_the_tree():
     setup = PYPROJECT["tool"]["setuptools"]
-    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "mpcbench").rglob("__init__.py")}
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for p in (ROOT / "mpcbench").rglob("__init__.py")}
     assert set(setup["packages"]) == found | {"mpcbench.studies", "mpcbench_solvers"}
     assert setup["package-dir"] == {"mpcbench_solvers": "solvers", "mpcbench.studies": "studies"}
     for target in PYPROJECT["project"]["entry-points"]["mpcbench.solvers"].values():
@@ -30,8 +31,8 @@ def test_the_package_list_matches_the_tree():
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
+                           str(ROOT)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     (whl,) = out.glob("mpcbench-*.whl")
     return whl
@@ -41,7 +42,8 @@ def test_the_wheel_installs_project_specific_names_only(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names}
     assert tops == {"mpcbench", "mpcbench_solvers", wheel.name.split("-py3")[0] + ".dist-info"}
-    shipped = {Path(n).stem for n in names if n.startswith("mpcbench/studies/") and n.endswith(".toml")}
+    shipped = {Path(n).stem for n in names
+               if n.startswith("mpcbench/studies/") and n.endswith(".toml")}
     assert shipped == {p.stem for p in (ROOT / "studies").glob("*.toml")}
     assert "mpcbench/py.typed" in names
 
@@ -67,21 +69,25 @@ def _clean_environ() -> dict[str, str]:
 def test_a_shipped_study_runs_by_name_from_an_empty_directory(fresh_env, tmp_path):
     mpcbench = str(fresh_env / "bin" / "mpcbench")
     where = subprocess.run([str(fresh_env / "bin" / "python"), "-c",
-                            "import mpcbench, mpcbench_solvers; print(mpcbench.__file__, mpcbench_solvers.__file__)"],
-                           capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(), timeout=120)
-    assert where.returncode == 0 and str(ROOT) not in where.stdout and str(fresh_env) in where.stdout, where
+                            "import mpcbench, mpcbench_solvers; print(mpcbench.__file__, "
+                            "mpcbench_solvers.__file__)"],
+                           capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(),
+                           timeout=120)
+    assert where.returncode == 0 and str(ROOT) not in where.stdout \
+        and str(fresh_env) in where.stdout, where
     listed = subprocess.run([mpcbench, "studies"], capture_output=True, text=True, cwd=tmp_path,
                             env=_clean_environ(), timeout=300)
     assert listed.returncode == 0, listed.stderr
     for p in (ROOT / "studies").glob("*.toml"):
         assert p.stem in listed.stdout
-    assert "not runnable" not in listed.stdout  # every shipped study runs with the core dependencies
-    run = subprocess.run([mpcbench, "run", "smoke", "--workers", "1", "--quiet"], capture_output=True, text=True,
-                         cwd=tmp_path, env=_clean_environ(), timeout=900)
+    assert "not runnable" not in listed.stdout  # every shipped study runs with the core deps
+    run = subprocess.run([mpcbench, "run", "smoke", "--workers", "1", "--quiet"],
+                         capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(),
+                         timeout=900)
     assert run.returncode == 0, run.stderr[-3000:]
     out = tmp_path / "out" / "smoke"
     assert (out / "summary.md").exists() and (out / "runs.csv").exists()
     assert "3 runs, 3 completed" in (out / "summary.md").read_text()
-    bad = subprocess.run([mpcbench, "run", "no-such-study"], capture_output=True, text=True, cwd=tmp_path,
-                         env=_clean_environ(), timeout=120)
+    bad = subprocess.run([mpcbench, "run", "no-such-study"], capture_output=True, text=True,
+                         cwd=tmp_path, env=_clean_environ(), timeout=120)
     assert bad.returncode == 2 and "shipped: " in bad.stderr and "Traceback" not in bad.stderr

@@ -48,7 +48,8 @@ def test_derivative_matches_hand_computation():
     np.testing.assert_allclose(d[3:6], R @ w, atol=1e-12)
     # inertial acceleration: T v' + T (w x v) = (T rho + G + F_d) / m
     acc = T @ (d[6:9] + np.cross(w, v))
-    np.testing.assert_allclose(acc, (T @ [0, 0, f] + [0, 0, -P.mass * P.gravity] + fd) / P.mass, atol=1e-12)
+    np.testing.assert_allclose(acc, (T @ [0, 0, f] + [0, 0, -P.mass * P.gravity] + fd) / P.mass,
+                               atol=1e-12)
     np.testing.assert_allclose(I @ d[9:12] + np.cross(w, I @ w), Mf + md, atol=1e-12)
 
 
@@ -56,7 +57,7 @@ def _tumble(dt, t_end, params, w0):
     x = np.zeros(12)
     x[9:12] = w0
     xs = [x]
-    for _ in range(int(round(t_end / dt))):
+    for _ in range(round(t_end / dt)):
         x = rk4_step(x, np.zeros(4), dt, params)
         xs.append(x)
     return np.array(xs)
@@ -85,7 +86,7 @@ def test_rk4_error_shrinks_16x_when_dt_halves():
 
     def run(dt, t_end=0.64):
         x = x0.copy()
-        for _ in range(int(round(t_end / dt))):
+        for _ in range(round(t_end / dt)):
             x = rk4_step(x, F, dt, P, fd, md)
         return x
 
@@ -106,7 +107,8 @@ def test_T_is_a_rotation(seed):
     # ZYX composition
     phi, theta, psi = ang
     Rx = np.array([[1, 0, 0], [0, np.cos(phi), -np.sin(phi)], [0, np.sin(phi), np.cos(phi)]])
-    Ry = np.array([[np.cos(theta), 0, np.sin(theta)], [0, 1, 0], [-np.sin(theta), 0, np.cos(theta)]])
+    Ry = np.array([[np.cos(theta), 0, np.sin(theta)], [0, 1, 0],
+                   [-np.sin(theta), 0, np.cos(theta)]])
     Rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
     np.testing.assert_allclose(T, Rz @ Ry @ Rx, atol=1e-14)
 

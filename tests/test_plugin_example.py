@@ -29,7 +29,8 @@ def slsqp():
 
 def test_entry_point_declared_in_the_example():
     meta = tomllib.loads((EXAMPLE / "pyproject.toml").read_text())
-    assert meta["project"]["entry-points"]["mpcbench.solvers"]["slsqp"] == "mpcbench_slsqp:SLSQPBackend"
+    assert meta["project"]["entry-points"]["mpcbench.solvers"]["slsqp"] \
+        == "mpcbench_slsqp:SLSQPBackend"
 
 
 def test_example_backend_solves_and_is_listed(slsqp):

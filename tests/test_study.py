@@ -58,7 +58,8 @@ def _write(tmp_path, text, name="study.toml"):
 
 
 def _stable(df: pd.DataFrame) -> pd.DataFrame:
-    return df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns]).sort_values("run_id").reset_index(drop=True)
+    return df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns]
+                   ).sort_values("run_id").reset_index(drop=True)
 
 
 def test_tiny_study_whole_path(tmp_path):
@@ -86,7 +87,8 @@ def test_report_rebuilds_without_rerunning(tmp_path):
     run_study(study, out, progress=False)
     assert not (out / "summary.md").exists()
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
-    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "report", str(out)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "report", str(out)],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (out / "summary.md").exists()
     assert mtimes == {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
@@ -147,9 +149,12 @@ def test_dask_executor_matches_local(tmp_path):
 BAD = {
     "syntax": ("[study\nname = 1", "TOML syntax error"),
     "unknown top key": (TINY + "\n[extra]\na = 1\n", "extra: expected one of the keys"),
-    "unknown study key": (TINY.replace('name = "tiny"', 'name = "tiny"\ndurration = 3'), "study.durration"),
-    "wrong type": (TINY.replace("duration = 1.5", 'duration = "long"'), "study.duration: expected a finite number"),
-    "negative duration": (TINY.replace("duration = 1.5", "duration = -1.0"), "study.duration: expected a positive"),
+    "unknown study key": (TINY.replace('name = "tiny"', 'name = "tiny"\ndurration = 3'),
+                          "study.durration"),
+    "wrong type": (TINY.replace("duration = 1.5", 'duration = "long"'),
+                   "study.duration: expected a finite number"),
+    "negative duration": (TINY.replace("duration = 1.5", "duration = -1.0"),
+                          "study.duration: expected a positive"),
     "missing name": (TINY.replace('name = "tiny"\n', ""), "study.name: missing required key"),
     "unknown controller": (TINY.replace('type = "smc"', 'type = "pid"'), "controllers[0].type"),
     "unknown backend": (TINY.replace('type = "smc"\npresets = ["tuned", "seed"]',
@@ -157,28 +162,38 @@ BAD = {
                         "controllers[0].backends[0]: unknown backend 'gurobi'"),
     "empty grid": (TINY.replace('presets = ["tuned", "seed"]', "presets = []"),
                    "controllers[0].presets: expected a non-empty list"),
-    "no controllers": ("controllers = []\n" + TINY.replace('[[controllers]]\ntype = "smc"\npresets = ["tuned", "seed"]\n', ""),
+    "no controllers": ("controllers = []\n"
+                       + TINY.replace('[[controllers]]\ntype = "smc"\n'
+                                      'presets = ["tuned", "seed"]\n', ""),
                        "controllers: expected a non-empty array"),
-    "empty backends": (TINY.replace('type = "smc"\npresets = ["tuned", "seed"]', 'type = "mpc-smc"\nbackends = []'),
+    "empty backends": (TINY.replace('type = "smc"\npresets = ["tuned", "seed"]',
+                                    'type = "mpc-smc"\nbackends = []'),
                        "controllers[0].backends: expected a non-empty list"),
-    "bad reference": (TINY.replace('reference = "helix"\ndisturbance', 'reference = "spiral"\ndisturbance'),
+    "bad reference": (TINY.replace('reference = "helix"\ndisturbance',
+                                   'reference = "spiral"\ndisturbance'),
                       "scenarios[1].reference: unknown reference 'spiral'"),
     "bad plant": (TINY.replace("plant = { kappa = 0.05 }", "plant = { mass = -2.0 }"),
                   "scenarios[1].plant: mass must be positive"),
     "unknown plant key": (TINY.replace("plant = { kappa = 0.05 }", "plant = { wingspan = 2.0 }"),
                           "scenarios[1].plant.wingspan"),
-    "bad switching": (TINY.replace('switching = "sign"', 'switching = "tanh"'), "scenarios[2].switching"),
+    "bad switching": (TINY.replace('switching = "sign"', 'switching = "tanh"'),
+                      "scenarios[2].switching"),
     "unknown metric": (TINY.replace('"chattering"]', '"happiness"]'), "tables[0].metrics"),
-    "bad window": (TINY.replace("window = [0.5, 1.5]", "window = [1.5, 0.5]"), "study.window: expected end > start"),
+    "bad window": (TINY.replace("window = [0.5, 1.5]", "window = [1.5, 0.5]"),
+                   "study.window: expected end > start"),
     "bad seeds": (TINY.replace('name = "tiny"', 'name = "tiny"\nseeds = [1, 1]'), "study.seeds"),
-    "duplicate scenario": (TINY.replace('name = "helix-heavy"', 'name = "helix"'), "unique scenario names"),
-    "bad disturbance": (TINY.replace('disturbance = "seed"', 'disturbance = { name = "terms", terms = [{ channel = "fq", amplitude = 1.0 }] }'),
+    "duplicate scenario": (TINY.replace('name = "helix-heavy"', 'name = "helix"'),
+                           "unique scenario names"),
+    "bad disturbance": (TINY.replace('disturbance = "seed"',
+                                     'disturbance = { name = "terms", terms = '
+                                     '[{ channel = "fq", amplitude = 1.0 }] }'),
                         "scenarios[1].disturbance"),
     "bad gains": (TINY.replace('switching = "sign"', 'switching = "sign"\ngains = { k_v = -1.0 }'),
                   "scenarios[2].gains: k_v must be non-negative"),
     "unknown gain": (TINY.replace('switching = "sign"', 'switching = "sign"\ngains = { kv = 1.0 }'),
                      "scenarios[2].gains.kv"),
-    "bad baseline": (TINY.replace('"chattering"]', '"chattering"]\nbaseline = "moon"'), "tables[0].baseline"),
+    "bad baseline": (TINY.replace('"chattering"]', '"chattering"]\nbaseline = "moon"'),
+                     "tables[0].baseline"),
     "missing tables": (TINY.split("[[tables]]")[0], "tables: missing required key"),
 }
 
@@ -191,8 +206,8 @@ def test_malformed_study_files_get_one_line_errors(tmp_path, case):
         load_study(path)
     msg = str(exc.value)
     assert msg.startswith(str(path)) and needle in msg and "\n" not in msg
-    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "run", str(path), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "run", str(path), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr
 
@@ -205,7 +220,7 @@ def test_table_with_a_baseline_reports_the_change(tmp_path):
     summary = write_report(out, study, figures=False)
     md = (out / "summary.md").read_text()
     assert "rmse_norm" in md and "vs_helix" in md
-    row = [line for line in md.splitlines() if line.startswith("| smc | tuned | - | helix |")][0]
+    row = next(line for line in md.splitlines() if line.startswith("| smc | tuned | - | helix |"))
     assert row.rstrip(" |").endswith("+0 %")  # the baseline against itself
     assert len(summary) == 6
 

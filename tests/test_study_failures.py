@@ -100,9 +100,12 @@ def test_controller_construction_error_is_a_recorded_run(tmp_path, bad_backends,
 
 
 def test_a_run_over_its_time_limit_is_recorded(tmp_path, bad_backends):
-    text = STUDY.replace('name = "failures"\nduration = 1.0', 'name = "slow"\nduration = 5.0\ntime_limit = 0.5')
-    text = text.replace('backends = ["test-raising", "test-nan", "test-slow", "daqp"]', 'backends = ["test-slow"]')
-    runs = run_study(parse_study(text, tmp_path / "slow.toml"), tmp_path / "out", progress=False).set_index("backend")
+    text = STUDY.replace('name = "failures"\nduration = 1.0',
+                         'name = "slow"\nduration = 5.0\ntime_limit = 0.5')
+    text = text.replace('backends = ["test-raising", "test-nan", "test-slow", "daqp"]',
+                        'backends = ["test-slow"]')
+    runs = run_study(parse_study(text, tmp_path / "slow.toml"), tmp_path / "out",
+                     progress=False).set_index("backend")
     assert runs.loc["test-slow", "status"] == "time_limit"
     assert "wall time" in runs.loc["test-slow", "reason"]
     assert runs.loc["test-slow", "t_end"] < 5.0

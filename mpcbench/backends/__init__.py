@@ -6,7 +6,15 @@
 ``silence`` mutes solver libraries that print from C. The contract is ``docs/backends.md``.
 """
 
-from mpcbench.backends.base import Backend, BackendFamily, Kind, NoOptions, RawSolution, SolveResult, Status
+from mpcbench.backends.base import (
+    Backend,
+    BackendFamily,
+    Kind,
+    NoOptions,
+    RawSolution,
+    SolveResult,
+    Status,
+)
 from mpcbench.backends.registry import available_solvers, get_solver, solver_class, solver_info
 
 __all__ = ["Backend", "BackendFamily", "Kind", "NoOptions", "RawSolution", "SolveResult", "Status",

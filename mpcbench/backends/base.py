@@ -33,7 +33,7 @@ from mpcbench.backends.results import Kind, RawSolution, SolveResult, Status
 from mpcbench.core.qp import QP, Problem
 from mpcbench.errors import ProblemError, SolverNotInstalled
 
-__all__ = ["Status", "Kind", "RawSolution", "SolveResult", "Backend", "BackendFamily", "NoOptions",
+__all__ = ["Backend", "BackendFamily", "Kind", "NoOptions", "RawSolution", "SolveResult", "Status",
            "provider_of_module"]
 
 
@@ -118,8 +118,8 @@ class Backend(abc.ABC):
         missing = cls.missing_requirements()
         if missing:
             raise SolverNotInstalled(
-                f"backend '{cls.name}' needs the Python package '{missing[0]}', which is not installed: "
-                f"{cls.install_hint(missing[0])}")
+                f"backend '{cls.name}' needs the Python package '{missing[0]}', which is not "
+                f"installed: {cls.install_hint(missing[0])}")
 
     @classmethod
     def version(cls) -> str:
@@ -141,9 +141,10 @@ class Backend(abc.ABC):
     # -------------------------------------------------------------- protocol
     @abc.abstractmethod
     def _solve(self, qp: Any, warm_start: np.ndarray | None) -> RawSolution:
-        """Solve ``qp`` (a :attr:`problem_type`); return the raw answer and the backend's own timings."""
+        """Solve ``qp`` (a :attr:`problem_type`); return the raw answer and the backend's own
+        timings."""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - an optional hook, not abstract: a no-op by default
         """Forget any state kept between calls (stateless backends: nothing to do)."""
 
     def solve(self, qp: Problem, warm_start: np.ndarray | None = None) -> SolveResult:
@@ -156,8 +157,8 @@ class Backend(abc.ABC):
             If ``qp`` is not a :attr:`problem_type` (a programming error, not a solver failure).
         """
         if not isinstance(qp, self.problem_type):
-            raise ProblemError(f"backend '{self.name}' solves {self.problem_type.__name__} problems, "
-                               f"got {type(qp).__name__}")
+            raise ProblemError(f"backend '{self.name}' solves {self.problem_type.__name__} "
+                               f"problems, got {type(qp).__name__}")
         n = qp.n
         if warm_start is not None:
             if type(warm_start) is not np.ndarray or warm_start.dtype != np.float64:
@@ -167,7 +168,7 @@ class Backend(abc.ABC):
         t0 = time.perf_counter()
         try:
             raw = self._solve(qp, warm_start)
-        except Exception as exc:  # a failing solver is a result, not a crash
+        except Exception as exc:  # noqa: BLE001 - a failing solver is a result, not a crash
             wall = time.perf_counter() - t0
             return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
                                extras={"error": f"{type(exc).__name__}: {exc}"})
@@ -179,18 +180,19 @@ class Backend(abc.ABC):
             # x'x is finite exactly when every entry is, short of entries beyond 1e154 (treated as
             # non-finite: no QP answer is that large): one BLAS call, no temporary, 0.3 us
             if x.shape != (n,) or not math.isfinite(x.dot(x)):
-                extras = {**extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
+                extras = {**extras,
+                          "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
                 x, status = None, Status.ERROR
         if x is None and status._usable:
             status = Status.ERROR
-        return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time, wall,
-                           raw.evaluations, extras, problem=qp)
+        return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time,
+                           wall, raw.evaluations, extras, problem=qp)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.options})"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def provider_of_module(module: str) -> tuple[str, str] | None:
     """``(distribution, version)`` of the installed package holding the top-level package of
     ``module``, or None (looked up once per top-level name)."""

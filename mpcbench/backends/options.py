@@ -1,4 +1,5 @@
-"""Backend options: a frozen dataclass per backend, checked by name and type when a backend is built."""
+"""Backend options: a frozen dataclass per backend, checked by name and type when a backend is
+built."""
 
 from __future__ import annotations
 
@@ -43,7 +44,8 @@ def _check_option_type(backend: str, f: dataclasses.Field, value: Any, hints: di
             except TypeError:  # parametrised generics: accept
                 return value
     names = " or ".join(getattr(a, "__name__", str(a)) for a in allowed)
-    raise OptionError(f"backend '{backend}': option '{f.name}' must be {names}, got {type(value).__name__} {value!r}")
+    raise OptionError(f"backend '{backend}': option '{f.name}' must be {names}, got "
+                      f"{type(value).__name__} {value!r}")
 
 
 def parse_options(backend: str, options_cls: type, options: dict[str, Any]) -> Any:

@@ -70,9 +70,9 @@ import numpy as np
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.core.qp import QP
 
-__all__ = ["PopulationOptions", "PopulationBackend", "SearchProblem", "prepare", "evaluate",
-           "penalised_fitness", "init_population", "clip_row", "randint", "sample_without_replacement",
-           "argmin", "argmax"]
+__all__ = ["PopulationBackend", "PopulationOptions", "SearchProblem", "argmax", "argmin",
+           "clip_row", "evaluate", "init_population", "penalised_fitness", "prepare", "randint",
+           "sample_without_replacement"]
 
 PENALTIES = ("quadratic", "l1")
 
@@ -102,11 +102,13 @@ class PopulationOptions:
         if self.iterations < 0:
             raise ValueError(f"option 'iterations' must be >= 0, got {self.iterations}")
         if not (np.isfinite(self.search_radius) and self.search_radius > 0):
-            raise ValueError(f"option 'search_radius' must be finite and > 0, got {self.search_radius}")
+            raise ValueError(f"option 'search_radius' must be finite and > 0, got "
+                             f"{self.search_radius}")
         if self.penalty not in PENALTIES:
             raise ValueError(f"option 'penalty' must be one of {PENALTIES}, got {self.penalty!r}")
         if not (np.isfinite(self.penalty_weight) and self.penalty_weight > 0):
-            raise ValueError(f"option 'penalty_weight' must be finite and > 0, got {self.penalty_weight}")
+            raise ValueError(f"option 'penalty_weight' must be finite and > 0, got "
+                             f"{self.penalty_weight}")
 
 
 class SearchProblem(NamedTuple):
@@ -240,7 +242,8 @@ def init_population(rng, lo, hi, n_pop, x0, has_x0):
 
 @numba.njit(cache=True)
 def randint(rng, n):
-    """Uniform integer in ``[0, n)`` from one ``rng.random()`` (numba's ``integers`` is ~10x slower)."""
+    """Uniform integer in ``[0, n)`` from one ``rng.random()`` (numba's ``integers`` is ~10x
+    slower)."""
     k = int(rng.random() * n)
     return k if k < n else n - 1
 
@@ -338,4 +341,5 @@ class PopulationBackend(Backend):
         extras = {"fitness": float(fit) + qp.offset, "box_rows": prob.n_box_rows,
                   "penalised_rows": prob.n_general_rows, "warm_started": prob.has_x0}
         return RawSolution(x, Status.ITERATION_LIMIT, iterations=self.options.iterations,
-                           setup_time=t1 - t0, solve_time=t2 - t1, evaluations=int(nfe), extras=extras)
+                           setup_time=t1 - t0, solve_time=t2 - t1, evaluations=int(nfe),
+                           extras=extras)

@@ -15,17 +15,19 @@ from __future__ import annotations
 
 import importlib.metadata
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 from mpcbench.backends.base import Backend, BackendFamily, provider_of_module
 from mpcbench.errors import SolverNotFound, SolverNotInstalled
 
-__all__ = ["ENTRY_POINT_GROUP", "available_solvers", "get_solver", "solver_class", "solver_info", "BackendInfo"]
+__all__ = ["ENTRY_POINT_GROUP", "BackendInfo", "available_solvers", "get_solver", "solver_class",
+           "solver_info"]
 
 ENTRY_POINT_GROUP = "mpcbench.solvers"
 
-# Backends registered in-process with register() (notebooks, tests); entry points are the way for packages.
+# Backends registered in-process with register() (notebooks, tests); entry points are the way
+# for packages.
 _REGISTERED: dict[str, type[Backend]] = {}
 
 
@@ -67,18 +69,18 @@ def _distribution(ep: importlib.metadata.EntryPoint) -> tuple[str, str] | None:
     return dist.metadata["Name"], dist.version
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load(name: str):
     ep = _entry_points()[name]
     try:
         obj = ep.load()
-    except Exception as exc:  # a broken plugin must not break the registry
+    except Exception as exc:  # noqa: BLE001 - a broken plugin must not break the registry
         return BrokenPlugin(name, exc)
     if isinstance(obj, type) and issubclass(obj, BackendFamily):
         obj = obj()
     if not (isinstance(obj, BackendFamily) or (isinstance(obj, type) and issubclass(obj, Backend))):
-        raise TypeError(f"entry point '{name}' in group {ENTRY_POINT_GROUP} must name a Backend subclass "
-                        f"or a BackendFamily, got {obj!r}")
+        raise TypeError(f"entry point '{name}' in group {ENTRY_POINT_GROUP} must name a Backend "
+                        f"subclass or a BackendFamily, got {obj!r}")
     target = type(obj) if isinstance(obj, BackendFamily) else obj
     if "_provider" not in vars(target):  # the package that declared the entry point provides it
         target._provider = _distribution(ep)
@@ -105,7 +107,8 @@ def _all_names(installed_only: bool) -> list[str]:
             names.extend(f"{ep_name}:{m}" for m in members)
         elif not installed_only or obj.is_installed():
             names.append(ep_name)
-    names.extend(n for n, c in sorted(_REGISTERED.items()) if n not in names and (not installed_only or c.is_installed()))
+    names.extend(n for n, c in sorted(_REGISTERED.items())
+                 if n not in names and (not installed_only or c.is_installed()))
     return names
 
 
@@ -140,7 +143,8 @@ def solver_class(name: str) -> type[Backend]:
                 members = []
             if not members and family.requires:
                 raise SolverNotInstalled(f"backend '{name}' needs the Python package "
-                                         f"'{family.requires[0]}', which is not installed: {family.install_hint()}")
+                                         f"'{family.requires[0]}', which is not installed: "
+                                         f"{family.install_hint()}")
             if member in members:
                 cls = family.backend_class(member)
                 if "_provider" not in vars(cls):
@@ -148,7 +152,8 @@ def solver_class(name: str) -> type[Backend]:
                 return cls
             raise SolverNotFound(f"unknown backend '{name}': '{prefix}' has members "
                                  f"{', '.join(members) or 'none installed'}")
-    raise SolverNotFound(f"unknown backend '{name}'; available: {', '.join(available_solvers(False))}")
+    raise SolverNotFound(f"unknown backend '{name}'; available: "
+                         f"{', '.join(available_solvers(False))}")
 
 
 def get_solver(name: str, **options: Any) -> Backend:
@@ -191,8 +196,9 @@ def _package(prov: tuple[str, str] | None, module: str) -> str:
 
 def _info(cls: type[Backend]) -> BackendInfo:
     missing = cls.missing_requirements()
-    return BackendInfo(cls.name, cls.kind.value, cls.version() if not missing else "-", cls.warm_starts,
-                       cls.stochastic, not missing, _package(cls.provider(), cls.__module__),
+    return BackendInfo(cls.name, cls.kind.value, cls.version() if not missing else "-",
+                       cls.warm_starts, cls.stochastic, not missing,
+                       _package(cls.provider(), cls.__module__),
                        cls.install_hint(missing[0]) if missing else "")
 
 
@@ -204,7 +210,8 @@ def solver_info(installed_only: bool = False) -> list[BackendInfo]:
         if isinstance(obj, BrokenPlugin):
             if not installed_only:
                 rows.append(BackendInfo(ep_name, "broken: " + obj.error, "-", False, False, False,
-                                        _package(_distribution(_entry_points()[ep_name]), ep_name), ""))
+                                        _package(_distribution(_entry_points()[ep_name]), ep_name),
+                                        ""))
             continue
         if isinstance(obj, BackendFamily):
             try:
@@ -212,10 +219,12 @@ def solver_info(installed_only: bool = False) -> list[BackendInfo]:
             except ImportError:
                 members = []
             if not members and not installed_only:
-                rows.append(BackendInfo(f"{ep_name}:<name>", obj.kind.value, "-", False, False, False,
-                                        _package(type(obj)._provider, type(obj).__module__), obj.install_hint()))
+                rows.append(BackendInfo(f"{ep_name}:<name>", obj.kind.value, "-", False, False,
+                                        False, _package(type(obj)._provider, type(obj).__module__),
+                                        obj.install_hint()))
             rows.extend(_info(solver_class(f"{ep_name}:{m}")) for m in members)
         elif obj.is_installed() or not installed_only:
             rows.append(_info(obj))
-    rows.extend(_info(c) for _, c in sorted(_REGISTERED.items()) if c.is_installed() or not installed_only)
+    rows.extend(_info(c) for _, c in sorted(_REGISTERED.items())
+                if c.is_installed() or not installed_only)
     return rows

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Status", "Kind", "RawSolution", "SolveResult"]
+__all__ = ["Kind", "RawSolution", "SolveResult", "Status"]
 
 
 class Status(str, enum.Enum):
@@ -20,7 +20,7 @@ class Status(str, enum.Enum):
     OPTIMAL = "optimal"
     INACCURATE = "inaccurate"            # solved to reduced accuracy
     INFEASIBLE = "infeasible"            # primal (or dual) infeasibility detected
-    ITERATION_LIMIT = "iteration_limit"  # stopped at the iteration budget (always so for metaheuristics)
+    ITERATION_LIMIT = "iteration_limit"  # hit the iteration budget (always so for metaheuristics)
     TIME_LIMIT = "time_limit"
     ERROR = "error"                      # the solver failed, raised or returned a non-finite point
 
@@ -32,7 +32,8 @@ class Status(str, enum.Enum):
 
 # precomputed per member: Enum comparisons cost about 0.4 us, and this is asked on every solve
 for _s in Status:
-    _s._usable = _s in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT, Status.TIME_LIMIT)
+    _s._usable = _s in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT,
+                        Status.TIME_LIMIT)
 del _s
 
 
@@ -89,12 +90,13 @@ class SolveResult:
         Solver-specific information (raw status string, duals, error message...).
     """
 
-    __slots__ = ("x", "status", "iterations", "setup_time", "solve_time", "wall_time", "evaluations", "extras",
-                 "_cost", "_violation", "_problem")
+    __slots__ = ("_cost", "_problem", "_violation", "evaluations", "extras", "iterations",
+                 "setup_time", "solve_time", "status", "wall_time", "x")
 
     def __init__(self, x, status: Status, cost: float | None = None, violation: float | None = None,
-                 iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0, wall_time: float = 0.0,
-                 evaluations: int = 0, extras: dict[str, Any] | None = None, *, problem=None) -> None:
+                 iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0,
+                 wall_time: float = 0.0, evaluations: int = 0, extras: dict[str, Any] | None = None,
+                 *, problem=None) -> None:
         self.x = x
         self.status = status
         self.iterations = iterations
@@ -110,15 +112,15 @@ class SolveResult:
     @property
     def cost(self) -> float:
         if self._cost is None:
-            self._cost = self._problem.cost(self.x) if (self.x is not None and self._problem is not None) \
-                else float("nan")
+            self._cost = self._problem.cost(self.x) \
+                if (self.x is not None and self._problem is not None) else float("nan")
         return self._cost
 
     @property
     def violation(self) -> float:
         if self._violation is None:
-            self._violation = self._problem.violation(self.x) if (self.x is not None and self._problem is not None) \
-                else float("inf")
+            self._violation = self._problem.violation(self.x) \
+                if (self.x is not None and self._problem is not None) else float("inf")
         return self._violation
 
     @property
@@ -126,5 +128,6 @@ class SolveResult:
         return self.x is not None and self.status._usable
 
     def __repr__(self) -> str:
-        return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, violation={self.violation:.3g}, "
-                f"iterations={self.iterations}, wall_time={self.wall_time:.3g} s)")
+        return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, "
+                f"violation={self.violation:.3g}, iterations={self.iterations}, "
+                f"wall_time={self.wall_time:.3g} s)")

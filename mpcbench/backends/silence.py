@@ -20,7 +20,7 @@ def silenced_stdout():
     global _DEVNULL
     try:
         fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured): nothing to silence
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured): nothing to do
         yield
         return
     if _DEVNULL is None:

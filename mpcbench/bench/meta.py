@@ -30,7 +30,8 @@ DEFAULT_NAMES = ("ssa", "ga", "pso", "mealpy:originalssa", "mealpy:originalpso",
 
 
 # ----------------------------------------------------------------------------- reference
-def reference_solutions(qps: Sequence[QP], reference: str | Backend | None = None) -> tuple[list[np.ndarray], str]:
+def reference_solutions(qps: Sequence[QP], reference: str | Backend | None = None
+                        ) -> tuple[list[np.ndarray], str]:
     """Exact solutions of ``qps`` and the name of the solver used.
 
     ``reference`` is a backend name or instance; ``None`` tries mpcbench's ``daqp``, then
@@ -52,13 +53,15 @@ def reference_solutions(qps: Sequence[QP], reference: str | Backend | None = Non
         else:
             return xs, getattr(solver, "name", str(cand))
         if reference is not None:
-            raise RuntimeError(f"reference solver {cand!r} failed on a QP: {res.status.value} {res.extras}")
+            raise RuntimeError(f"reference solver {cand!r} failed on a QP: {res.status.value} "
+                               f"{res.extras}")
     return [reference_solution(qp) for qp in qps], "qpsolvers"
 
 
 # ----------------------------------------------------------------------------- benchmark
-def bench_metaheuristics(qps: Sequence[QP], names: Sequence[str] = DEFAULT_NAMES, population: int = 20,
-                         iterations: int = 50, seed: int = 0, reference: str | Backend | None = None, *,
+def bench_metaheuristics(qps: Sequence[QP], names: Sequence[str] = DEFAULT_NAMES,
+                         population: int = 20, iterations: int = 50, seed: int = 0,
+                         reference: str | Backend | None = None, *,
                          n_first: int = 6, max_qps: Mapping[str, int] | None = None,
                          options: Mapping[str, Mapping[str, Any]] | None = None) -> pd.DataFrame:
     """Solve every QP with each backend and summarise time and quality per backend.
@@ -105,7 +108,7 @@ def bench_metaheuristics(qps: Sequence[QP], names: Sequence[str] = DEFAULT_NAMES
         backend.solve(qps[0])  # warm-up: compilation / cache load, imports
         backend.reset()
         wall, gaps, viols, fmes, evals = [], [], [], [], []
-        for qp, x_star in zip(qps[:k], x_stars[:k]):
+        for qp, x_star in zip(qps[:k], x_stars[:k], strict=True):
             res = backend.solve(qp)
             s = score(qp, res.x, x_star, n_first)
             wall.append(res.wall_time)
@@ -115,7 +118,8 @@ def bench_metaheuristics(qps: Sequence[QP], names: Sequence[str] = DEFAULT_NAMES
             evals.append(res.evaluations)
         times[name] = np.asarray(wall)
         rows.append({"backend": name, "n_qps": k,
-                     "median_ms": 1e3 * float(np.median(wall)), "p95_ms": 1e3 * float(np.percentile(wall, 95)),
+                     "median_ms": 1e3 * float(np.median(wall)),
+                     "p95_ms": 1e3 * float(np.percentile(wall, 95)),
                      "median_gap": float(np.median(gaps)), "mean_gap": float(np.mean(gaps)),
                      "max_gap": float(np.max(gaps)), "max_violation": float(np.max(viols)),
                      "median_first_move_err": float(np.median(fmes)),

@@ -11,12 +11,14 @@ true parameters equal to the believed ones) and are compared on:
   convergence from the cold start); ``deadline_miss_rate``: fraction of steps
   slower than the controller period.
 - ``step_median_ms``, ``step_p95_ms``: the same for the whole ``controller.step``
-  (disturbance estimate, reference preview, solve, warm-start shift), every step but the first.
+  (disturbance estimate, reference preview, solve, warm-start shift), every step but the
+  first.
 - ``dist_force_mean`` (N): mean norm of the disturbance-force estimate over the RMSE
   window (NaN without disturbance estimation).
 - ``rmse_x``, ``rmse_y``, ``rmse_z`` (m): per-axis position RMSE over
-  ``[transient, duration]`` on the 1 kHz samples (:func:`mpcbench.simulation.metrics.compute_metrics`),
-  ``rmse`` the norm of the three; ``rmse_ratio*``: the same divided by IPOPT's
+  ``[transient, duration]`` on the 1 kHz samples
+  (:func:`mpcbench.simulation.metrics.compute_metrics`), ``rmse`` the norm of the three;
+  ``rmse_ratio*``: the same divided by IPOPT's
   (the target is an RTI ratio within 1.10).
 - ``max_distance_to_ipopt`` (m): largest distance between the method's position
   trajectory and IPOPT's over the whole run.
@@ -62,7 +64,8 @@ def _disturbance(d: Disturbance | str | None) -> Disturbance | None:
 def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "rti"),
                reference: Reference | None = None, disturbance: Disturbance | str | None = None,
                plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
-               transient: float = 5.0, dt: float = 1e-3, compare: bool = False, **options: Any) -> pd.DataFrame:
+               transient: float = 5.0, dt: float = 1e-3, compare: bool = False,
+               **options: Any) -> pd.DataFrame:
     """Run the NMPC with each method on one closed loop and tabulate time and tracking.
 
     Parameters
@@ -132,12 +135,14 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
             "deadline_miss_rate": float(np.mean(st > log.period)) if st.size else math.nan,
             "step_median_ms": float(np.median(sw)) * 1e3 if sw.size else math.nan,
             "step_p95_ms": float(np.percentile(sw, 95)) * 1e3 if sw.size else math.nan,
-            "iterations_mean": float(np.mean(log.iterations[1:])) if log.iterations.size > 1 else math.nan,
+            "iterations_mean": float(np.mean(log.iterations[1:])) if log.iterations.size > 1
+                               else math.nan,
             "fallbacks": int(np.nansum(fallback)),
             "rmse_x": m["rmse_x"], "rmse_y": m["rmse_y"], "rmse_z": m["rmse_z"],
             "rmse": float(math.sqrt(m["rmse_x"] ** 2 + m["rmse_y"] ** 2 + m["rmse_z"] ** 2)),
             "max_attitude_error": m["max_attitude_error"],
-            "dist_force_mean": float(np.mean(fnorm[win])) if fnorm is not None and win.any() else math.nan,
+            "dist_force_mean": float(np.mean(fnorm[win])) if fnorm is not None and win.any()
+                               else math.nan,
         })
     df = pd.DataFrame(rows).set_index("method")
     for col in ("rmse_x", "rmse_y", "rmse_z", "rmse"):
@@ -154,12 +159,14 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     else:
         df["max_distance_to_ipopt"] = math.nan
     df.attrs.update(duration=duration, transient=transient, reference=reference.describe(),
-                    disturbance=dist.describe() if dist is not None else {"name": "none"}, options=options)
+                    disturbance=dist.describe() if dist is not None else {"name": "none"},
+                    options=options)
     return df
 
 
-TABLE_COLUMNS = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "step_median_ms", "step_p95_ms",
-                 "iterations_mean", "fallbacks", "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
+TABLE_COLUMNS = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "step_median_ms",
+                 "step_p95_ms", "iterations_mean", "fallbacks", "rmse_x", "rmse_y", "rmse_z",
+                 "rmse_ratio", "max_distance_to_ipopt"]
 
 
 def format_table(df: pd.DataFrame) -> str:

@@ -43,7 +43,8 @@ from mpcbench.core.conversions import to_qpsolvers_problem
 from mpcbench.core.qp import QP
 from mpcbench.core.scoring import score
 
-__all__ = ["record_qps", "RecordedSequence", "bench_qp", "export_qpsolvers", "shifted_geomean", "SHIFT"]
+__all__ = ["SHIFT", "RecordedSequence", "bench_qp", "export_qpsolvers", "record_qps",
+           "shifted_geomean"]
 
 SHIFT = 1e-5  # s, shift of the geometric mean
 
@@ -71,7 +72,7 @@ class RecordedSequence:
     def active_fraction(self) -> float:
         """Fraction of the QPs with at least one active constraint at the optimum."""
         n = 0
-        for qp, x in zip(self.qps, self.reference):
+        for qp, x in zip(self.qps, self.reference, strict=True):
             Ax = qp.A @ x
             if np.any(np.minimum(Ax - qp.lb, qp.ub - Ax) < 1e-7):
                 n += 1
@@ -79,7 +80,8 @@ class RecordedSequence:
 
 
 def record_qps(n_steps: int = 2000, preset: str = "tuned", reference=None) -> RecordedSequence:
-    """Record ``n_steps`` consecutive MPC QPs along the tuned cascade's closed loop on ``reference``."""
+    """Record ``n_steps`` consecutive MPC QPs along the tuned cascade's closed loop on
+    ``reference``."""
     from mpcbench.control.cascade import PRESETS, make_mpc_smc
     from mpcbench.control.mpc.builder import QPBuilder
     from mpcbench.core.problems import reference_solution
@@ -128,7 +130,7 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
     rows = []
     x_prev = None
     backend.reset()
-    for qp, x_ref in zip(seq.qps, seq.reference):
+    for qp, x_ref in zip(seq.qps, seq.reference, strict=True):
         if not warm:
             backend.reset()
         ws = np.concatenate([x_prev[6:], np.zeros(6)]) if (warm and x_prev is not None) else None
@@ -136,8 +138,10 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
         x_prev = r.x if r.ok else None
         s = score(qp, r.x, x_ref, 6)
         gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
-        rows.append((r.wall_time, r.setup_time, r.solve_time, r.status.value, r.ok, gap, r.violation, fme))
-    return pd.DataFrame(rows, columns=["wall", "setup", "solve", "status", "ok", "gap", "violation", "fme"])
+        rows.append((r.wall_time, r.setup_time, r.solve_time, r.status.value, r.ok, gap,
+                     r.violation, fme))
+    return pd.DataFrame(rows, columns=["wall", "setup", "solve", "status", "ok", "gap", "violation",
+                                       "fme"])
 
 
 def _summarise(name, kind, mode, df, ts):
@@ -148,7 +152,8 @@ def _summarise(name, kind, mode, df, ts):
         "backend": name, "kind": kind.value, "mode": mode, "qps": len(df),
         "success_rate": float(good.mean()), "median_us": 1e6 * float(w.median()),
         "p95_us": 1e6 * float(w.quantile(0.95)), "max_us": 1e6 * float(w.max()),
-        "shifted_geomean_us": 1e6 * shifted_geomean(w), "setup_median_us": 1e6 * float(df["setup"].median()),
+        "shifted_geomean_us": 1e6 * shifted_geomean(w),
+        "setup_median_us": 1e6 * float(df["setup"].median()),
         "deadline_misses": int((w > ts).sum()), "gap_median": float(df["gap"].median()),
         "gap_max": float(df["gap"].max()), "violation_max": float(df["violation"].max()),
         "first_move_error_max": float(df["fme"].max()),
@@ -169,8 +174,8 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
         names = [n for n in available_solvers()
                  if solver_class(n).kind in (Kind.EXACT_QP, Kind.METAHEURISTIC)
                  and not n.startswith("mealpy:")]
-    warm_seq = RecordedSequence(seq.preset, seq.qps[:warmup], seq.inputs[:warmup], seq.reference[:warmup],
-                                seq.sample_time)
+    warm_seq = RecordedSequence(seq.preset, seq.qps[:warmup], seq.inputs[:warmup],
+                                seq.reference[:warmup], seq.sample_time)
     rows, over, steps = [], [], []
     for name in names:
         cls = solver_class(name)
@@ -178,7 +183,8 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
         _solve_sequence(b, warm_seq, True)  # compile / import / first-call costs out of the timing
         modes = ("cold", "warm") if cls.kind is Kind.EXACT_QP else ("warm",)
         for mode in modes:
-            rows.append(_summarise(name, cls.kind, mode, _solve_sequence(b, seq, mode == "warm"), seq.sample_time))
+            rows.append(_summarise(name, cls.kind, mode, _solve_sequence(b, seq, mode == "warm"),
+                                   seq.sample_time))
         if cls.kind is Kind.EXACT_QP:
             steps.append(_full_step(name, seq))
             if include_raw:
@@ -244,15 +250,17 @@ def _full_step(name: str, seq: RecordedSequence) -> dict:
 
 def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
     lines = [f"# bench-qp: {len(seq.qps)} consecutive MPC QPs, preset '{seq.preset}' "
-             f"({seq.qps[0].n} variables, {seq.qps[0].m} rows; constraints active at the optimum in "
-             f"{100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
+             f"({seq.qps[0].n} variables, {seq.qps[0].m} rows; constraints active at the optimum "
+             f"in {100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
              "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds.", "",
              table.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(overhead):
-        lines += ["## mpcbench call against the raw native call (warm, interleaved, order alternating)", "",
-                  overhead.to_markdown(index=False, floatfmt=".3g"), ""]
+        lines += ["## mpcbench call against the raw native call (warm, interleaved, order "
+                  "alternating)", "", overhead.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(steps):
         best = steps.sort_values("step_median_us").iloc[0]
-        lines += ["## Full MPC step (QP build + warm solve)", "", steps.to_markdown(index=False, floatfmt=".3g"), "",
-                  f"fastest: {best['backend']} at {best['step_median_us']:.0f} us median (target <= 100 us)", ""]
+        lines += ["## Full MPC step (QP build + warm solve)", "",
+                  steps.to_markdown(index=False, floatfmt=".3g"), "",
+                  f"fastest: {best['backend']} at {best['step_median_us']:.0f} us median "
+                  f"(target <= 100 us)", ""]
     return "\n".join(lines)

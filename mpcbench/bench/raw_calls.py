@@ -48,12 +48,13 @@ class RawOSQP(_Raw):
             A = sp.csc_matrix(qp.A)  # its nonzeros; A is one fixed object in MPC
             o = self.o
             self.s = osqp.OSQP()
-            self.s.setup(P, qp.g, A, qp.lb, qp.ub, eps_abs=o.eps_abs, eps_rel=o.eps_rel, max_iter=o.max_iter,
-                         polishing=o.polishing, rho=o.rho, adaptive_rho=o.adaptive_rho, verbose=False,
-                         warm_starting=True)
+            self.s.setup(P, qp.g, A, qp.lb, qp.ub, eps_abs=o.eps_abs, eps_rel=o.eps_rel,
+                         max_iter=o.max_iter, polishing=o.polishing, rho=o.rho,
+                         adaptive_rho=o.adaptive_rho, verbose=False, warm_starting=True)
         else:
             self.s.update(q=qp.g, l=qp.lb, u=qp.ub, Px=np.take(qp.H, self.flat))
-        if self.o.polishing:  # its C code prints a note on polishing whatever `verbose` says, as the backend
+        # its C code prints a note on polishing whatever `verbose` says, as the backend
+        if self.o.polishing:
             with silenced_stdout():
                 return self.s.solve(raise_error=False).x
         return self.s.solve(raise_error=False).x
@@ -67,8 +68,8 @@ class RawDAQP(_Raw):
         if self.s is None:
             self.s = daqp.Model()
             o = self.o
-            self.s.settings = {"primal_tol": o.primal_tol, "dual_tol": o.dual_tol, "iter_limit": o.iter_limit,
-                               "time_limit": o.time_limit}
+            self.s.settings = {"primal_tol": o.primal_tol, "dual_tol": o.dual_tol,
+                               "iter_limit": o.iter_limit, "time_limit": o.time_limit}
             self.s.setup(qp.H, qp.g, qp.A, bu, bl, np.zeros(qp.m, dtype=np.intc))
         else:
             self.s.update(H=qp.H, f=qp.g, bupper=bu, blower=bl)
@@ -82,14 +83,17 @@ class RawProxQP(_Raw):
         if self.s is None:
             self.s = proxqp.dense.QP(qp.n, 0, qp.m)
             st, o = self.s.settings, self.o
-            st.eps_abs, st.eps_rel, st.max_iter, st.verbose = o.eps_abs, o.eps_rel, o.max_iter, False
+            st.eps_abs, st.eps_rel, st.max_iter, st.verbose = \
+                o.eps_abs, o.eps_rel, o.max_iter, False
             st.check_duality_gap = o.check_duality_gap
-            st.eps_duality_gap_abs, st.eps_duality_gap_rel = o.eps_duality_gap_abs, o.eps_duality_gap_rel
+            st.eps_duality_gap_abs, st.eps_duality_gap_rel = \
+                o.eps_duality_gap_abs, o.eps_duality_gap_rel
             self.s.init(qp.H, qp.g, None, None, qp.A, qp.lb, qp.ub)
             self.s.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         else:
             self.s.update(H=qp.H, g=qp.g, l=qp.lb, u=qp.ub)
-            self.s.settings.initial_guess = getattr(proxqp.InitialGuess, self.o.previous_result.upper())
+            self.s.settings.initial_guess = getattr(proxqp.InitialGuess,
+                                                    self.o.previous_result.upper())
         self.s.solve()
         return self.s.results.x
 
@@ -101,7 +105,8 @@ class RawPIQP(_Raw):
         if self.s is None:
             self.s = piqp.DenseSolver()
             st, o = self.s.settings, self.o
-            st.eps_abs, st.eps_rel, st.max_iter, st.verbose = o.eps_abs, o.eps_rel, o.max_iter, False
+            st.eps_abs, st.eps_rel, st.max_iter, st.verbose = \
+                o.eps_abs, o.eps_rel, o.max_iter, False
             self.s.setup(qp.H.T, qp.g, None, None, np.asfortranarray(qp.A), qp.lb, qp.ub)
         else:
             self.s.update(P=qp.H.T, c=qp.g, h_l=qp.lb, h_u=qp.ub)
@@ -118,11 +123,12 @@ class RawClarabel(_Raw):
             n = qp.n
             cols_u, rows_u = np.tril_indices(n)
             self.pflat = rows_u * n + cols_u
-            P = sp.csc_matrix((np.take(qp.H, self.pflat), rows_u, np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])),
-                              shape=(n, n))
+            P = sp.csc_matrix((np.take(qp.H, self.pflat), rows_u,
+                               np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])), shape=(n, n))
             A = sp.csc_matrix(np.vstack([qp.A, -qp.A]))
             s, o = clarabel.DefaultSettings(), self.o
-            s.tol_gap_abs, s.tol_gap_rel, s.tol_feas, s.max_iter = o.tol_gap_abs, o.tol_gap_rel, o.tol_feas, o.max_iter
+            s.tol_gap_abs, s.tol_gap_rel, s.tol_feas, s.max_iter = \
+                o.tol_gap_abs, o.tol_gap_rel, o.tol_feas, o.max_iter
             s.equilibrate_enable, s.verbose, s.presolve_enable = o.equilibrate_enable, False, False
             s.input_sparse_dropzeros = False
             self.s = clarabel.DefaultSolver(P, qp.g, A, b, [clarabel.NonnegativeConeT(2 * qp.m)], s)
@@ -131,11 +137,13 @@ class RawClarabel(_Raw):
         return self.s.solve().x
 
 
-_RAW = {"osqp": RawOSQP, "daqp": RawDAQP, "proxqp": RawProxQP, "piqp": RawPIQP, "clarabel": RawClarabel}
+_RAW = {"osqp": RawOSQP, "daqp": RawDAQP, "proxqp": RawProxQP, "piqp": RawPIQP,
+        "clarabel": RawClarabel}
 
 
 def make_raw(name: str, options):
-    """A raw runner for backend ``name`` with the backend's ``options``, or None (no native counterpart).
+    """A raw runner for backend ``name`` with the backend's ``options``, or None (no native
+    counterpart).
 
     It solves one QP with the library called directly, mirroring the backend's own use of it
     (same settings, persistent objects and updates)."""

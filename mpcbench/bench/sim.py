@@ -10,7 +10,7 @@ from mpcbench.control.standalone import StandaloneSMC
 from mpcbench.model.references import Helix
 from mpcbench.simulation.simulate import simulate
 
-__all__ = ["bench_sim", "bench_runner"]
+__all__ = ["bench_runner", "bench_sim"]
 
 _RUNNER_STUDY = """
 [study]
@@ -80,10 +80,11 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, control
     best, med = min(walls), float(np.median(walls))
     lines = [
         f"{label}, seed helix, {duration:g} s simulated, inner step {dt * 1e3:g} ms "
-        f"({int(round(duration / dt))} RK4 steps), status {status}",
+        f"({round(duration / dt)} RK4 steps), status {status}",
         f"first call (compile or load from cache): {warm:.2f} s",
         f"wall time: best {best:.3f} s, median {med:.3f} s over {repeat} runs",
-        f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target >= {target:g}x",
+        f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target "
+        f">= {target:g}x",
     ]
     return "\n".join(lines)
 

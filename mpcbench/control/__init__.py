@@ -10,5 +10,5 @@ from mpcbench.control.cascade import MPCSMC, PRESETS, make_mpc_smc, mpc_qp
 from mpcbench.control.registry import ControllerType, controller_type, controller_types
 from mpcbench.control.standalone import StandaloneSMC
 
-__all__ = ["Command", "Controller", "MPCSMC", "PRESETS", "make_mpc_smc", "mpc_qp", "ControllerType",
-           "controller_type", "controller_types", "StandaloneSMC"]
+__all__ = ["MPCSMC", "PRESETS", "Command", "Controller", "ControllerType", "StandaloneSMC",
+           "controller_type", "controller_types", "make_mpc_smc", "mpc_qp"]

@@ -56,7 +56,7 @@ class Command:
     yaw_rate: float = 0.0
     body_rates: np.ndarray | None = None
     thrusts: np.ndarray | None = None
-    solve: "SolveResult | None" = None
+    solve: SolveResult | None = None
     info: dict[str, float] = field(default_factory=dict)
 
 
@@ -68,15 +68,15 @@ class Controller(abc.ABC):
     #: outer-loop period (s); a multiple of the simulator's inner step
     period: float = 0.01
     #: the inner loop run by the simulator at the inner rate, or None
-    inner: "SMC | None" = None
+    inner: SMC | None = None
 
-    def reset(self, reference: "Reference", state0: np.ndarray) -> None:
+    def reset(self, reference: Reference, state0: np.ndarray) -> None:
         """Prepare a new run (clear integrators, warm starts, solver state)."""
         if self.inner is not None:
             self.inner.reset()
 
     @abc.abstractmethod
-    def step(self, t: float, state: np.ndarray, reference: "Reference") -> Command:
+    def step(self, t: float, state: np.ndarray, reference: Reference) -> Command:
         """One outer-loop step at time ``t`` (s) from the measured 12-state ``state``."""
 
     def describe(self) -> dict[str, Any]:

@@ -29,9 +29,10 @@ Each outer step (period ``T_s``, the MPC's sampling time):
    is rotated by ``T`` of the measured attitude (``velocity_frame="measured"``:
    the MPC's own model ``X' = T(delta) v``, so what the MPC predicts is what it
    asks for) or of ``delta_d`` (``"desired"``). Feed-forward acceleration
-   ``a_ref`` (the inner loop also ramps the command with it over the period). Yaw and yaw rate from the reference. Body
-   rates ``omega_d + omega_e`` only with ``rate_command`` (the seed's structure);
-   otherwise the SMC's attitude loop makes the rate command.
+   ``a_ref`` (the inner loop also ramps the command with it over the period). Yaw and
+   yaw rate from the reference. Body rates ``omega_d + omega_e`` only with
+   ``rate_command`` (the seed's structure); otherwise the SMC's attitude loop makes the
+   rate command.
 
 ``score_against="daqp"`` (any exact backend) solves every QP a second time with
 that backend, *after* the backend under test, on its own state, and logs
@@ -65,10 +66,11 @@ from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.references import Reference
 from mpcbench.model.smc import SMC, SMCGains
 
-__all__ = ["MPCSMC", "CascadePreset", "PRESETS", "make_mpc_smc", "mpc_qp", "operating_point"]
+__all__ = ["MPCSMC", "PRESETS", "CascadePreset", "make_mpc_smc", "mpc_qp", "operating_point"]
 
 
-def operating_point(sample: tuple, gravity: float, attitude: tuple[float, float] | None, Td: np.ndarray
+def operating_point(sample: tuple, gravity: float, attitude: tuple[float, float] | None,
+                    Td: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """``(X_ref, V_ref, a_ref, delta_d, vartheta_d, psi_d')`` of one step (module doc, item 1).
 
@@ -83,7 +85,8 @@ def operating_point(sample: tuple, gravity: float, attitude: tuple[float, float]
     nb_rotation(phi_d, theta_d, psi, Td)
     vd = np.empty(6)
     vd[:3] = Td.T @ vel
-    vd[3:] = body_rates(math.cos(phi_d), math.sin(phi_d), math.cos(theta_d), math.sin(theta_d), dphi, dtheta, dpsi)
+    vd[3:] = body_rates(math.cos(phi_d), math.sin(phi_d), math.cos(theta_d), math.sin(theta_d),
+                        dphi, dtheta, dpsi)
     return pos, vel, acc, delta_d, vd, dpsi
 
 
@@ -117,7 +120,7 @@ class _ReferenceCache:
 
     def __call__(self, t: float, reference):
         """(pos, vel, acc, jerk, yaw, yaw_rate) at ``t``."""
-        k = int(round(t / self.period))
+        k = round(t / self.period)
         if reference is not self.reference or abs(k * self.period - t) > 1e-9 * max(1.0, abs(t)):
             r = reference.evaluate(t)
             return r.pos[0], r.vel[0], r.acc[0], r.jerk[0], float(r.yaw[0]), float(r.yaw_rate[0])
@@ -142,13 +145,14 @@ class CascadePreset:
 def _presets() -> dict[str, CascadePreset]:
     return {
         "seed": CascadePreset("seed", MPCSettings.seed(), SMCGains.seed(),
-                              "the seed's numbers and structure (MPC angular channel as the body-rate command)"),
+                              "the seed's numbers and structure (MPC angular channel as the "
+                              "body-rate command)"),
         "tuned": CascadePreset("tuned", MPCSettings.tuned(), SMCGains.tuned(),
                                "separated in bandwidth, 30 variables (docs/tuning.md)"),
         "tuned-attitude": CascadePreset(
             "tuned-attitude", MPCSettings.tuned(rate_command=False), SMCGains.tuned(),
-            "the tuned MPC, body rates from the SMC's attitude loop instead of the MPC's angular channel "
-            "(the structure that tolerates inexact solvers, docs/tuning.md)"),
+            "the tuned MPC, body rates from the SMC's attitude loop instead of the MPC's angular "
+            "channel (the structure that tolerates inexact solvers, docs/tuning.md)"),
     }
 
 
@@ -189,17 +193,20 @@ class MPCSMC(Controller):
     def __init__(self, backend: Backend | str = "daqp", settings: MPCSettings | None = None, *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  backend_options: dict[str, Any] | None = None, score_against: str | None = None,
-                 warm_start: bool = True, validate_qp: bool = False, name: str | None = None) -> None:
+                 warm_start: bool = True, validate_qp: bool = False,
+                 name: str | None = None) -> None:
         if isinstance(backend, str):
             backend = get_solver(backend, **(backend_options or {}))
         elif backend_options:
             raise ParameterError("backend_options are only used when backend is given by name")
         if not isinstance(backend, Backend):
-            raise ParameterError(f"backend must be a Backend instance or a registered name, got {backend!r}")
+            raise ParameterError(f"backend must be a Backend instance or a registered name, got "
+                                 f"{backend!r}")
         self.backend = backend
         self.settings = settings or MPCSettings.tuned()
         if not isinstance(self.settings, MPCSettings):
-            raise ParameterError(f"settings must be an MPCSettings, got {type(self.settings).__name__}")
+            raise ParameterError(f"settings must be an MPCSettings, got "
+                                 f"{type(self.settings).__name__}")
         self.believed = believed or QuadrotorParams()
         self.inner = SMC(self.believed, gains or SMCGains.tuned())
         self.period = self.settings.sample_time
@@ -208,8 +215,8 @@ class MPCSMC(Controller):
         if score_against is not None:
             ref = get_solver(score_against)
             if ref.kind is not Kind.EXACT_QP:
-                raise ParameterError(f"score_against must name an exact QP backend, got '{score_against}' "
-                                     f"({ref.kind.value})")
+                raise ParameterError(f"score_against must name an exact QP backend, got "
+                                     f"'{score_against}' ({ref.kind.value})")
             self.reference_backend = ref
         self.score_against = score_against
         self.warm_start = bool(warm_start)
@@ -245,7 +252,7 @@ class MPCSMC(Controller):
 
     def step(self, t: float, state: np.ndarray, reference: Reference) -> Command:
         s = self.settings
-        pos, vel, acc, delta_d, vd, dpsi = self.operating_point(t, reference)
+        pos, _vel, acc, delta_d, vd, dpsi = self.operating_point(t, reference)
         eta_e = _pose_error(state, pos, delta_d)
         eta_d = np.concatenate([pos, delta_d])
         qp = self.builder.build(eta_e, self.u_prev, eta_d, vd)
@@ -268,9 +275,11 @@ class MPCSMC(Controller):
             ref = self.reference_backend.solve(qp)
             if ref.ok:
                 sc = score(qp, x, ref.x, 6)
-                info.update(cost_gap=sc.cost_gap, violation=sc.violation, first_move_error=sc.first_move_error)
+                info.update(cost_gap=sc.cost_gap, violation=sc.violation,
+                            first_move_error=sc.first_move_error)
             else:
-                info.update(cost_gap=math.nan, violation=qp.violation(x) if x is not None else math.inf,
+                info.update(cost_gap=math.nan,
+                            violation=qp.violation(x) if x is not None else math.inf,
                             first_move_error=math.nan)
             info["evaluations"] = float(result.evaluations)
             info["reference_failed"] = 0.0 if ref.ok else 1.0
@@ -285,19 +294,21 @@ class MPCSMC(Controller):
         a_cmd = acc.copy()
         self._first = False
         return Command(velocity=v_cmd, acceleration=a_cmd, yaw=float(delta_d[2]), yaw_rate=dpsi,
-                       body_rates=cmd[3:].copy() if s.rate_command else None, solve=result, info=info)
+                       body_rates=cmd[3:].copy() if s.rate_command else None, solve=result,
+                       info=info)
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "period": self.period, "backend": self.backend.name,
                 "score_against": self.score_against,
-                "warm_start": self.warm_start, **{f"mpc_{k}": v for k, v in self.settings.describe().items()},
+                "warm_start": self.warm_start,
+                **{f"mpc_{k}": v for k, v in self.settings.describe().items()},
                 **self.inner.describe()}
 
 
 def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
-                 switching: str | None = None, score_against: str | None = None, warm_start: bool = True,
-                 **backend_options) -> MPCSMC:
+                 switching: str | None = None, score_against: str | None = None,
+                 warm_start: bool = True, **backend_options) -> MPCSMC:
     """The MPC-SMC cascade of a named preset (``"seed"`` or ``"tuned"``) with a backend.
 
     Parameters
@@ -327,8 +338,9 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
     if switching is not None:
         g = dataclasses.replace(g, switching=switching)
     label = backend if isinstance(backend, str) else backend.name
-    return MPCSMC(backend, p.mpc, believed=believed, gains=g, backend_options=backend_options or None,
-                  score_against=score_against, warm_start=warm_start, name=f"mpc-smc[{preset}]:{label}")
+    return MPCSMC(backend, p.mpc, believed=believed, gains=g,
+                  backend_options=backend_options or None, score_against=score_against,
+                  warm_start=warm_start, name=f"mpc-smc[{preset}]:{label}")
 
 
 def mpc_qp(state, reference: Reference, t: float = 0.0, *, preset: str = "tuned",
@@ -360,9 +372,11 @@ def mpc_qp(state, reference: Reference, t: float = 0.0, *, preset: str = "tuned"
         settings = PRESETS[preset].mpc
     x = np.asarray(state, dtype=np.float64)
     if x.shape != (12,) or not np.all(np.isfinite(x)):
-        raise ParameterError(f"state must be a finite vector of shape (12,), got shape {np.shape(state)}")
+        raise ParameterError(f"state must be a finite vector of shape (12,), got shape "
+                             f"{np.shape(state)}")
     r = reference.evaluate(float(t))
     sample = (r.pos[0], r.vel[0], r.acc[0], r.jerk[0], float(r.yaw[0]), float(r.yaw_rate[0]))
     pos, _, _, delta_d, vd, _ = operating_point(sample, gravity, None, np.empty((3, 3)))
     u = np.zeros(6) if u_prev is None else np.asarray(u_prev, dtype=np.float64)
-    return QPBuilder(settings).build(_pose_error(x, pos, delta_d), u, np.concatenate([pos, delta_d]), vd)
+    return QPBuilder(settings).build(_pose_error(x, pos, delta_d), u,
+                                     np.concatenate([pos, delta_d]), vd)

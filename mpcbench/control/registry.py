@@ -23,8 +23,8 @@ from mpcbench.errors import ParameterError
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.smc import SMCGains
 
-__all__ = ["StepInfo", "BuildRequest", "ControllerType", "controller_types", "controller_type",
-           "register_controller_type", "unregister_controller_type", "EXACT_REFERENCES"]
+__all__ = ["EXACT_REFERENCES", "BuildRequest", "ControllerType", "StepInfo", "controller_type",
+           "controller_types", "register_controller_type", "unregister_controller_type"]
 
 #: exact backends that score a non-exact one in the cascade (``score_against``): the first installed
 EXACT_REFERENCES = ("daqp", "proxqp", "clarabel", "osqp")
@@ -92,17 +92,22 @@ class ControllerType:
 
 
 # ----------------------------------------------------------------- per-step numbers
-_FALLBACK = StepInfo("fallback", "", "1 when the solve gave no usable point and the controller fell back",
+_FALLBACK = StepInfo("fallback", "",
+                     "1 when the solve gave no usable point and the controller fell back",
                      aggregate="all")
 _CASCADE_INFO = (
-    StepInfo("build_time", "s", "wall time of the QP build (linearisation, H, g, bounds)", timing=True),
+    StepInfo("build_time", "s", "wall time of the QP build (linearisation, H, g, bounds)",
+             timing=True),
     _FALLBACK,
-    StepInfo("cost_gap", "", "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
+    StepInfo("cost_gap", "",
+             "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
              aggregate="all"),
-    StepInfo("violation", "", "largest constraint violation of the returned point (row units)", aggregate="all"),
-    StepInfo("first_move_error", "", "largest deviation of the applied first move from the exact one",
+    StepInfo("violation", "", "largest constraint violation of the returned point (row units)",
              aggregate="all"),
-    StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)", aggregate="all"),
+    StepInfo("first_move_error", "",
+             "largest deviation of the applied first move from the exact one", aggregate="all"),
+    StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)",
+             aggregate="all"),
     StepInfo("reference_failed", "", "1 when the exact reference solver failed on the step's QP"),
 )
 _NMPC_INFO = (
@@ -112,8 +117,9 @@ _NMPC_INFO = (
     StepInfo("plan_thrust_max", "N", "largest rotor thrust of the planned inputs used"),
     StepInfo("step_norm", "", "infinity norm of the real-time iteration's SQP step"),
     *(StepInfo(f"dist_{c}", u, f"disturbance estimate, {what}") for c, u, what in (
-        ("fx", "N", "force x (inertial)"), ("fy", "N", "force y (inertial)"), ("fz", "N", "force z (inertial)"),
-        ("mx", "N m", "torque x (body)"), ("my", "N m", "torque y (body)"), ("mz", "N m", "torque z (body)"))),
+        ("fx", "N", "force x (inertial)"), ("fy", "N", "force y (inertial)"),
+        ("fz", "N", "force z (inertial)"), ("mx", "N m", "torque x (body)"),
+        ("my", "N m", "torque y (body)"), ("mz", "N m", "torque z (body)"))),
     StepInfo("dist_force_norm", "N", "norm of the disturbance-force estimate"),
 )
 
@@ -132,7 +138,8 @@ def _exact_reference() -> str:
     for n in EXACT_REFERENCES:
         if n in names:
             return n
-    raise ParameterError(f"no exact QP backend installed to score against (one of {', '.join(EXACT_REFERENCES)})")
+    raise ParameterError(f"no exact QP backend installed to score against (one of "
+                         f"{', '.join(EXACT_REFERENCES)})")
 
 
 def _build_cascade(req: BuildRequest) -> Controller:
@@ -140,8 +147,8 @@ def _build_cascade(req: BuildRequest) -> Controller:
     from mpcbench.control.cascade import make_mpc_smc
 
     score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
-    return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed, gains=req.gains,
-                        score_against=score, **req.options)
+    return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed,
+                        gains=req.gains, score_against=score, **req.options)
 
 
 def _build_nmpc(req: BuildRequest) -> Controller:
@@ -154,14 +161,18 @@ def _builtin_types() -> list[ControllerType]:
     from mpcbench.control.cascade import PRESETS
 
     return [
-        ControllerType("smc", "the standalone SMC: velocity command from the position error, no optimiser",
+        ControllerType("smc",
+                       "the standalone SMC: velocity command from the position error, no optimiser",
                        _build_smc, presets={"seed": SMCGains.seed(), "tuned": SMCGains.tuned()},
                        default_presets=("tuned",)),
-        ControllerType("mpc-smc", "the seed's cascade: velocity-loop MPC (a QP backend) over the SMC",
+        ControllerType("mpc-smc",
+                       "the seed's cascade: velocity-loop MPC (a QP backend) over the SMC",
                        _build_cascade, presets={name: p.gains for name, p in PRESETS.items()},
-                       default_presets=("tuned",), backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC}),
+                       default_presets=("tuned",),
+                       backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC}),
                        step_info=_CASCADE_INFO),
-        ControllerType("nmpc", "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
+        ControllerType("nmpc",
+                       "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
                        _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO),
     ]
 
@@ -186,7 +197,8 @@ def controller_type(name: str) -> ControllerType:
     try:
         return types[name]
     except KeyError:
-        raise ParameterError(f"unknown controller type '{name}'; known: {', '.join(types)}") from None
+        raise ParameterError(f"unknown controller type '{name}'; "
+                             f"known: {', '.join(types)}") from None
 
 
 def register_controller_type(ctype: ControllerType) -> None:

@@ -60,7 +60,8 @@ class StandaloneSMC(Controller):
         kp = self.position_gain
         v_cmd = r.vel[0] + kp * (r.pos[0] - state[:3])
         a_cmd = r.acc[0] + kp * (r.vel[0] - V)
-        return Command(velocity=v_cmd, acceleration=a_cmd, yaw=float(r.yaw[0]), yaw_rate=float(r.yaw_rate[0]))
+        return Command(velocity=v_cmd, acceleration=a_cmd, yaw=float(r.yaw[0]),
+                       yaw_rate=float(r.yaw_rate[0]))
 
     def describe(self) -> dict:
         return {"name": self.name, "period": self.period, "position_gain": self.position_gain,

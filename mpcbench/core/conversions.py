@@ -101,7 +101,8 @@ class DensePattern:
         cols, rows = np.nonzero(mask.T)  # column-major order, rows sorted within each column
         self.shape = (r, c)
         self.rows = rows.astype(np.int64)
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=c))]).astype(np.int64)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=c))]
+                                     ).astype(np.int64)
         self.flat = rows * c + cols
         self.outside = np.flatnonzero((scope & ~mask).ravel())
 

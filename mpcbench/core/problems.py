@@ -25,8 +25,8 @@ import scipy.sparse as sp
 from mpcbench.core.conversions import to_qpsolvers_problem
 from mpcbench.core.qp import QP
 
-__all__ = ["random_qp", "random_qp_sequence", "random_box_qp", "infeasible_qp", "synthetic_mpc_qps",
-           "reference_solution"]
+__all__ = ["infeasible_qp", "random_box_qp", "random_qp", "random_qp_sequence",
+           "reference_solution", "synthetic_mpc_qps"]
 
 
 def _dense_spd(n: int, rng: np.random.Generator) -> np.ndarray:

@@ -54,7 +54,8 @@ def _as_matrix(name: str, M, shape: tuple[int, int]):
     else:
         M = np.asarray(M, dtype=np.float64)
         if M.ndim != 2:
-            raise ProblemError(f"{name} must be a 2-D array of shape {shape}, got {M.ndim}-D shape {M.shape}")
+            raise ProblemError(f"{name} must be a 2-D array of shape {shape}, got {M.ndim}-D shape "
+                               f"{M.shape}")
         data = M
     if M.shape != shape:
         raise ProblemError(f"{name} must have shape {shape}, got {M.shape}")
@@ -107,7 +108,7 @@ class QP:
     must not be modified afterwards; backends never modify them either.
     """
 
-    __slots__ = ("H", "g", "A", "lb", "ub", "n", "m", "offset", "__dict__")
+    __slots__ = ("A", "H", "__dict__", "g", "lb", "m", "n", "offset", "ub")
 
     def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0):
         g_arr = np.asarray(g, dtype=np.float64)
@@ -119,17 +120,21 @@ class QP:
         self.g = _as_vector("g", g_arr, n, allow_inf=False)
         if A is None:
             if lb is not None or ub is not None:
-                raise ProblemError("lb/ub given without A: bounds need constraint rows A of shape (m, n)")
+                raise ProblemError("lb/ub given without A: bounds need constraint rows A of shape "
+                                   "(m, n)")
             A = np.zeros((0, n))
         m = A.shape[0] if hasattr(A, "shape") and len(A.shape) == 2 else np.asarray(A).shape[0]
         self.m = int(m)
         self.A = _as_matrix("A", A, (self.m, n))
-        self.lb = _as_vector("lb", -np.inf * np.ones(self.m) if lb is None else lb, self.m, allow_inf=True)
-        self.ub = _as_vector("ub", np.inf * np.ones(self.m) if ub is None else ub, self.m, allow_inf=True)
+        self.lb = _as_vector("lb", -np.inf * np.ones(self.m) if lb is None else lb, self.m,
+                             allow_inf=True)
+        self.ub = _as_vector("ub", np.inf * np.ones(self.m) if ub is None else ub, self.m,
+                             allow_inf=True)
         bad = np.flatnonzero(self.lb > self.ub)
         if bad.size:
             i = int(bad[0])
-            raise ProblemError(f"lb must be <= ub, but lb[{i}] = {self.lb[i]:g} > ub[{i}] = {self.ub[i]:g}")
+            raise ProblemError(f"lb must be <= ub, but lb[{i}] = {self.lb[i]:g} > ub[{i}] = "
+                               f"{self.ub[i]:g}")
         self._check_symmetric()
         self.offset = float(offset)
         if not np.isfinite(self.offset):
@@ -199,7 +204,8 @@ class QP:
         return float(0.5 * x @ (self.H @ x) + self.g @ x) + self.offset
 
     def violation(self, x) -> float:
-        """Largest constraint violation ``max(lb - A x, A x - ub, 0)`` (inf if ``x`` is not finite)."""
+        """Largest constraint violation ``max(lb - A x, A x - ub, 0)`` (inf if ``x`` is not
+        finite)."""
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.n,) or not np.all(np.isfinite(x)):
             return float("inf")

@@ -26,7 +26,7 @@ import numpy as np
 
 from mpcbench.core.qp import QP
 
-__all__ = ["Score", "score", "TINY"]
+__all__ = ["TINY", "Score", "score"]
 
 #: floor of the denominator of the relative cost gap
 TINY = 1e-12

@@ -7,13 +7,29 @@ gains and the packed command it runs on); ``references`` and ``disturbances`` ar
 scenario's inputs. Nothing here knows about optimisers, studies or benchmarks.
 """
 
-from mpcbench.model.disturbances import (ConstantDisturbance, Disturbance, FunctionDisturbance, NoDisturbance,
-                                         SeedDisturbance, SumOfTerms, make_disturbance)
+from mpcbench.model.disturbances import (
+    ConstantDisturbance,
+    Disturbance,
+    FunctionDisturbance,
+    NoDisturbance,
+    SeedDisturbance,
+    SumOfTerms,
+    make_disturbance,
+)
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.plant import Quadrotor, rk4_step, state_derivative
-from mpcbench.model.references import Helix, Hover, Lemniscate, Reference, RefSample, Step, make_reference
+from mpcbench.model.references import (
+    Helix,
+    Hover,
+    Lemniscate,
+    Reference,
+    RefSample,
+    Step,
+    make_reference,
+)
 from mpcbench.model.smc import SMC, SMCGains
 
-__all__ = ["ConstantDisturbance", "Disturbance", "FunctionDisturbance", "NoDisturbance", "SeedDisturbance",
-           "SumOfTerms", "make_disturbance", "QuadrotorParams", "Quadrotor", "rk4_step", "state_derivative",
-           "Helix", "Hover", "Lemniscate", "Reference", "RefSample", "Step", "make_reference", "SMC", "SMCGains"]
+__all__ = ["SMC", "ConstantDisturbance", "Disturbance", "FunctionDisturbance", "Helix", "Hover",
+           "Lemniscate", "NoDisturbance", "Quadrotor", "QuadrotorParams", "RefSample", "Reference",
+           "SMCGains", "SeedDisturbance", "Step", "SumOfTerms", "make_disturbance",
+           "make_reference", "rk4_step", "state_derivative"]

@@ -10,16 +10,16 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
 from mpcbench.errors import ParameterError
 from mpcbench.model.named import make_named
 
-__all__ = ["Disturbance", "NoDisturbance", "ConstantDisturbance", "SeedDisturbance", "SumOfTerms",
-           "FunctionDisturbance", "make_disturbance", "CHANNELS"]
+__all__ = ["CHANNELS", "ConstantDisturbance", "Disturbance", "FunctionDisturbance", "NoDisturbance",
+           "SeedDisturbance", "SumOfTerms", "make_disturbance"]
 
 CHANNELS = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -65,10 +65,12 @@ class ConstantDisturbance(Disturbance):
         for key in ("force", "torque"):
             v = np.asarray(getattr(self, key), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ParameterError(f"constant disturbance {key} must be a finite 3-vector, got {getattr(self, key)!r}")
+                raise ParameterError(f"constant disturbance {key} must be a finite 3-vector, got "
+                                     f"{getattr(self, key)!r}")
             object.__setattr__(self, key, tuple(float(a) for a in v))
         if not self.t_end >= self.t_start:
-            raise ParameterError(f"disturbance t_end ({self.t_end}) must be >= t_start ({self.t_start})")
+            raise ParameterError(f"disturbance t_end ({self.t_end}) must be >= t_start "
+                                 f"({self.t_start})")
 
     def evaluate(self, t) -> np.ndarray:
         t = _t(t)
@@ -96,13 +98,15 @@ class SeedDisturbance(Disturbance):
 
     def evaluate(self, t) -> np.ndarray:
         t = _t(t)
-        s5, c5, s2, c2, s3 = np.sin(5 * t), np.cos(5 * t), np.sin(2 * t), np.cos(2 * t), np.sin(3 * t)
+        s5, c5, s2, c2, s3 = (np.sin(5 * t), np.cos(5 * t), np.sin(2 * t), np.cos(2 * t),
+                              np.sin(3 * t))
         d = np.stack([0.5 + 0 * t, 0.2 * c5 - 0.2 * s5, 0.2 * s5,
                       0.5 * c2, 0.5 * s3 - 0.1 * c2, 0.5 * s2], axis=1)
         return self.scale * _window(t, self.t_start, self.t_end) * d
 
     def describe(self) -> dict:
-        return {"name": self.name, "t_start": self.t_start, "t_end": self.t_end, "scale": self.scale}
+        return {"name": self.name, "t_start": self.t_start, "t_end": self.t_end,
+                "scale": self.scale}
 
 
 @dataclass(frozen=True)
@@ -125,10 +129,12 @@ class SumOfTerms(Disturbance):
             term = dict(term)
             unknown = sorted(set(term) - allowed)
             if unknown:
-                raise ParameterError(f"disturbance term {i}: unknown key '{unknown[0]}' (keys: {', '.join(sorted(allowed))})")
+                raise ParameterError(f"disturbance term {i}: unknown key '{unknown[0]}' (keys: "
+                                     f"{', '.join(sorted(allowed))})")
             ch = term.get("channel")
             if ch not in CHANNELS:
-                raise ParameterError(f"disturbance term {i}: channel must be one of {', '.join(CHANNELS)}, got {ch!r}")
+                raise ParameterError(f"disturbance term {i}: channel must be one of "
+                                     f"{', '.join(CHANNELS)}, got {ch!r}")
             if "amplitude" not in term:
                 raise ParameterError(f"disturbance term {i}: missing key 'amplitude'")
             vals = []
@@ -136,7 +142,8 @@ class SumOfTerms(Disturbance):
                                  ("t_start", 0.0), ("t_end", math.inf)):
                 v = term.get(key, default)
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-                    raise ParameterError(f"disturbance term {i}: '{key}' must be a number, got {v!r}")
+                    raise ParameterError(f"disturbance term {i}: '{key}' must be a number, got "
+                                         f"{v!r}")
                 vals.append(float(v))
             if vals[4] < vals[3]:
                 raise ParameterError(f"disturbance term {i}: t_end must be >= t_start")
@@ -152,8 +159,9 @@ class SumOfTerms(Disturbance):
         return out
 
     def describe(self) -> dict:
-        return {"name": self.name, "terms": [dict(zip(("channel", "amplitude", "omega", "phase", "t_start", "t_end"),
-                                                      (CHANNELS[c], *v))) for c, *v in self.terms]}
+        keys = ("channel", "amplitude", "omega", "phase", "t_start", "t_end")
+        return {"name": self.name,
+                "terms": [dict(zip(keys, (CHANNELS[c], *v), strict=True)) for c, *v in self.terms]}
 
 
 @dataclass(frozen=True)
@@ -167,7 +175,8 @@ class FunctionDisturbance(Disturbance):
         t = _t(t)
         out = np.asarray(self.function(t), dtype=np.float64)
         if out.shape != (t.size, 6):
-            raise ParameterError(f"disturbance function must return shape ({t.size}, 6), got {out.shape}")
+            raise ParameterError(f"disturbance function must return shape ({t.size}, 6), got "
+                                 f"{out.shape}")
         return out
 
 

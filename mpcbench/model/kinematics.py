@@ -26,10 +26,10 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-__all__ = ["rotation_entries", "rotation_matrix", "euler_rate_entries", "euler_rate_matrix", "euler_rates",
-           "body_rates", "wrap_angle", "tilt_from_force", "reference_attitude", "flat_attitude",
-           "nb_rotation", "nb_rotation_entries", "nb_euler_rate_entries", "nb_euler_rates", "nb_body_rates", "nb_wrap_angle",
-           "nb_tilt_from_force"]
+__all__ = ["body_rates", "euler_rate_entries", "euler_rate_matrix", "euler_rates", "flat_attitude",
+           "nb_body_rates", "nb_euler_rate_entries", "nb_euler_rates", "nb_rotation",
+           "nb_rotation_entries", "nb_tilt_from_force", "nb_wrap_angle", "reference_attitude",
+           "rotation_entries", "rotation_matrix", "tilt_from_force", "wrap_angle"]
 
 _jit = nb.njit(cache=True, nogil=True)
 
@@ -112,7 +112,8 @@ def reference_attitude(acc: np.ndarray, yaw: np.ndarray, gravity: float = 9.81) 
     return np.stack([phi, theta, yaw], axis=1)
 
 
-def flat_attitude(acc, jerk, yaw: float, yaw_rate: float, gravity: float = 9.81) -> tuple[float, float, float, float]:
+def flat_attitude(acc, jerk, yaw: float, yaw_rate: float, gravity: float = 9.81
+                  ) -> tuple[float, float, float, float]:
     """Roll/pitch (and their rates) whose thrust direction gives ``acc`` at ``yaw``.
 
     ``F = acc + g e3`` (per unit mass), angles by :func:`tilt_from_force`; the rates are

@@ -13,7 +13,6 @@ time constant.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,8 +20,8 @@ import numpy as np
 from mpcbench.errors import ParameterError
 from mpcbench.model.validation import check_positive
 
-__all__ = ["QuadrotorParams", "P_MASS", "P_I", "P_IINV", "P_ARM", "P_KAPPA", "P_G", "P_FMIN", "P_FMAX", "P_TAU",
-           "PARAMS_LEN"]
+__all__ = ["PARAMS_LEN", "P_ARM", "P_FMAX", "P_FMIN", "P_G", "P_I", "P_IINV", "P_KAPPA", "P_MASS",
+           "P_TAU", "QuadrotorParams"]
 
 # Layout of QuadrotorParams.as_array(), the parameters the compiled kernels read:
 # mass | inertia (3x3, row-major) | inverse inertia (3x3) | arm, kappa, gravity,
@@ -44,7 +43,8 @@ class QuadrotorParams:
     #: mass (kg). Seed: 1.44.
     mass: float = 1.44
     #: inertia about the centre of mass in the body frame (kg m^2): a 3-vector
-    #: (principal moments) or a 3x3 symmetric positive-definite matrix. Seed: diag(0.03, 0.03, 0.04).
+    #: (principal moments) or a 3x3 symmetric positive-definite matrix.
+    #: Seed: diag(0.03, 0.03, 0.04).
     inertia: tuple = (0.03, 0.03, 0.04)
     #: arm length, centre to rotor axis (m). Seed: 0.2.
     arm_length: float = 0.2
@@ -76,7 +76,8 @@ class QuadrotorParams:
             object.__setattr__(self, "thrust_max", 2.5 * self.mass * self.gravity / 4.0)
         check_positive("thrust_max", self.thrust_max)
         if self.thrust_max <= self.thrust_min:
-            raise ParameterError(f"thrust_max ({self.thrust_max:g} N) must exceed thrust_min ({self.thrust_min:g} N)")
+            raise ParameterError(f"thrust_max ({self.thrust_max:g} N) must exceed thrust_min "
+                                 f"({self.thrust_min:g} N)")
         check_positive("motor_time_constant", self.motor_time_constant, allow_zero=True)
         for name in ("mass", "arm_length", "gravity", "kappa", "thrust_coefficient", "thrust_min",
                      "thrust_max", "motor_time_constant"):
@@ -88,14 +89,16 @@ class QuadrotorParams:
         if arr.shape == (3,):
             arr = np.diag(arr)
         if arr.shape != (3, 3):
-            raise ParameterError(f"inertia must be a 3-vector or a 3x3 matrix (kg m^2), got shape {arr.shape}")
+            raise ParameterError(f"inertia must be a 3-vector or a 3x3 matrix (kg m^2), got shape "
+                                 f"{arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise ParameterError("inertia must be finite")
         if np.max(np.abs(arr - arr.T)) > 1e-12 * max(1.0, np.max(np.abs(arr))):
             raise ParameterError("inertia must be symmetric")
         eig = np.linalg.eigvalsh(arr)
         if eig[0] <= 0:
-            raise ParameterError(f"inertia must be positive definite, smallest eigenvalue {eig[0]:g}")
+            raise ParameterError(f"inertia must be positive definite, smallest eigenvalue "
+                                 f"{eig[0]:g}")
         return tuple(tuple(float(v) for v in row) for row in arr)
 
     # ------------------------------------------------------------------ views
@@ -119,21 +122,26 @@ class QuadrotorParams:
                          [-k, k, -k, k]])
 
     def yaw_authority(self, collective: float | None = None) -> float:
-        """Largest |Mz| (N m) available at ``collective`` thrust (default hover) with zero roll/pitch torque."""
+        """Largest |Mz| (N m) available at ``collective`` thrust (default hover) with zero
+        roll/pitch torque."""
         f = self.mass * self.gravity if collective is None else float(collective)
-        # Mz = kappa (b - a) with b = F2 + F4, a = F1 + F3, a + b = f, each pair in [2 Fmin, 2 Fmax].
+        # Mz = kappa (b - a) with b = F2 + F4, a = F1 + F3, a + b = f, each pair in
+        # [2 Fmin, 2 Fmax].
         b = min(f - 2 * self.thrust_min, 2 * self.thrust_max)
         return self.kappa * max(2 * b - f, 0.0)
 
-    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> "QuadrotorParams":
-        """A copy with the mass and the inertia multiplied by the given factors (e.g. 1.2 for +20 %)."""
+    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> QuadrotorParams:
+        """A copy with the mass and the inertia multiplied by the given factors (e.g. 1.2 for
+        +20 %)."""
         return dataclasses.replace(self, mass=self.mass * mass,
-                                   inertia=tuple(tuple(v * inertia for v in row) for row in self.inertia),
+                                   inertia=tuple(tuple(v * inertia for v in row)
+                                                 for row in self.inertia),
                                    thrust_max=self.thrust_max)
 
     def rotor_speeds(self, thrusts) -> np.ndarray:
         """Rotor speeds H_i = sqrt(F_i / k) (rad/s) for rotor thrusts F_i (N)."""
-        return np.sqrt(np.maximum(np.asarray(thrusts, dtype=np.float64), 0.0) / self.thrust_coefficient)
+        return np.sqrt(np.maximum(np.asarray(thrusts, dtype=np.float64), 0.0)
+                       / self.thrust_coefficient)
 
     def as_array(self) -> np.ndarray:
         """Packed float64 array for the compiled kernels (layout: the ``P_*`` offsets above)."""
@@ -143,5 +151,6 @@ class QuadrotorParams:
         out[P_I:P_I + 9] = I.ravel()
         out[P_IINV:P_IINV + 9] = np.linalg.inv(I).ravel()
         out[P_ARM], out[P_KAPPA], out[P_G] = self.arm_length, self.kappa, self.gravity
-        out[P_FMIN], out[P_FMAX], out[P_TAU] = self.thrust_min, self.thrust_max, self.motor_time_constant
+        out[P_FMIN], out[P_FMAX], out[P_TAU] = (self.thrust_min, self.thrust_max,
+                                                self.motor_time_constant)
         return out

@@ -33,8 +33,8 @@ from mpcbench.errors import ParameterError
 from mpcbench.model.kinematics import nb_euler_rates, nb_rotation
 from mpcbench.model.params import P_ARM, P_G, P_I, P_IINV, P_KAPPA, P_MASS, QuadrotorParams
 
-__all__ = ["N_STATE", "N_DIST", "X_POS", "X_ATT", "X_VEL", "X_RATES", "mix", "unmix", "state_derivative", "rk4_step",
-           "Quadrotor", "nb_derivative", "nb_rk4"]
+__all__ = ["N_DIST", "N_STATE", "X_ATT", "X_POS", "X_RATES", "X_VEL", "Quadrotor", "mix",
+           "nb_derivative", "nb_rk4", "rk4_step", "state_derivative", "unmix"]
 
 #: state layout: x, y, z (m, inertial) | phi, theta, psi (rad, ZYX Euler) |
 #: vx, vy, vz (m/s, body frame, X' = T v) | p, q, r (rad/s, body rates)
@@ -49,7 +49,8 @@ _jit = nb.njit(cache=True, fastmath=False, nogil=True)
 
 @_jit
 def nb_derivative(x, F, dist, p, out):
-    """State derivative for state x (12), rotor thrusts F (4), disturbance dist (6) into out (12)."""
+    """State derivative for state x (12), rotor thrusts F (4), disturbance dist (6) into out
+    (12)."""
     T = np.empty((3, 3))
     phi, theta, psi = x[3], x[4], x[5]
     nb_rotation(phi, theta, psi, T)
@@ -60,8 +61,8 @@ def nb_derivative(x, F, dist, p, out):
     for i in range(3):
         out[i] = T[i, 0] * vx + T[i, 1] * vy + T[i, 2] * vz
     # delta' = R(phi, theta) omega
-    out[3], out[4], out[5] = nb_euler_rates(math.cos(phi), math.sin(phi), math.cos(theta), math.tan(theta),
-                                            wx, wy, wz)
+    out[3], out[4], out[5] = nb_euler_rates(math.cos(phi), math.sin(phi), math.cos(theta),
+                                            math.tan(theta), wx, wy, wz)
     # m v' = -m w x v + rho + T'(G + F_d)
     fx, fy, fz = dist[0], dist[1], dist[2] - m * p[P_G]
     f = F[0] + F[1] + F[2] + F[3]
@@ -136,10 +137,12 @@ def unmix(params: QuadrotorParams, wrench) -> np.ndarray:
     l, k = params.arm_length, params.kappa
     b = 0.5 * (f + tz / k)  # F2 + F4
     a = 0.5 * (f - tz / k)  # F1 + F3
-    return np.array([0.5 * (a + ty / l), 0.5 * (b - tx / l), 0.5 * (a - ty / l), 0.5 * (b + tx / l)])
+    return np.array([0.5 * (a + ty / l), 0.5 * (b - tx / l), 0.5 * (a - ty / l),
+                     0.5 * (b + tx / l)])
 
 
-def state_derivative(state, thrusts, params: QuadrotorParams | None = None, force=None, torque=None) -> np.ndarray:
+def state_derivative(state, thrusts, params: QuadrotorParams | None = None, force=None,
+                     torque=None) -> np.ndarray:
     """Time derivative of the 12-state.
 
     Parameters
@@ -162,8 +165,8 @@ def state_derivative(state, thrusts, params: QuadrotorParams | None = None, forc
     return out
 
 
-def rk4_step(state, thrusts, dt: float, params: QuadrotorParams | None = None, force=None, torque=None,
-             disturbance=None, t: float = 0.0) -> np.ndarray:
+def rk4_step(state, thrusts, dt: float, params: QuadrotorParams | None = None, force=None,
+             torque=None, disturbance=None, t: float = 0.0) -> np.ndarray:
     """Advance the state by ``dt`` (s) with one RK4 step, rotor thrusts held constant.
 
     The disturbance is either constant (``force``/``torque``) or a
@@ -198,7 +201,8 @@ class Quadrotor:
         """See :func:`state_derivative`."""
         return state_derivative(state, thrusts, self.params, force, torque)
 
-    def step(self, state, thrusts, dt: float, force=None, torque=None, disturbance=None, t: float = 0.0) -> np.ndarray:
+    def step(self, state, thrusts, dt: float, force=None, torque=None, disturbance=None,
+             t: float = 0.0) -> np.ndarray:
         """See :func:`rk4_step`. Thrusts are clipped to the rotor limits first."""
         F = np.clip(_vec("thrusts", thrusts, 4), self.params.thrust_min, self.params.thrust_max)
         return rk4_step(state, F, dt, self.params, force, torque, disturbance, t)

@@ -17,7 +17,8 @@ import numpy as np
 from mpcbench.errors import ParameterError
 from mpcbench.model.named import make_named
 
-__all__ = ["RefSample", "Reference", "Helix", "Hover", "Step", "Lemniscate", "make_reference", "REFERENCES"]
+__all__ = ["REFERENCES", "Helix", "Hover", "Lemniscate", "RefSample", "Reference", "Step",
+           "make_reference"]
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,8 @@ class Hover(Reference):
 
 @dataclass(frozen=True)
 class Step(Reference):
-    """Hover at ``start``, then at ``end`` from ``t_step`` on (a position step; derivatives zero)."""
+    """Hover at ``start``, then at ``end`` from ``t_step`` on (a position step; derivatives
+    zero)."""
 
     start: tuple = (0.0, 0.0, 0.0)
     end: tuple = (1.0, 1.0, 1.0)
@@ -133,7 +135,8 @@ class Step(Reference):
         for key in ("start", "end"):
             p = np.asarray(getattr(self, key), dtype=float)
             if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise ParameterError(f"step {key} must be a finite 3-vector, got {getattr(self, key)!r}")
+                raise ParameterError(f"step {key} must be a finite 3-vector, got "
+                                     f"{getattr(self, key)!r}")
             object.__setattr__(self, key, tuple(float(v) for v in p))
 
     def evaluate(self, t) -> RefSample:
@@ -145,12 +148,14 @@ class Step(Reference):
         return RefSample(t, pos, z, z.copy(), z.copy(), z1 + self.yaw, z1, z1.copy())
 
     def describe(self) -> dict:
-        return {"name": self.name, "start": list(self.start), "end": list(self.end), "t_step": self.t_step}
+        return {"name": self.name, "start": list(self.start), "end": list(self.end),
+                "t_step": self.t_step}
 
 
 @dataclass(frozen=True)
 class Lemniscate(Reference):
-    """Lemniscate of Gerono at constant height: ``x = a sin(w t), y = (a/2) sin(2 w t), z = h``, yaw fixed."""
+    """Lemniscate of Gerono at constant height: ``x = a sin(w t), y = (a/2) sin(2 w t), z = h``,
+    yaw fixed."""
 
     amplitude: float = 10.0
     omega: float = 0.3
@@ -175,12 +180,15 @@ class Lemniscate(Reference):
         return RefSample(t, pos, vel, acc, jerk, z0 + self.yaw, z0.copy(), z0.copy())
 
     def describe(self) -> dict:
-        return {"name": self.name, "amplitude": self.amplitude, "omega": self.omega, "height": self.height}
+        return {"name": self.name, "amplitude": self.amplitude, "omega": self.omega,
+                "height": self.height}
 
 
-REFERENCES: dict[str, type[Reference]] = {"helix": Helix, "hover": Hover, "step": Step, "lemniscate": Lemniscate}
+REFERENCES: dict[str, type[Reference]] = {"helix": Helix, "hover": Hover, "step": Step,
+                                          "lemniscate": Lemniscate}
 
 
 def make_reference(name: str, **params) -> Reference:
-    """Build a reference by name (``helix``, ``hover``, ``step``, ``lemniscate``) with keyword parameters."""
+    """Build a reference by name (``helix``, ``hover``, ``step``, ``lemniscate``) with keyword
+    parameters."""
     return make_named("reference", REFERENCES, name, params)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -42,13 +43,15 @@ from mpcbench.model.kinematics import nb_body_rates, nb_rotation, nb_tilt_from_f
 from mpcbench.model.params import P_ARM, P_FMAX, P_FMIN, P_G, P_I, P_KAPPA, P_MASS, QuadrotorParams
 from mpcbench.model.validation import check_positive, check_vec3
 
-__all__ = ["SMC", "SMCGains", "pack_command", "CMD_LEN", "GAINS_LEN", "SMC_STATE_LEN", "MODE_ATTITUDE",
-           "MODE_RATES", "MODE_THRUST", "nb_smc", "nb_allocate"]
+__all__ = ["CMD_LEN", "GAINS_LEN", "MODE_ATTITUDE", "MODE_RATES", "MODE_THRUST", "SMC",
+           "SMC_STATE_LEN", "SMCGains", "nb_allocate", "nb_smc", "pack_command"]
 
 # ------------------------------------------------------------------------ gains
 # Layout of SMCGains.as_array(): lambda_v (3) | k_v (3) | phi_v (3) | lambda_w (3) | k_w (3) |
-# phi_w (3) | attitude_gain (3) | sign switching (1.0) or sat (0.0) | max_tilt | integral limits v, w
-G_LV, G_KV, G_PHIV, G_LW, G_KW, G_PHIW, G_KATT, G_SIGN, G_TILT, G_ILV, G_ILW = 0, 3, 6, 9, 12, 15, 18, 21, 22, 23, 24
+# phi_w (3) | attitude_gain (3) | sign switching (1.0) or sat (0.0) | max_tilt |
+# integral limits v, w
+G_LV, G_KV, G_PHIV, G_LW, G_KW, G_PHIW, G_KATT = 0, 3, 6, 9, 12, 15, 18
+G_SIGN, G_TILT, G_ILV, G_ILW = 21, 22, 23, 24
 GAINS_LEN = 25
 
 
@@ -92,37 +95,44 @@ class SMCGains:
         for name in ("lambda_v", "k_v", "lambda_w", "k_w", "attitude_gain"):
             object.__setattr__(self, name, check_vec3(name, getattr(self, name), positive=True))
         for name in ("phi_v", "phi_w"):
-            object.__setattr__(self, name, check_vec3(name, getattr(self, name), positive=True, allow_zero=False))
+            object.__setattr__(self, name, check_vec3(name, getattr(self, name), positive=True,
+                                                      allow_zero=False))
         if self.switching not in ("sat", "sign"):
             raise ParameterError(f"switching must be 'sat' or 'sign', got {self.switching!r}")
         mt = check_positive("max_tilt", self.max_tilt)
         if mt >= math.pi / 2:
             raise ParameterError(f"max_tilt must be below pi/2 rad, got {self.max_tilt!r}")
         object.__setattr__(self, "max_tilt", mt)
-        object.__setattr__(self, "integral_limit_v", check_positive("integral_limit_v", self.integral_limit_v, allow_zero=True))
-        object.__setattr__(self, "integral_limit_w", check_positive("integral_limit_w", self.integral_limit_w, allow_zero=True))
+        object.__setattr__(self, "integral_limit_v", check_positive("integral_limit_v",
+                                                                    self.integral_limit_v,
+                                                                    allow_zero=True))
+        object.__setattr__(self, "integral_limit_w", check_positive("integral_limit_w",
+                                                                    self.integral_limit_w,
+                                                                    allow_zero=True))
 
     @classmethod
-    def seed(cls, **overrides) -> "SMCGains":
+    def seed(cls, **overrides) -> SMCGains:
         """The seed's gains exactly: Lambda = 2, K = 5, Phi = 0.1 in both loops."""
         return cls(**overrides)
 
     @classmethod
-    def tuned(cls, **overrides) -> "SMCGains":
+    def tuned(cls, **overrides) -> SMCGains:
         """Gains separated in bandwidth (see ``docs/tuning.md``)."""
-        base = dict(lambda_v=1.0, k_v=4.0, phi_v=2.0, lambda_w=2.0, k_w=20.0, phi_w=0.5,
-                    attitude_gain=(15.0, 15.0, 8.0))
+        base: dict[str, Any] = {"lambda_v": 1.0, "k_v": 4.0, "phi_v": 2.0, "lambda_w": 2.0,
+                                "k_w": 20.0, "phi_w": 0.5, "attitude_gain": (15.0, 15.0, 8.0)}
         base.update(overrides)
         return cls(**base)
 
     def as_array(self) -> np.ndarray:
         """Packed float64 array for the compiled kernels (layout: the ``G_*`` offsets below)."""
         out = np.empty(GAINS_LEN)
-        for offset, name in ((G_LV, "lambda_v"), (G_KV, "k_v"), (G_PHIV, "phi_v"), (G_LW, "lambda_w"),
-                             (G_KW, "k_w"), (G_PHIW, "phi_w"), (G_KATT, "attitude_gain")):
+        for offset, name in ((G_LV, "lambda_v"), (G_KV, "k_v"), (G_PHIV, "phi_v"),
+                             (G_LW, "lambda_w"), (G_KW, "k_w"), (G_PHIW, "phi_w"),
+                             (G_KATT, "attitude_gain")):
             out[offset:offset + 3] = getattr(self, name)
         out[G_SIGN] = 1.0 if self.switching == "sign" else 0.0
-        out[G_TILT], out[G_ILV], out[G_ILW] = self.max_tilt, self.integral_limit_v, self.integral_limit_w
+        out[G_TILT], out[G_ILV], out[G_ILW] = (self.max_tilt, self.integral_limit_v,
+                                               self.integral_limit_w)
         return out
 
 
@@ -137,8 +147,8 @@ CMD_LEN = 16
 MODE_ATTITUDE, MODE_RATES, MODE_THRUST = 0.0, 1.0, 2.0
 
 
-def pack_command(out: np.ndarray, *, velocity=None, acceleration=None, yaw: float = 0.0, yaw_rate: float = 0.0,
-                 body_rates=None, thrusts=None) -> None:
+def pack_command(out: np.ndarray, *, velocity=None, acceleration=None, yaw: float = 0.0,
+                 yaw_rate: float = 0.0, body_rates=None, thrusts=None) -> None:
     """Write a command into ``out`` (``CMD_LEN``): rotor thrusts (``MODE_THRUST``), or a velocity
     with its acceleration, yaw and yaw rate, and optionally body rates (``MODE_RATES``)."""
     out[:] = 0.0
@@ -224,7 +234,8 @@ def nb_smc(x, tau, cmd, pb, g, dt, cs, out):
         iv = lim if iv > lim else (-lim if iv < -lim else iv)
         cs[S_IV + i] = iv
         s = ev + g[G_LV + i] * iv
-        F[i] = m * (cmd[C_ACC + i] + g[G_LV + i] * ev + g[G_KV + i] * _sw(s, g[G_PHIV + i], use_sign))
+        F[i] = m * (cmd[C_ACC + i] + g[G_LV + i] * ev
+                    + g[G_KV + i] * _sw(s, g[G_PHIV + i], use_sign))
     F[2] += m * pb[P_G]
     # tilt limit: keep the vertical component, scale the horizontal one
     fz_min = 0.05 * m * pb[P_G]
@@ -257,8 +268,8 @@ def nb_smc(x, tau, cmd, pb, g, dt, cs, out):
         e1 = g[G_KATT + 1] * (theta_d - theta)
         e2 = g[G_KATT + 2] * nb_wrap_angle(psi_d - psi) + cmd[C_YAWRATE]
         # omega = R^-1 delta'
-        wd[0], wd[1], wd[2] = nb_body_rates(math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
-                                            e0, e1, e2)
+        wd[0], wd[1], wd[2] = nb_body_rates(math.cos(phi), math.sin(phi), math.cos(theta),
+                                            math.sin(theta), e0, e1, e2)
     for i in range(3):
         cs[S_RATES + i] = wd[i]
     # ---- rotational SMC on the body rates
@@ -297,7 +308,8 @@ class SMC:
     (readable by an outer loop).
     """
 
-    def __init__(self, believed: QuadrotorParams | None = None, gains: SMCGains | None = None) -> None:
+    def __init__(self, believed: QuadrotorParams | None = None,
+                 gains: SMCGains | None = None) -> None:
         self.believed = believed or QuadrotorParams()
         self.gains = gains or SMCGains.seed()
         self.p_array = self.believed.as_array()
@@ -320,12 +332,14 @@ class SMC:
     def step(self, state, command: np.ndarray, dt: float, tau: float = 0.0) -> np.ndarray:
         """One inner step in Python (for tests): rotor thrust commands (N) for a packed command."""
         out = np.empty(4)
-        nb_smc(np.asarray(state, dtype=np.float64), float(tau), np.asarray(command, dtype=np.float64),
-                self.p_array, self.g_array, float(dt), self.state, out)
+        nb_smc(np.asarray(state, dtype=np.float64), float(tau),
+               np.asarray(command, dtype=np.float64), self.p_array, self.g_array, float(dt),
+               self.state, out)
         return out
 
     def describe(self) -> dict:
         g = self.gains
-        return {"switching": g.switching, "lambda_v": g.lambda_v[0], "k_v": g.k_v[0], "phi_v": g.phi_v[0],
-                "lambda_w": g.lambda_w[0], "k_w": g.k_w[0], "phi_w": g.phi_w[0],
-                "believed_mass": self.believed.mass, "believed_inertia_xx": self.believed.inertia[0][0]}
+        return {"switching": g.switching, "lambda_v": g.lambda_v[0], "k_v": g.k_v[0],
+                "phi_v": g.phi_v[0], "lambda_w": g.lambda_w[0], "k_w": g.k_w[0],
+                "phi_w": g.phi_w[0], "believed_mass": self.believed.mass,
+                "believed_inertia_xx": self.believed.inertia[0][0]}

@@ -18,12 +18,15 @@ def check_positive(name: str, value: float, *, allow_zero: bool = False) -> floa
     except (TypeError, ValueError):
         raise ParameterError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ParameterError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
+        raise ParameterError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and "
+                             f"finite, got {value!r}")
     return v
 
 
-def check_vec3(name: str, value, *, positive: bool = False, allow_zero: bool = True) -> tuple[float, float, float]:
-    """A scalar (all three) or a 3-vector as a tuple of floats, checked finite (and non-negative)."""
+def check_vec3(name: str, value, *, positive: bool = False, allow_zero: bool = True
+               ) -> tuple[float, float, float]:
+    """A scalar (all three) or a 3-vector as a tuple of floats, checked finite (and
+    non-negative)."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 0:
         arr = np.full(3, float(arr))
@@ -32,5 +35,6 @@ def check_vec3(name: str, value, *, positive: bool = False, allow_zero: bool = T
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} must be finite, got {arr.tolist()}")
     if positive and (np.any(arr < 0) or (not allow_zero and np.any(arr == 0))):
-        raise ParameterError(f"{name} must be {'non-negative' if allow_zero else 'positive'}, got {arr.tolist()}")
+        raise ParameterError(f"{name} must be {'non-negative' if allow_zero else 'positive'}, got "
+                             f"{arr.tolist()}")
     return tuple(float(a) for a in arr)

@@ -9,4 +9,5 @@ that defines every metric.
 from mpcbench.simulation.metrics import compute_metrics, metric_table
 from mpcbench.simulation.simulate import DivergenceLimits, ExitStatus, SimLog, simulate
 
-__all__ = ["compute_metrics", "metric_table", "DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
+__all__ = ["DivergenceLimits", "ExitStatus", "SimLog", "compute_metrics", "metric_table",
+           "simulate"]

@@ -26,8 +26,8 @@ from mpcbench.backends.base import Status
 from mpcbench.model.kinematics import reference_attitude, wrap_angle
 from mpcbench.simulation.simulate import SimLog
 
-__all__ = ["Metric", "compute_metrics", "metric_table", "timing_metrics", "tracking_metrics", "SCOPES",
-           "AGGREGATES", "INFO_STATISTICS"]
+__all__ = ["AGGREGATES", "INFO_STATISTICS", "SCOPES", "Metric", "compute_metrics", "metric_table",
+           "timing_metrics", "tracking_metrics"]
 
 #: where a metric is computed: over the metrics window, or over the whole run
 SCOPES = ("window", "run")
@@ -67,18 +67,26 @@ BASE_METRICS: tuple[Metric, ...] = (
     _m("rmse_z", "m", _W, _C, False, "root mean square of the z position error"),
     _m("max_position_error", "m", _W, _C, False, "largest Euclidean position error"),
     _m("settling_time", "s", _R, _C, False, "last time the position error norm exceeds settle_tol"),
-    _m("max_attitude_error", "rad", _W, _C, False, "largest roll, pitch or yaw error against the flat attitude"),
+    _m("max_attitude_error", "rad", _W, _C, False,
+       "largest roll, pitch or yaw error against the flat attitude"),
     _m("control_effort", "N", _W, _C, False, "RMS of the rotor thrusts' deviation from hover"),
-    _m("chattering", "N/s", _W, _C, False, "total variation of the commanded rotor thrusts per second"),
-    _m("solve_time_mean", "s", _R, _A, True, "mean wall time of the optimiser call per controller step"),
-    _m("solve_time_median", "s", _R, _A, True, "median wall time of the optimiser call per controller step"),
+    _m("chattering", "N/s", _W, _C, False,
+       "total variation of the commanded rotor thrusts per second"),
+    _m("solve_time_mean", "s", _R, _A, True,
+       "mean wall time of the optimiser call per controller step"),
+    _m("solve_time_median", "s", _R, _A, True,
+       "median wall time of the optimiser call per controller step"),
     _m("solve_time_p95", "s", _R, _A, True, "95th percentile of the optimiser call's wall time"),
     _m("solve_time_max", "s", _R, _A, True, "largest wall time of the optimiser call"),
-    _m("deadline_misses", "", _R, _A, True, "controller steps whose solve time exceeds the controller period"),
-    _m("deadline_miss_rate", "", _R, _A, True, "fraction of controller steps that miss the deadline"),
-    _m("solver_failures", "", _R, _A, False, "controller steps whose solve returned no usable point"),
+    _m("deadline_misses", "", _R, _A, True,
+       "controller steps whose solve time exceeds the controller period"),
+    _m("deadline_miss_rate", "", _R, _A, True,
+       "fraction of controller steps that miss the deadline"),
+    _m("solver_failures", "", _R, _A, False,
+       "controller steps whose solve returned no usable point"),
     _m("t_end", "s", _R, _A, False, "simulated time at which the run ended"),
-    _m("wall_time", "s", _R, _A, True, "wall-clock time of the whole run (set up, simulate, score)"),
+    _m("wall_time", "s", _R, _A, True,
+       "wall-clock time of the whole run (set up, simulate, score)"),
 )
 
 
@@ -90,7 +98,8 @@ def _table() -> dict[str, Metric]:
     for ctype in controller_types().values():
         for info in ctype.step_info:
             if seen.setdefault(info.name, info) != info:
-                raise ValueError(f"controller types declare the per-step number '{info.name}' differently")
+                raise ValueError(f"controller types declare the per-step number '{info.name}' "
+                                 f"differently")
             for stat in INFO_STATISTICS:
                 name = f"{info.name}_{stat}"
                 table[name] = Metric(name, info.unit, _R, info.aggregate, info.timing,
@@ -114,8 +123,8 @@ def tracking_metrics() -> tuple[str, ...]:
     return tuple(m.name for m in BASE_METRICS if m.aggregate == _C)
 
 
-def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf), settle_tol: float = 0.1,
-                    gravity: float = 9.81) -> dict[str, float]:
+def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
+                    settle_tol: float = 0.1, gravity: float = 9.81) -> dict[str, float]:
     """All metrics of one run over ``window`` (s), as :func:`metric_table` defines them.
 
     ``gravity`` is the plant's (for the reference attitude). Returns ``status``, ``t_end``

@@ -27,10 +27,19 @@ from mpcbench.model.disturbances import Disturbance, NoDisturbance
 from mpcbench.model.params import P_FMAX, P_FMIN, P_TAU, QuadrotorParams
 from mpcbench.model.plant import N_STATE, nb_rk4
 from mpcbench.model.references import Reference, RefSample
-from mpcbench.model.smc import (C_MODE, C_THRUST, CMD_LEN, GAINS_LEN, MODE_THRUST, S_ATT, SMC_STATE_LEN, nb_smc,
-                                pack_command)
+from mpcbench.model.smc import (
+    C_MODE,
+    C_THRUST,
+    CMD_LEN,
+    GAINS_LEN,
+    MODE_THRUST,
+    S_ATT,
+    SMC_STATE_LEN,
+    nb_smc,
+    pack_command,
+)
 
-__all__ = ["ExitStatus", "DivergenceLimits", "SimLog", "simulate"]
+__all__ = ["DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
 
 
 class ExitStatus(str, enum.Enum):
@@ -55,7 +64,8 @@ class DivergenceLimits:
         if not (0 < self.max_tilt < math.pi / 2):
             raise ParameterError(f"max_tilt must be in (0, pi/2) rad, got {self.max_tilt!r}")
         if not self.max_position_error > 0:
-            raise ParameterError(f"max_position_error must be positive, got {self.max_position_error!r}")
+            raise ParameterError(f"max_position_error must be positive, got "
+                                 f"{self.max_position_error!r}")
 
 
 @dataclass
@@ -65,9 +75,12 @@ class SimLog:
 
     t: np.ndarray                 # (N,) s
     state: np.ndarray             # (N, 12)
-    thrust_cmd: np.ndarray        # (N-1, 4) N, commanded over [t[k], t[k+1]) (after allocation/saturation)
-    thrust: np.ndarray            # (N-1, 4) N, mean thrust acting on the plant over the step (motor lag)
-    attitude_cmd: np.ndarray      # (N-1, 3) rad, attitude the inner loop asked for (NaN without inner loop)
+    thrust_cmd: np.ndarray        # (N-1, 4) N, commanded over [t[k], t[k+1]) (after allocation,
+    #                               saturation)
+    thrust: np.ndarray            # (N-1, 4) N, mean thrust acting on the plant over the step
+    #                               (motor lag)
+    attitude_cmd: np.ndarray      # (N-1, 3) rad, attitude the inner loop asked for (NaN
+    #                               without inner loop)
     reference: RefSample          # at t
     disturbance: np.ndarray       # (N, 6)
     outer_t: np.ndarray           # (K,) s
@@ -97,7 +110,8 @@ class SimLog:
 
 
 @nb.njit(cache=True, nogil=True)
-def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog, attlog):
+def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,
+            attlog):
     """Run n_sub inner steps from global inner index k0; log rows k0+1..k0+n_sub.
     Returns the number of steps completed (< n_sub if the state diverged)."""
     Fc = np.empty(4)
@@ -148,7 +162,8 @@ def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog
 
 def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
              disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
-             state0=None, limits: DivergenceLimits | None = None, time_limit: float | None = None) -> SimLog:
+             state0=None, limits: DivergenceLimits | None = None,
+             time_limit: float | None = None) -> SimLog:
     """Run ``controller`` on the plant along ``reference`` and return a :class:`SimLog`.
 
     Parameters
@@ -177,15 +192,17 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         raise ParameterError(f"duration must be positive and finite, got {duration!r}")
     if not (dt > 0 and math.isfinite(dt)):
         raise ParameterError(f"dt must be positive, got {dt!r}")
-    n_sub = int(round(controller.period / dt))
+    n_sub = round(controller.period / dt)
     if n_sub < 1 or abs(n_sub * dt - controller.period) > 1e-9 * max(1.0, controller.period):
-        raise ParameterError(f"controller period ({controller.period} s) must be a multiple of dt ({dt} s)")
-    n_outer = int(math.ceil(duration / controller.period - 1e-9))
+        raise ParameterError(f"controller period ({controller.period} s) must be a multiple of dt "
+                             f"({dt} s)")
+    n_outer = math.ceil(duration / controller.period - 1e-9)
     n_inner = n_outer * n_sub
     t = np.arange(n_inner + 1) * dt
     x = np.zeros(N_STATE) if state0 is None else np.array(state0, dtype=np.float64)
     if x.shape != (N_STATE,) or not np.all(np.isfinite(x)):
-        raise ParameterError(f"state0 must be a finite vector of shape ({N_STATE},), got {np.shape(state0)}")
+        raise ParameterError(f"state0 must be a finite vector of shape ({N_STATE},), got "
+                             f"{np.shape(state0)}")
 
     dist = np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1) * (0.5 * dt)))
     ref = reference.evaluate(t)
@@ -215,7 +232,8 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     try:
         controller.reset(reference, x.copy())
     except Exception as exc:  # noqa: BLE001 - recorded, never raised
-        status, reason, k_end = ExitStatus.CONTROLLER_ERROR, f"reset: {type(exc).__name__}: {exc}", 0
+        status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
+                                 f"reset: {type(exc).__name__}: {exc}", 0)
     last_inner = 0
     for k in range(k_end):
         i0 = k * n_sub
@@ -224,7 +242,8 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
             pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
                          yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
         except Exception as exc:  # noqa: BLE001
-            status, reason, k_end = ExitStatus.CONTROLLER_ERROR, f"t={outer_t[k]:.3f} s: {type(exc).__name__}: {exc}", k
+            status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
+                                     f"t={outer_t[k]:.3f} s: {type(exc).__name__}: {exc}", k)
             break
         if cmd.velocity is not None:
             vcmd[k] = cmd.velocity
@@ -249,7 +268,9 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
             break
         err = float(np.linalg.norm(x[:3] - ref.pos[last_inner]))
         if not err <= limits.max_position_error:
-            status, reason, k_end = ExitStatus.DIVERGED, f"position error {err:.1f} m > {limits.max_position_error} m", k + 1
+            status, reason, k_end = (ExitStatus.DIVERGED,
+                                     f"position error {err:.1f} m > {limits.max_position_error} m",
+                                     k + 1)
             break
         if time_limit is not None and time.perf_counter() - wall0 > time_limit:
             status, reason, k_end = ExitStatus.TIME_LIMIT, f"wall time over {time_limit} s", k + 1
@@ -260,8 +281,9 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     return SimLog(
         t=t[:n_keep], state=xlog[:n_keep], thrust_cmd=Fclog[:last_inner], thrust=Falog[:last_inner],
         attitude_cmd=attlog[:last_inner], reference=ref_keep, disturbance=dist[0:2 * n_keep:2],
-        outer_t=outer_t[:k_end], velocity_cmd=vcmd[:k_end], rate_cmd=rcmd[:k_end], solve_time=stime[:k_end],
-        solve_status=sstatus[:k_end], iterations=iters[:k_end], info={a: b[:k_end] for a, b in info.items()},
+        outer_t=outer_t[:k_end], velocity_cmd=vcmd[:k_end], rate_cmd=rcmd[:k_end],
+        solve_time=stime[:k_end], solve_status=sstatus[:k_end], iterations=iters[:k_end],
+        info={a: b[:k_end] for a, b in info.items()},
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
         wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
     )

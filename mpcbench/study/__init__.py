@@ -12,5 +12,5 @@ from mpcbench.study.runner import execute_run, run_study
 from mpcbench.study.schema import RunSpec, Study
 from mpcbench.study.storage import read_runs
 
-__all__ = ["load_study", "parse_study", "summarise", "write_report", "execute_run", "run_study", "RunSpec",
-           "Study", "read_runs"]
+__all__ = ["RunSpec", "Study", "execute_run", "load_study", "parse_study", "read_runs", "run_study",
+           "summarise", "write_report"]

@@ -7,15 +7,15 @@ traces a study stored on disk alike.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Mapping
 
 import numpy as np
 
 from mpcbench.simulation.simulate import SimLog
 
-__all__ = ["Trace", "trace_of", "plot_trajectory_3d", "plot_position_error", "pyplot", "save"]
+__all__ = ["Trace", "plot_position_error", "plot_trajectory_3d", "pyplot", "save", "trace_of"]
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,8 @@ def plot_trajectory_3d(traces: Mapping[str, Trace], path: str | Path, title: str
 def plot_position_error(traces: Mapping[str, Trace], path: str | Path, title: str = "") -> Path:
     """Position error norm over time (log scale) for several runs."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8 + (3.5 if len(traces) > 8 else 0), 4 + 0.08 * max(0, len(traces) - 12)))
+    fig, ax = plt.subplots(figsize=(8 + (3.5 if len(traces) > 8 else 0),
+                                    4 + 0.08 * max(0, len(traces) - 12)))
     for label, tr in traces.items():
         e = np.linalg.norm(tr.pos - tr.ref, axis=1)
         ax.semilogy(tr.t, np.maximum(e, 1e-6), lw=0.9, label=label)

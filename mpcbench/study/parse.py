@@ -19,10 +19,21 @@ from typing import Any
 
 from mpcbench.backends.base import Kind
 from mpcbench.errors import MpcbenchError, StudyError
-from mpcbench.study.schema import (BELIEF_KEYS, CONTROLLER_KEYS, NO_PRESET, SCENARIO_KEYS, STUDY_KEYS, TABLE_KEYS,
-                                   TOP_KEYS, ControllerGroup, Scenario, Study, TableSpec)
+from mpcbench.study.schema import (
+    BELIEF_KEYS,
+    CONTROLLER_KEYS,
+    NO_PRESET,
+    SCENARIO_KEYS,
+    STUDY_KEYS,
+    TABLE_KEYS,
+    TOP_KEYS,
+    ControllerGroup,
+    Scenario,
+    Study,
+    TableSpec,
+)
 
-__all__ = ["parse_study", "load_study", "shipped_studies"]
+__all__ = ["load_study", "parse_study", "shipped_studies"]
 
 #: a backend name in a study that stands for every installed backend of a kind
 BACKEND_ALIASES = {"exact": Kind.EXACT_QP}
@@ -43,7 +54,8 @@ def _check_keys(ctx: _Ctx, table: Any, where: str, keys: tuple[set[str], set[str
         ctx.fail(where, "a table", table)
     for k in table:
         if k not in allowed:
-            ctx.fail(f"{where}.{k}" if where else k, f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
+            ctx.fail(f"{where}.{k}" if where else k,
+                     f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
     for k in sorted(required):
         if k not in table:
             raise StudyError(f"{ctx.path}: {where + '.' if where else ''}{k}: missing required key")
@@ -66,7 +78,8 @@ def _str(ctx, key, v):
 
 
 def _str_list(ctx, key, v, *, allow_empty=False):
-    if not isinstance(v, list) or (not v and not allow_empty) or not all(isinstance(s, str) and s for s in v):
+    if not isinstance(v, list) or (not v and not allow_empty) \
+            or not all(isinstance(s, str) and s for s in v):
         ctx.fail(key, "a non-empty list of strings", v)
     return tuple(v)
 
@@ -111,7 +124,8 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         QuadrotorParams(**sc.plant)
     except TypeError as exc:
         bad = str(exc).split("'")[1] if "'" in str(exc) else str(exc)
-        raise StudyError(f"{ctx.path}: {key}.plant.{bad}: unknown parameter of the quadrotor") from None
+        raise StudyError(f"{ctx.path}: {key}.plant.{bad}: unknown parameter of the "
+                         f"quadrotor") from None
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
 
@@ -139,7 +153,8 @@ def _validate_backend(ctx, key, name: str, ctype, options: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
     if cls.kind not in ctype.backend_kinds:
         kinds = " or ".join(sorted(k.value for k in ctype.backend_kinds))
-        ctx.fail(key, f"a backend of kind {kinds} for an {ctype.name} controller ('{name}' is {cls.kind.value})")
+        ctx.fail(key, f"a backend of kind {kinds} for an {ctype.name} controller ('{name}' is "
+                      f"{cls.kind.value})")
     try:
         cls.parse_options(dict(options))
     except MpcbenchError as exc:
@@ -156,7 +171,8 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
     ctype = types[c["type"]]
     if not ctype.presets:
         if "presets" in c:
-            ctx.fail(f"{key}.presets", f"no presets for an {ctype.name} controller (set its backend options)")
+            ctx.fail(f"{key}.presets",
+                     f"no presets for an {ctype.name} controller (set its backend options)")
         presets: tuple[str, ...] = (NO_PRESET,)
     else:
         presets = _str_list(ctx, f"{key}.presets", c.get("presets", list(ctype.default_presets)))
@@ -168,7 +184,8 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
         ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
     if not ctype.backend_kinds:
         if "backends" in c:
-            ctx.fail(f"{key}.backends", f"no backends for an {ctype.name} controller (it has no optimiser)",
+            ctx.fail(f"{key}.backends",
+                     f"no backends for an {ctype.name} controller (it has no optimiser)",
                      c["backends"])
         backends: tuple[str, ...] = ()
     else:
@@ -183,7 +200,8 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
             _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype, options.get(b, {}))
     for b in options:
         if b not in backends:
-            ctx.fail(f"{key}.options.{b}", f"options only for the listed backends ({', '.join(backends) or 'none'})")
+            ctx.fail(f"{key}.options.{b}",
+                     f"options only for the listed backends ({', '.join(backends) or 'none'})")
     return ControllerGroup(ctype.name, presets, backends, {k: dict(v) for k, v in options.items()})
 
 
@@ -205,8 +223,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     duration = _number(ctx, "study.duration", st["duration"], positive=True)
     dt = _number(ctx, "study.dt", st.get("dt", 1e-3), positive=True)
     seeds = st.get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                                                          for s in seeds):
+    if not isinstance(seeds, list) or not seeds \
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
         ctx.fail("study.seeds", "a non-empty list of non-negative integers", seeds)
     if len(set(seeds)) != len(seeds):
         ctx.fail("study.seeds", "distinct seeds", seeds)
@@ -245,7 +263,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if not isinstance(gains, dict):
             ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
         if "switching" in gains:
-            ctx.fail(f"{key}.gains.switching", f"the switching function in {key}.switching, not in gains")
+            ctx.fail(f"{key}.gains.switching",
+                     f"the switching function in {key}.switching, not in gains")
         _validate_gains(ctx, f"{key}.gains", gains)
         sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains))
         _validate_scenario_objects(ctx, key, sc)
@@ -268,8 +287,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         metrics = _str_list(ctx, f"{key}.metrics", t["metrics"])
         for m in metrics:
             if m not in known_metrics:
-                ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. {', '.join(list(known_metrics)[:6])})",
-                         m)
+                ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. "
+                         f"{', '.join(list(known_metrics)[:6])})", m)
         tsc = t.get("scenarios")
         if tsc is not None:
             tsc = _str_list(ctx, f"{key}.scenarios", tsc)
@@ -284,10 +303,12 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
             ctx.fail(f"{key}.baseline", f"a scenario name among {', '.join(names)}", baseline)
         tables.append(TableSpec(tname, title, metrics, tsc, baseline))
 
-    study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window, settle_tol,
-                  groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(), text)
+    study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
+                  settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
+                  text)
     if window[0] >= duration:
-        ctx.fail("study.window", f"a window starting before the duration ({duration} s)", list(window))
+        ctx.fail("study.window", f"a window starting before the duration ({duration} s)",
+                 list(window))
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study
@@ -313,7 +334,8 @@ def shipped_studies() -> dict[str, Any]:
     ``mpcbench.studies``) by name, as ``importlib.resources`` traversables."""
     from importlib.resources import files
 
-    return {p.name.removesuffix(".toml"): p for p in sorted(files("mpcbench.studies").iterdir(), key=str)
+    return {p.name.removesuffix(".toml"): p
+            for p in sorted(files("mpcbench.studies").iterdir(), key=str)
             if p.name.endswith(".toml")}
 
 
@@ -328,7 +350,8 @@ def load_study(path: str | Path) -> Study:
         shipped = shipped_studies()
         if str(path) in shipped:
             return parse_study(shipped[str(path)].read_text(), f"{path} (shipped study)")
-        raise StudyError(f"{path}: no such study file, nor a shipped study (shipped: {', '.join(shipped)})")
+        raise StudyError(f"{path}: no such study file, nor a shipped study (shipped: "
+                         f"{', '.join(shipped)})")
     try:
         text = p.read_text()
     except FileNotFoundError:

@@ -45,16 +45,18 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
     from mpcbench.backends.registry import solver_info
 
     libs = {}
-    for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite", "qpsolvers",
-                 "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed"):
+    for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite",
+                 "qpsolvers", "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed"):
         try:
             libs[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             libs[dist] = None
     return {
-        "mpcbench_version": __version__, "git_commit": _git_commit(), "python": sys.version.split()[0],
-        "platform": platform.platform(), "cpu": _cpu(), "libraries": libs,
-        "backends": {i.name: {"version": i.version, "package": i.package} for i in solver_info(installed_only=True)},
+        "mpcbench_version": __version__, "git_commit": _git_commit(),
+        "python": sys.version.split()[0], "platform": platform.platform(), "cpu": _cpu(),
+        "libraries": libs,
+        "backends": {i.name: {"version": i.version, "package": i.package}
+                     for i in solver_info(installed_only=True)},
         "study_file": str(study.path), "study_sha256": study.sha256, "seeds": list(study.seeds),
         "executor": executor, "workers": workers, "started": datetime.now(UTC).isoformat(),
     }

@@ -13,7 +13,7 @@ from mpcbench.study.parse import load_study
 from mpcbench.study.schema import NO_BACKEND, Study
 from mpcbench.study.storage import ID_COLUMNS, TRACE_RATE, load_trace, read_runs
 
-__all__ = ["summarise", "write_report", "GROUP_COLUMNS"]
+__all__ = ["GROUP_COLUMNS", "summarise", "write_report"]
 
 GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
 _NON_METRIC = {*ID_COLUMNS, "status", "reason", "traceback"}
@@ -38,11 +38,12 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     if runs.empty:
         return pd.DataFrame(columns=GROUP_COLUMNS)
     table = metric_table()
-    metrics = [c for c in runs.columns if c not in _NON_METRIC and pd.api.types.is_numeric_dtype(runs[c])]
+    metrics = [c for c in runs.columns
+               if c not in _NON_METRIC and pd.api.types.is_numeric_dtype(runs[c])]
     over_all = {m for m in metrics if m in table and table[m].aggregate == "all"}
     rows = []
     for key, g in runs.groupby(GROUP_COLUMNS, sort=False, dropna=False):
-        row = dict(zip(GROUP_COLUMNS, key))
+        row = dict(zip(GROUP_COLUMNS, key, strict=True))
         row["runs"] = len(g)
         row["completed"] = int((g["status"] == "completed").sum())
         statuses = g["status"].value_counts()
@@ -56,7 +57,8 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
                 row[m], row[f"{m}_ci95"] = float(v[np.isinf(v)][0]), math.nan
                 continue
             row[m] = float(v.mean()) if v.size else math.nan
-            row[f"{m}_ci95"] = float(_t95(v.size) * v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
+            row[f"{m}_ci95"] = float(_t95(v.size) * v.std(ddof=1) / math.sqrt(v.size)) \
+                if v.size > 1 else math.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -77,8 +79,9 @@ def _with_degradation(summary: pd.DataFrame, baseline: str) -> pd.DataFrame:
     change against the same controller, preset and backend in the ``baseline`` scenario."""
     df = summary.copy()
     df["rmse_norm"] = np.sqrt(df["rmse_x"] ** 2 + df["rmse_y"] ** 2 + df["rmse_z"] ** 2)
-    base = df[df["scenario"] == baseline].set_index(["controller", "preset", "backend"])["rmse_norm"]
-    keys = list(zip(df["controller"], df["preset"], df["backend"]))
+    base = df[df["scenario"] == baseline].set_index(["controller", "preset",
+                                                     "backend"])["rmse_norm"]
+    keys = list(zip(df["controller"], df["preset"], df["backend"], strict=True))
     ref = np.array([base.get(k, math.nan) for k in keys], dtype=float)
     df["vs_baseline"] = df["rmse_norm"] / ref - 1.0
     return df
@@ -92,18 +95,20 @@ def _markdown_table(summary: pd.DataFrame, metrics, scenarios, baseline: str | N
     df = summary if scenarios is None else summary[summary["scenario"].isin(scenarios)]
     if baseline is not None and len(df):
         df = _with_degradation(df, baseline)
-        metrics = list(metrics) + ["rmse_norm", f"vs_{baseline}"]
+        metrics = [*metrics, "rmse_norm", f"vs_{baseline}"]
         df = df.rename(columns={"vs_baseline": f"vs_{baseline}"})
-    header = ["controller", "preset", "backend", "scenario", "completed"] + list(metrics)
+    header = ["controller", "preset", "backend", "scenario", "completed", *metrics]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, r in df.iterrows():
         cells = [str(r["controller"]), str(r["preset"]), str(r["backend"]), str(r["scenario"]),
-                 f"{r['completed']}/{r['runs']}" + ("" if r["completed"] == r["runs"] else f" ({r['statuses']})")]
+                 f"{r['completed']}/{r['runs']}"
+                 + ("" if r["completed"] == r["runs"] else f" ({r['statuses']})")]
         for m in metrics:
             if m.startswith("vs_"):
                 cells.append(_pct(r.get(m, math.nan)))
             else:
-                cells.append(_fmt(r.get(m, math.nan), r.get(f"{m}_ci95", math.nan)) if m in r else "-")
+                cells.append(_fmt(r.get(m, math.nan), r.get(f"{m}_ci95", math.nan))
+                             if m in r else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -119,19 +124,22 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     parts = [f"# {study.name}", ""]
     if study.description:
         parts += [study.description.strip(), ""]
-    parts += [f"{len(runs)} runs, {int((runs['status'] == 'completed').sum()) if len(runs) else 0} completed. "
-              "Mean over seeds, ± the half-width of a 95 % t-interval where there are several seeds. "
-              "Metrics are defined in docs/metrics.md; times in seconds.", ""]
+    parts += [f"{len(runs)} runs, {int((runs['status'] == 'completed').sum()) if len(runs) else 0} "
+              f"completed. Mean over seeds, ± the half-width of a 95 % t-interval where there are "
+              f"several seeds. Metrics are defined in docs/metrics.md; times in seconds.", ""]
     for t in study.tables:
-        parts += [f"## {t.title}", "", _markdown_table(summary, t.metrics, t.scenarios, t.baseline), ""]
+        parts += [f"## {t.title}", "",
+                  _markdown_table(summary, t.metrics, t.scenarios, t.baseline), ""]
         if t.baseline is not None:
-            parts += [f"rmse_norm = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2); vs_{t.baseline}: its change against the "
-                      f"same controller in scenario '{t.baseline}'.", ""]
+            parts += [f"rmse_norm = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2); vs_{t.baseline}: its "
+                      f"change against the same controller in scenario '{t.baseline}'.", ""]
     failed = runs[runs["status"] != "completed"] if len(runs) else runs
     if len(failed):
-        parts += ["## Runs that did not complete", "", "| run | status | t_end | reason |", "|---|---|---|---|"]
+        parts += ["## Runs that did not complete", "", "| run | status | t_end | reason |",
+                  "|---|---|---|---|"]
         for _, r in failed.iterrows():
-            parts.append(f"| {r['run_id']} | {r['status']} | {_fmt(r.get('t_end', math.nan), None)} | "
+            parts.append(f"| {r['run_id']} | {r['status']} | "
+                         f"{_fmt(r.get('t_end', math.nan), None)} | "
                          f"{str(r.get('reason', '')).replace('|', '/')} |")
         parts.append("")
     (out / "summary.md").write_text("\n".join(parts))
@@ -141,7 +149,8 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
 
 
 def _label(r) -> str:
-    return r["controller"] if r["backend"] in (NO_BACKEND, None) else f"{r['controller']}:{r['backend']}"
+    return r["controller"] if r["backend"] in (NO_BACKEND, None) \
+        else f"{r['controller']}:{r['backend']}"
 
 
 def _figures(out: Path, runs: pd.DataFrame) -> None:
@@ -159,10 +168,13 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
         traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
         if not traces:
             continue
-        named = {f"{_label(r)} [{r['preset']}]" + ("" if r["status"] == "completed" else f" ({r['status']})"):
+        named = {f"{_label(r)} [{r['preset']}]"
+                 + ("" if r["status"] == "completed" else f" ({r['status']})"):
                  Trace(tr["t"], tr["pos"], tr["ref"]) for r, tr in traces}
-        plot_trajectory_3d(named, fig_dir / f"trajectory_{scenario}.png", f"trajectories, {scenario}")
-        plot_position_error(named, fig_dir / f"position_error_{scenario}.png", f"position error, {scenario}")
+        plot_trajectory_3d(named, fig_dir / f"trajectory_{scenario}.png",
+                           f"trajectories, {scenario}")
+        plot_position_error(named, fig_dir / f"position_error_{scenario}.png",
+                            f"position error, {scenario}")
         # solve-time distribution per backend
         st = [(f"{_label(r)} [{r['preset']}]", tr["solve_time"][np.isfinite(tr["solve_time"])])
               for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
@@ -171,14 +183,14 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
             ax.boxplot([v * 1e3 for _, v in st], vert=False, whis=(5, 95), showfliers=False)
             ax.set_yticks(range(1, len(st) + 1), [n for n, _ in st], fontsize=7)
             ax.set_xscale("log")
-            ax.set_xlabel(f"solve time per MPC step (ms; steps sampled at {TRACE_RATE:g} Hz), box 25-75 %, "
-                          "whiskers 5-95 %")
+            ax.set_xlabel(f"solve time per MPC step (ms; steps sampled at {TRACE_RATE:g} Hz), box "
+                          f"25-75 %, whiskers 5-95 %")
             ax.axvline(10.0, color="r", lw=0.8, ls=":")
             ax.set_title(f"solve time, {scenario} (red: Ts = 10 ms)")
             save(fig, fig_dir / f"solve_time_{scenario}.png")
         # cost gap per step for the metaheuristics
-        cg = [(f"{_label(r)} [{r['preset']}]", tr["outer_t"], tr["info_cost_gap"]) for r, tr in traces
-              if "info_cost_gap" in tr]
+        cg = [(f"{_label(r)} [{r['preset']}]", tr["outer_t"], tr["info_cost_gap"])
+              for r, tr in traces if "info_cost_gap" in tr]
         if cg:
             fig, ax = plt.subplots(figsize=(8, 4))
             for name, t, v in cg:

@@ -27,7 +27,7 @@ from mpcbench.study.provenance import provenance
 from mpcbench.study.schema import RunSpec, Study
 from mpcbench.study.storage import atomic_write, load_rows, runs_table, store_result, trace_of_log
 
-__all__ = ["run_study", "execute_run", "build_controller"]
+__all__ = ["build_controller", "execute_run", "run_study"]
 
 
 # ------------------------------------------------------------ building a run
@@ -69,9 +69,10 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     try:
         ref, dist, plant, believed = _scenario_objects(spec)
         controller = build_controller(spec, believed)
-        log = simulate(controller, ref, plant=plant, disturbance=dist, duration=spec.duration, dt=spec.dt,
-                       time_limit=spec.time_limit)
-        row.update(compute_metrics(log, window=spec.window, settle_tol=spec.settle_tol, gravity=plant.gravity))
+        log = simulate(controller, ref, plant=plant, disturbance=dist, duration=spec.duration,
+                       dt=spec.dt, time_limit=spec.time_limit)
+        row.update(compute_metrics(log, window=spec.window, settle_tol=spec.settle_tol,
+                                   gravity=plant.gravity))
         row["reason"] = log.reason
         trace = trace_of_log(log)
     except Exception as exc:  # noqa: BLE001 - a failing run is a result
@@ -89,9 +90,9 @@ def _progress(total: int, initial: int, enabled: bool):
                 desc="runs", file=sys.stderr)
 
 
-def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local", scheduler: str | None = None,
-              resume: bool = False, progress: bool = True, on_result: Callable[[dict], None] | None = None
-              ) -> pd.DataFrame:
+def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
+              scheduler: str | None = None, resume: bool = False, progress: bool = True,
+              on_result: Callable[[dict], None] | None = None) -> pd.DataFrame:
     """Run every missing grid point of ``study`` into ``out`` and return the run table."""
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -144,8 +145,8 @@ def _run_pool(todo: Iterable[RunSpec], workers: int, handle) -> None:
                 try:
                     handle(fut.result())
                 except cf.process.BrokenProcessPool as exc:
-                    handle({"row": {**spec.key(), "status": "error", "reason": f"worker died: {exc}"},
-                            "trace": {}})
+                    handle({"row": {**spec.key(), "status": "error",
+                                    "reason": f"worker died: {exc}"}, "trace": {}})
         except KeyboardInterrupt:
             for f in futures:
                 f.cancel()
@@ -158,7 +159,8 @@ def _run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle) 
     except ImportError:
         from mpcbench.errors import MpcbenchError
 
-        raise MpcbenchError("--executor dask needs dask.distributed: pip install 'mpcbench[dask]'") from None
+        raise MpcbenchError("--executor dask needs dask.distributed: "
+                            "pip install 'mpcbench[dask]'") from None
     cluster = None
     if scheduler:
         client = Client(scheduler)

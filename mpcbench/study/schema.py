@@ -17,16 +17,18 @@ from typing import Any
 
 from mpcbench.errors import StudyError
 
-__all__ = ["Study", "Scenario", "ControllerGroup", "TableSpec", "RunSpec", "TOP_KEYS", "STUDY_KEYS",
-           "CONTROLLER_KEYS", "SCENARIO_KEYS", "TABLE_KEYS", "BELIEF_KEYS", "NO_PRESET", "NO_BACKEND"]
+__all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NO_BACKEND", "NO_PRESET", "SCENARIO_KEYS",
+           "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup", "RunSpec", "Scenario",
+           "Study", "TableSpec"]
 
 #: the keys of each section of a study file (required ones in the second set)
-TOP_KEYS = ({"study", "controllers", "scenarios", "tables"}, {"study", "controllers", "scenarios", "tables"})
-STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window", "settle_tol"},
-              {"name", "duration"})
+TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
+            {"study", "controllers", "scenarios", "tables"})
+STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window",
+               "settle_tol"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options"}, {"type"})
-SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window", "gains"},
-                 {"name", "reference"})
+SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
+                  "gains"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS = ({"mass", "inertia"}, set())
 #: the preset and backend columns of a controller type without presets or backends
@@ -114,7 +116,8 @@ class Study:
                     stochastic = backend != NO_BACKEND and solver_class(backend).stochastic
                     for sc in self.scenarios:
                         for seed in (self.seeds if stochastic else (0,)):
-                            parts = [group.type, preset, backend, sc.name] + ([f"s{seed}"] if stochastic else [])
+                            parts = [group.type, preset, backend, sc.name] \
+                                + ([f"s{seed}"] if stochastic else [])
                             run_id = re.sub(r"[^A-Za-z0-9_.+-]", "_", ".".join(parts))
                             out.append(RunSpec(run_id, group.type, preset, backend,
                                                dict(group.options.get(backend, {})), sc, int(seed),
@@ -123,5 +126,6 @@ class Study:
         ids = [r.run_id for r in out]
         if len(set(ids)) != len(ids):
             dup = next(i for i in ids if ids.count(i) > 1)
-            raise StudyError(f"{self.path}: the grid has two runs named '{dup}' (repeated backend or preset?)")
+            raise StudyError(f"{self.path}: the grid has two runs named '{dup}' (repeated backend "
+                             f"or preset?)")
         return out

@@ -15,13 +15,12 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["ID_COLUMNS", "TRACE_RATE", "atomic_write", "trace_of_log", "read_runs", "load_rows", "runs_table",
-           "store_result", "load_trace"]
+__all__ = ["ID_COLUMNS", "TRACE_RATE", "atomic_write", "load_rows", "load_trace", "read_runs",
+           "runs_table", "store_result", "trace_of_log"]
 
 ID_COLUMNS = ["run_id", "controller", "preset", "backend", "scenario", "seed"]
 #: samples per second of the stored traces (inner-rate and controller-rate arrays alike)
@@ -31,11 +30,13 @@ TRACE_RATE = 20.0
 def trace_of_log(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:
     """The arrays of a :class:`~mpcbench.simulation.simulate.SimLog` stored for figures, every
     one decimated to about ``rate`` samples per second and stored as float32: ``t``, ``pos``,
-    ``att``, ``ref`` (inner rate), ``outer_t``, ``solve_time`` and ``info_<name>`` (controller rate)."""
-    inner = slice(None, None, max(1, int(round(1.0 / (rate * log.dt)))))
-    outer = slice(None, None, max(1, int(round(1.0 / (rate * log.period)))))
+    ``att``, ``ref`` (inner rate), ``outer_t``, ``solve_time`` and ``info_<name>`` (controller
+    rate)."""
+    inner = slice(None, None, max(1, round(1.0 / (rate * log.dt))))
+    outer = slice(None, None, max(1, round(1.0 / (rate * log.period))))
     out = {"t": log.t[inner], "pos": log.state[inner, :3], "att": log.state[inner, 3:6],
-           "ref": log.reference.pos[inner], "outer_t": log.outer_t[outer], "solve_time": log.solve_time[outer]}
+           "ref": log.reference.pos[inner], "outer_t": log.outer_t[outer],
+           "solve_time": log.solve_time[outer]}
     for k, v in log.info.items():
         out[f"info_{k}"] = v[outer]
     with np.errstate(over="ignore"):  # a diverged run's last samples may exceed float32: inf
@@ -77,7 +78,7 @@ def load_rows(out: Path) -> dict[str, dict]:
         try:
             row = _parse_row(p.read_text())
         except (json.JSONDecodeError, OSError):
-            continue  # a torn file cannot exist (rename is atomic), but never trust the disk blindly
+            continue  # a torn file cannot exist (rename is atomic), but never trust the disk
         rows[row["run_id"]] = row
     return rows
 
@@ -86,7 +87,7 @@ def runs_table(rows: dict[str, dict]) -> pd.DataFrame:
     if not rows:
         return pd.DataFrame(columns=ID_COLUMNS)
     df = pd.DataFrame(list(rows.values()))
-    first = [c for c in ID_COLUMNS + ["status", "reason"] if c in df.columns]
+    first = [c for c in [*ID_COLUMNS, "status", "reason"] if c in df.columns]
     df = df[first + sorted(c for c in df.columns if c not in first and c != "traceback")
             + (["traceback"] if "traceback" in df.columns else [])]
     return df.sort_values("run_id").reset_index(drop=True)
@@ -106,11 +107,13 @@ def store_result(out: Path, result: dict, rows: dict[str, dict]) -> None:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result["trace"])
         atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue())
-    data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default, indent=1).encode()
+    data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default,
+                      indent=1).encode()
     atomic_write(runs / f"{row['run_id']}.json", data)
     rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
     df = runs_table(rows)
-    atomic_write(out / "runs.csv", df.drop(columns=["traceback"], errors="ignore").to_csv(index=False).encode())
+    atomic_write(out / "runs.csv",
+                 df.drop(columns=["traceback"], errors="ignore").to_csv(index=False).encode())
 
 
 def load_trace(out: Path, run_id: str) -> dict[str, np.ndarray] | None:

@@ -40,8 +40,9 @@ class SLSQPBackend(Backend):
         x0 = np.zeros(qp.n) if warm_start is None else warm_start
         cons = [LinearConstraint(qp.A_dense, qp.lb, qp.ub)] if qp.m else []
         t0 = time.perf_counter()
-        res = minimize(lambda x: 0.5 * x @ H @ x + g @ x, x0, jac=lambda x: H @ x + g, method="SLSQP",
-                       constraints=cons, options={"maxiter": self.options.maxiter, "ftol": self.options.ftol})
+        res = minimize(lambda x: 0.5 * x @ H @ x + g @ x, x0, jac=lambda x: H @ x + g,
+                       method="SLSQP", constraints=cons,
+                       options={"maxiter": self.options.maxiter, "ftol": self.options.ftol})
         solve_time = time.perf_counter() - t0
         if res.success:
             status = Status.OPTIMAL

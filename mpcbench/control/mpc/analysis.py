@@ -11,7 +11,7 @@ import numpy as np
 from mpcbench.control.mpc.builder import discretise, kinematics_jacobians
 from mpcbench.control.mpc.settings import MPCSettings
 
-__all__ = ["augmented_model", "prediction_matrices", "unconstrained_gain", "closed_loop_poles"]
+__all__ = ["augmented_model", "closed_loop_poles", "prediction_matrices", "unconstrained_gain"]
 
 
 def augmented_model(A, B) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

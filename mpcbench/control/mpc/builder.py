@@ -20,13 +20,14 @@ from mpcbench.control.mpc.settings import MPCSettings
 from mpcbench.core.qp import QP
 from mpcbench.errors import ParameterError
 
-__all__ = ["QPBuilder", "kinematics_jacobians", "discretise"]
+__all__ = ["QPBuilder", "discretise", "kinematics_jacobians"]
 
 
 def _vec(name: str, v, n: int) -> np.ndarray:
     a = np.asarray(v, dtype=np.float64).reshape(-1)
     if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise ParameterError(f"{name} must be a finite vector of shape ({n},), got shape {np.shape(v)}")
+        raise ParameterError(f"{name} must be a finite vector of shape ({n},), got shape "
+                             f"{np.shape(v)}")
     return a
 
 
@@ -144,7 +145,8 @@ class QPBuilder:
 
     def linearise(self, eta_d, vartheta_d) -> tuple[np.ndarray, np.ndarray]:
         """Discrete ``(A, B)`` at ``(eta_d, vartheta_d)``, stored as :attr:`A`, :attr:`B`."""
-        nb_jacobian(float(eta_d[3]), float(eta_d[4]), float(eta_d[5]), vartheta_d, self._Ac, self._Bc)
+        nb_jacobian(float(eta_d[3]), float(eta_d[4]), float(eta_d[5]), vartheta_d, self._Ac,
+                    self._Bc)
         if self._series:
             A, B = np.empty((6, 6)), np.empty((6, 6))
             nb_zoh(self._Ac, self._Bc, self._ts, A, B)
@@ -176,8 +178,9 @@ class QPBuilder:
         g = np.empty(self.n)
         lb = np.empty(self.m)
         ub = np.empty(self.m)
-        offset, finite = nb_build(A, B, eta_e, u_prev, vd, self._q, self._r, self._vb, self._db, self._bound_cmd,
-                           self.Np, self.Nc, self._S, self._QS, self._QE, H, g, lb, ub)
+        offset, finite = nb_build(A, B, eta_e, u_prev, vd, self._q, self._r, self._vb, self._db,
+                                  self._bound_cmd, self.Np, self.Nc, self._S, self._QS, self._QE,
+                                  H, g, lb, ub)
         if self.validate or not self._checked or not finite:
             qp = QP(H, g, self.A_inq, lb, ub, offset=offset)
             self._checked = True

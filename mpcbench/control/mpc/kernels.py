@@ -80,7 +80,7 @@ import numpy as np
 
 from mpcbench.model.kinematics import nb_euler_rate_entries, nb_rotation_entries
 
-__all__ = ["nb_jacobian", "nb_zoh", "nb_build"]
+__all__ = ["nb_build", "nb_jacobian", "nb_zoh"]
 
 _jit = nb.njit(cache=True, nogil=True)
 
@@ -204,7 +204,8 @@ _BLAS_MIN_TERMS = 8
 
 
 @_jit
-def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE, H, g, lb, ub):
+def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE,
+             H, g, lb, ub):
     """H, g, lb, ub (written in place) of the seed's QP for the discrete model (Ad, Bd).
 
     ``S`` and ``QS`` (6 Np x 6) and ``QE`` (6 Np) are work arrays: the stacked

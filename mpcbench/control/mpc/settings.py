@@ -39,10 +39,11 @@ def _vec6(name: str, value, *, positive: bool, allow_inf: bool) -> tuple:
     if arr.ndim == 0:
         arr = np.full(6, float(arr))
     if arr.shape != (6,):
-        raise ParameterError(f"{name} must be a number or a 6-vector (3 translational, 3 rotational), "
-                             f"got shape {arr.shape}")
+        raise ParameterError(f"{name} must be a number or a 6-vector (3 translational, 3 "
+                             f"rotational), got shape {arr.shape}")
     if np.any(np.isnan(arr)) or (not allow_inf and not np.all(np.isfinite(arr))):
-        raise ParameterError(f"{name} must be {'non-NaN' if allow_inf else 'finite'}, got {arr.tolist()}")
+        raise ParameterError(f"{name} must be {'non-NaN' if allow_inf else 'finite'}, got "
+                             f"{arr.tolist()}")
     if positive and np.any(arr <= 0):
         raise ParameterError(f"{name} must be positive, got {arr.tolist()}")
     if not positive and np.any(arr < 0):
@@ -52,7 +53,8 @@ def _vec6(name: str, value, *, positive: bool, allow_inf: bool) -> tuple:
 
 def _choice(name: str, value, allowed: tuple) -> str:
     if value not in allowed:
-        raise ParameterError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+        raise ParameterError(f"{name} must be one of {', '.join(map(repr, allowed))}, "
+                             f"got {value!r}")
     return value
 
 
@@ -72,7 +74,8 @@ class MPCSettings:
     control_horizon: int = 5
     #: sampling time T_s of the MPC (s). Seed: 0.01.
     sample_time: float = 0.01
-    #: state weights Q on eta_e = [X_e (m); delta_e (rad)]: 1/m^2 and 1/rad^2, >= 0. Seed: (10, 10, 10, 1, 1, 1).
+    #: state weights Q on eta_e = [X_e (m); delta_e (rad)]: 1/m^2 and 1/rad^2, >= 0.
+    #: Seed: (10, 10, 10, 1, 1, 1).
     q: tuple = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
     #: increment weights R on d vartheta_e: (s/m)^2 and (s/rad)^2 per step, > 0. Seed: 0.1.
     r: tuple = (0.1,) * 6
@@ -85,14 +88,16 @@ class MPCSettings:
     #: what ``velocity_bound`` limits: ``"error"`` (vartheta_e, the seed's literal
     #: text) or ``"command"`` (vartheta_d + vartheta_e, the velocity actually commanded).
     bound_on: str = "error"
-    #: ZOH discretisation: ``"series"`` (exact matrix-exponential series, compiled) or ``"expm"`` (scipy).
+    #: ZOH discretisation: ``"series"`` (exact matrix-exponential series, compiled) or
+    #: ``"expm"`` (scipy).
     discretisation: str = "series"
     #: use the MPC's angular channel omega_d + omega_e as the body-rate command of
     #: the rotational SMC (the seed's structure, MODE_RATES); False: the SMC's own
     #: attitude loop makes the rate command (MODE_ATTITUDE).
     rate_command: bool = True
     #: roll/pitch reference of the angular channel: ``"inner"`` (the SMC's last
-    #: force-direction attitude) or ``"flat"`` (the tilt that produces m a_ref - G at the reference yaw).
+    #: force-direction attitude) or ``"flat"`` (the tilt that produces m a_ref - G at the
+    #: reference yaw).
     attitude_reference: str = "inner"
     #: rotation turning the body-frame velocity command into the inertial command of the SMC:
     #: ``"measured"`` (T of the measured attitude, consistent with the MPC's model X' = T(delta) v)
@@ -103,15 +108,18 @@ class MPCSettings:
         np_ = _int_field("prediction_horizon", self.prediction_horizon, 1)
         nc = _int_field("control_horizon", self.control_horizon, 1)
         if nc > np_:
-            raise ParameterError(f"control_horizon ({nc}) must not exceed prediction_horizon ({np_})")
+            raise ParameterError(f"control_horizon ({nc}) must not exceed prediction_horizon "
+                                 f"({np_})")
         object.__setattr__(self, "prediction_horizon", np_)
         object.__setattr__(self, "control_horizon", nc)
         try:
             ts = float(self.sample_time)
         except (TypeError, ValueError):
-            raise ParameterError(f"sample_time must be a number (s), got {self.sample_time!r}") from None
+            raise ParameterError(f"sample_time must be a number (s), "
+                                 f"got {self.sample_time!r}") from None
         if not (math.isfinite(ts) and ts > 0):
-            raise ParameterError(f"sample_time must be positive and finite (s), got {self.sample_time!r}")
+            raise ParameterError(f"sample_time must be positive and finite (s), got "
+                                 f"{self.sample_time!r}")
         object.__setattr__(self, "sample_time", ts)
         object.__setattr__(self, "q", _vec6("q", self.q, positive=False, allow_inf=False))
         object.__setattr__(self, "r", _vec6("r", self.r, positive=True, allow_inf=False))
@@ -129,14 +137,14 @@ class MPCSettings:
 
     # ----------------------------------------------------------------- presets
     @classmethod
-    def seed(cls, **overrides) -> "MPCSettings":
+    def seed(cls, **overrides) -> MPCSettings:
         """The seed's MPC: N_p = N_c = 5, T_s = 0.01 s, Q = diag(10, 10, 10, 1, 1, 1), R = 0.1 I,
         the angular channel as the body-rate command, bounds on the error velocity
         (the seed's text) at the documented values 6 m/s, 3 rad/s, 1 m/s and 0.5 rad/s per step."""
         return cls(**overrides)
 
     @classmethod
-    def tuned(cls, **overrides) -> "MPCSettings":
+    def tuned(cls, **overrides) -> MPCSettings:
         """Separated in bandwidth, still 30 variables and the seed's structure (``docs/tuning.md``).
 
         N_p = 100 (1 s), N_c = 5, Q as the seed, R = diag(100, 100, 100, 0.1, 0.1, 0.1):
@@ -145,9 +153,11 @@ class MPCSettings:
         SMC's bandwidth); bounds on the absolute command; the angular channel is the
         body-rate command; roll/pitch reference from the SMC's force direction.
         """
-        base = dict(prediction_horizon=100, control_horizon=5, q=(10.0, 10.0, 10.0, 1.0, 1.0, 1.0),
-                    r=(100.0, 100.0, 100.0, 0.1, 0.1, 0.1), bound_on="command", rate_command=True,
-                    attitude_reference="inner", velocity_frame="measured")
+        base: dict[str, Any] = {"prediction_horizon": 100, "control_horizon": 5,
+                                "q": (10.0, 10.0, 10.0, 1.0, 1.0, 1.0),
+                                "r": (100.0, 100.0, 100.0, 0.1, 0.1, 0.1), "bound_on": "command",
+                                "rate_command": True, "attitude_reference": "inner",
+                                "velocity_frame": "measured"}
         base.update(overrides)
         return cls(**base)
 
@@ -162,7 +172,7 @@ class MPCSettings:
         """Constraint rows, 12 N_c (velocity rows, then increment rows)."""
         return 12 * self.control_horizon
 
-    def replace(self, **changes) -> "MPCSettings":
+    def replace(self, **changes) -> MPCSettings:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
 

@@ -77,5 +77,6 @@ from mpcbench.control.nmpc.model import casadi_dynamics, casadi_rk4
 from mpcbench.control.nmpc.options import NMPCOptions
 from mpcbench.control.nmpc.preview import reference_preview
 
-__all__ = ["NMPCBackend", "NMPCController", "make_nmpc", "nmpc_backends", "DisturbanceEstimator",
-           "NMPCFormulation", "NMPCProblem", "casadi_dynamics", "casadi_rk4", "NMPCOptions", "reference_preview"]
+__all__ = ["DisturbanceEstimator", "NMPCBackend", "NMPCController", "NMPCFormulation",
+           "NMPCOptions", "NMPCProblem", "casadi_dynamics", "casadi_rk4", "make_nmpc",
+           "nmpc_backends", "reference_preview"]

@@ -35,8 +35,8 @@ def _backend_name(method: str) -> str:
     name = method if method in names else f"nmpc-{method}"
     if name not in names:
         short = ", ".join(n.removeprefix("nmpc-") for n in names)
-        raise ParameterError(f"method must be one of {short} (or a backend name: {', '.join(names)}), "
-                             f"got {method!r}")
+        raise ParameterError(f"method must be one of {short} (or a backend name: "
+                             f"{', '.join(names)}), got {method!r}")
     return name
 
 
@@ -67,11 +67,13 @@ class NMPCController(Controller):
 
     inner = None
 
-    def __init__(self, believed: QuadrotorParams | None = None, method: str = "ipopt", **options: Any) -> None:
+    def __init__(self, believed: QuadrotorParams | None = None, method: str = "ipopt",
+                 **options: Any) -> None:
         name = _backend_name(method)
         backend = get_solver(name, believed=believed, **options)
         if not isinstance(backend, NMPCBackend):
-            raise ParameterError(f"backend '{name}' is not an NMPC backend (derive it from NMPCBackend)")
+            raise ParameterError(f"backend '{name}' is not an NMPC backend (derive it from "
+                                 f"NMPCBackend)")
         self.method = name.removeprefix("nmpc-")
         self.backend = backend
         self.formulation = backend.formulation
@@ -106,7 +108,8 @@ class NMPCController(Controller):
             except Exception:  # noqa: BLE001 - keep the last estimate
                 d = est.estimate.copy()
         try:
-            preview = reference_preview(reference, t, f, float(state[5]), None if d is None else d[:3])
+            preview = reference_preview(reference, t, f, float(state[5]),
+                                        None if d is None else d[:3])
             lam_x, lam_g = self._lam if self._lam is not None else (None, None)
             problem = f.problem(state, preview, self._u_prev, lam_x, lam_g, d)
             res = self.backend.solve(problem, warm_start=self._w)
@@ -116,7 +119,7 @@ class NMPCController(Controller):
         self.last_result = res
         info: dict[str, float] = {}
         if res.ok:
-            X, U = f.unpack(res.x)
+            _X, U = f.unpack(res.x)
             self._plan = U
             self._failures = 0
             try:
@@ -137,21 +140,25 @@ class NMPCController(Controller):
             self._lam = None
             info.update(fallback=1.0, cost=math.nan)
         u = np.clip(self._plan[0], P.thrust_min, P.thrust_max)
-        info.update(plan_thrust_min=float(np.min(self._plan)), plan_thrust_max=float(np.max(self._plan)))
+        info.update(plan_thrust_min=float(np.min(self._plan)),
+                    plan_thrust_max=float(np.max(self._plan)))
         self._u_prev = u
         if "step_norm" in res.extras:
             info["step_norm"] = float(res.extras["step_norm"])
         if est is not None:
             est.record(t, state, u)
-            info.update(zip(("dist_fx", "dist_fy", "dist_fz", "dist_mx", "dist_my", "dist_mz"), map(float, d)))
+            info.update(zip(("dist_fx", "dist_fy", "dist_fz", "dist_mx", "dist_my", "dist_mz"),
+                            map(float, d), strict=True))
             info["dist_force_norm"] = float(np.linalg.norm(d[:3]))
         return Command(thrusts=u, solve=res, info=info)
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "period": self.period, "method": self.method, **self.formulation.describe()}
+        return {"name": self.name, "period": self.period, "method": self.method,
+                **self.formulation.describe()}
 
 
-def make_nmpc(method: str = "ipopt", believed: QuadrotorParams | None = None, **options: Any) -> NMPCController:
+def make_nmpc(method: str = "ipopt", believed: QuadrotorParams | None = None,
+              **options: Any) -> NMPCController:
     """A standalone NMPC controller: ``make_nmpc("rti", horizon=20, step=0.05)``.
 
     ``method`` is ``"ipopt"`` (IPOPT to convergence), ``"rti"`` (real-time iteration) or an

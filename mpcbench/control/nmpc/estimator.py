@@ -60,7 +60,8 @@ class DisturbanceEstimator:
         self.force_max = o.disturbance_force_limit * P.mass * P.gravity
         hover = P.hover_thrust
         roll_pitch = 2.0 * P.arm_length * min(hover - P.thrust_min, P.thrust_max - hover)
-        self.torque_max = o.disturbance_torque_limit * np.array([roll_pitch, roll_pitch, P.yaw_authority()])
+        self.torque_max = o.disturbance_torque_limit * np.array([roll_pitch, roll_pitch,
+                                                                 P.yaw_authority()])
         self.reset()
 
     def reset(self) -> None:
@@ -93,4 +94,5 @@ class DisturbanceEstimator:
 
     def record(self, t: float, state: np.ndarray, thrusts: np.ndarray) -> None:
         """Remember the measured state at ``t`` and the thrusts applied from then on."""
-        self._prev = (float(t), np.array(state, dtype=np.float64), np.array(thrusts, dtype=np.float64))
+        self._prev = (float(t), np.array(state, dtype=np.float64),
+                      np.array(thrusts, dtype=np.float64))

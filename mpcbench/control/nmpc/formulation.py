@@ -31,7 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from mpcbench.control.nmpc.model import ND, NREF, NU, NX, casadi_dynamics, casadi_rk4, casadi_rotation
+from mpcbench.control.nmpc.model import (
+    ND,
+    NREF,
+    NU,
+    NX,
+    casadi_dynamics,
+    casadi_rk4,
+    casadi_rotation,
+)
 from mpcbench.control.nmpc.options import NMPCOptions
 from mpcbench.errors import ParameterError
 from mpcbench.model.params import QuadrotorParams
@@ -129,8 +137,8 @@ class NMPCFormulation:
             H = 2 * ca.mtimes(Jr.T, Jr)
             grad = 2 * ca.mtimes(Jr.T, self.r_sym)
             A = ca.jacobian(self.g_sym, self.w_sym)
-            self._lin = ca.Function("nmpc_gn_qp", [self.w_sym, self.p_sym], [H, grad, A, self.g_sym],
-                                    ["w", "p"], ["H", "g", "A", "c"])
+            self._lin = ca.Function("nmpc_gn_qp", [self.w_sym, self.p_sym],
+                                    [H, grad, A, self.g_sym], ["w", "p"], ["H", "g", "A", "c"])
         return self._lin
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,7 +161,8 @@ class NMPCFormulation:
         out[:-s] = w[s:]
         u_last = w[-s:-NX]
         out[-s:-NX] = u_last
-        d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=np.float64).reshape(ND)
+        d = np.zeros(ND) if disturbance is None \
+            else np.asarray(disturbance, dtype=np.float64).reshape(ND)
         out[-NX:] = np.asarray(self.Fd(w[-NX:], u_last, d)).reshape(-1)
         return out
 
@@ -177,23 +186,29 @@ class NMPCFormulation:
 
     def parameters(self, x_meas, preview: np.ndarray, u_prev, disturbance=None) -> np.ndarray:
         """The NLP parameter vector for a measured state, a preview (N+1, 13), the last input
-        and the disturbance held over the horizon (6: force, inertial; torque, body; default zero)."""
+        and the disturbance held over the horizon (6: force, inertial; torque, body; default
+        zero)."""
         preview = np.asarray(preview, dtype=np.float64)
         if preview.shape != (self.N + 1, NREF):
-            raise ParameterError(f"preview must have shape ({self.N + 1}, {NREF}), got {preview.shape}")
+            raise ParameterError(f"preview must have shape ({self.N + 1}, {NREF}), got "
+                                 f"{preview.shape}")
         d = np.zeros(ND) if disturbance is None else np.asarray(disturbance, dtype=np.float64)
         if d.shape != (ND,) or not np.all(np.isfinite(d)):
-            raise ParameterError(f"disturbance must be a finite vector of shape ({ND},), got {np.shape(disturbance)}")
+            raise ParameterError(f"disturbance must be a finite vector of shape ({ND},), got "
+                                 f"{np.shape(disturbance)}")
         return np.concatenate([np.asarray(x_meas, dtype=np.float64).reshape(NX),
-                               np.asarray(u_prev, dtype=np.float64).reshape(NU), d, preview.ravel()])
+                               np.asarray(u_prev, dtype=np.float64).reshape(NU), d,
+                               preview.ravel()])
 
     def problem(self, x_meas, preview: np.ndarray, u_prev, lam_x0: np.ndarray | None = None,
-                lam_g0: np.ndarray | None = None, disturbance=None) -> "NMPCProblem":
+                lam_g0: np.ndarray | None = None, disturbance=None) -> NMPCProblem:
         """The problem of one step (see :class:`NMPCProblem`)."""
-        return NMPCProblem(self, self.parameters(x_meas, preview, u_prev, disturbance), lam_x0, lam_g0)
+        return NMPCProblem(self, self.parameters(x_meas, preview, u_prev, disturbance), lam_x0,
+                           lam_g0)
 
     def describe(self) -> dict[str, Any]:
-        d = {f.name: getattr(self.options, f.name) for f in fields(NMPCOptions) if f.name != "believed"}
+        d = {f.name: getattr(self.options, f.name) for f in fields(NMPCOptions)
+             if f.name != "believed"}
         return {**d, "n": self.n, "believed_mass": self.params.mass}
 
 
@@ -205,13 +220,14 @@ class NMPCProblem:
     (largest dynamics / initial-state defect or thrust-bound excess).
     """
 
-    def __init__(self, formulation: NMPCFormulation, p: np.ndarray, lam_x0: np.ndarray | None = None,
-                 lam_g0: np.ndarray | None = None) -> None:
+    def __init__(self, formulation: NMPCFormulation, p: np.ndarray,
+                 lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> None:
         self.formulation = formulation
         self.p = np.asarray(p, dtype=np.float64)
         if self.p.shape != (formulation.n_par,):
             raise ParameterError(f"p must have shape ({formulation.n_par},), got {self.p.shape}")
-        ok = lambda a, n: a is not None and np.shape(a) == (n,) and np.all(np.isfinite(a))  # noqa: E731
+        def ok(a, n):
+            return a is not None and np.shape(a) == (n,) and np.all(np.isfinite(a))
         self.lam_x0 = np.asarray(lam_x0, dtype=np.float64) if ok(lam_x0, formulation.n) else None
         self.lam_g0 = np.asarray(lam_g0, dtype=np.float64) if ok(lam_g0, formulation.ng) else None
 

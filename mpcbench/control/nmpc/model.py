@@ -16,10 +16,11 @@ from mpcbench.model.kinematics import euler_rates, rotation_entries
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.plant import N_DIST, N_STATE
 
-__all__ = ["casadi_dynamics", "casadi_rk4", "casadi_rotation", "NX", "NU", "ND", "NREF"]
+__all__ = ["ND", "NREF", "NU", "NX", "casadi_dynamics", "casadi_rk4", "casadi_rotation"]
 
 NX, NU = N_STATE, 4
-#: per-node reference layout: position (3), inertial velocity (3), roll, pitch, yaw, body rates (3), thrust
+#: per-node reference layout: position (3), inertial velocity (3), roll, pitch, yaw,
+#: body rates (3), thrust
 NREF = 13
 #: disturbance parameters: force (3, inertial, N), torque (3, body, N m)
 ND = N_DIST
@@ -29,7 +30,8 @@ def casadi_rotation(phi, theta, psi):
     """``T(psi, theta, phi)`` as a 3x3 CasADi expression."""
     import casadi as ca
 
-    e = rotation_entries(ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta), ca.cos(psi), ca.sin(psi))
+    e = rotation_entries(ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta), ca.cos(psi),
+                         ca.sin(psi))
     return ca.vertcat(ca.horzcat(*e[0:3]), ca.horzcat(*e[3:6]), ca.horzcat(*e[6:9]))
 
 
@@ -50,7 +52,8 @@ def casadi_dynamics(params: QuadrotorParams | None = None):
     I = ca.DM(P.inertia_matrix)
     Iinv = ca.DM(np.linalg.inv(P.inertia_matrix))
     pos_dot = T @ v
-    att_dot = ca.vertcat(*euler_rates(ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.tan(theta), w[0], w[1], w[2]))
+    att_dot = ca.vertcat(*euler_rates(ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.tan(theta),
+                                      w[0], w[1], w[2]))
     f_ext = ca.vertcat(d[0], d[1], d[2] - m * P.gravity)
     thrust = u[0] + u[1] + u[2] + u[3]
     v_dot = -ca.cross(w, v) + (T.T @ f_ext + ca.vertcat(0, 0, thrust)) / m

@@ -55,8 +55,8 @@ def reference_preview(reference: Reference, t: float, formulation: NMPCFormulati
     out[:, 6] = phi
     out[:, 7] = theta
     out[:, 8] = yaw
-    out[:, 9], out[:, 10], out[:, 11] = body_rates(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                                                    0.0, 0.0, s.yaw_rate)
+    out[:, 9], out[:, 10], out[:, 11] = body_rates(np.cos(phi), np.sin(phi), np.cos(theta),
+                                                    np.sin(theta), 0.0, 0.0, s.yaw_rate)
     if force is None:
         out[:, 12] = P.hover_thrust
     else:
