@@ -65,7 +65,7 @@ def cmd_studies(args) -> int:
 
     from mpcbench.study.parse import parse_study, shipped_studies
 
-    rows = []
+    rows: list[tuple[str, int | str, str, str]] = []
     for name, res in shipped_studies().items():
         try:
             study = parse_study(res.read_text(), f"{name} (shipped study)")

@@ -20,8 +20,9 @@ passed with their full dense pattern so that the pattern never changes.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -64,6 +65,10 @@ class ClarabelBackend(Backend):
         "PrimalInfeasible": Status.INFEASIBLE, "DualInfeasible": Status.INFEASIBLE,
         "AlmostPrimalInfeasible": Status.INFEASIBLE, "AlmostDualInfeasible": Status.INFEASIBLE,
         "MaxIterations": Status.ITERATION_LIMIT, "MaxTime": Status.TIME_LIMIT}
+
+    _solver: Any  # a clarabel.DefaultSolver, or None
+    _key: tuple | None
+    _pat: tuple[DensePattern, Callable[[Any], bool]] | None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

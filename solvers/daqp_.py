@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -71,6 +71,7 @@ class DAQPBackend(Backend):
         self.reset()
 
     _eq_free = False
+    _model: Any  # a daqp.Model, or None
 
     def reset(self) -> None:
         self._model = None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -90,7 +90,7 @@ class NMPCIpopt(NMPCBackend):
     def _solve(self, problem: NMPCProblem, warm_start):
         f = problem.formulation
         setup = self._ensure(f)
-        args = {"p": problem.p, "lbx": f.lbw, "ubx": f.ubw, "lbg": 0.0, "ubg": 0.0}
+        args: dict[str, Any] = {"p": problem.p, "lbx": f.lbw, "ubx": f.ubw, "lbg": 0.0, "ubg": 0.0}
         if warm_start is not None and problem.lam_g0 is not None:
             solver = self._warm
             args.update(x0=warm_start, lam_g0=problem.lam_g0,

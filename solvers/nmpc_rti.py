@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +54,7 @@ class NMPCRTI(NMPCBackend):
         lin = formulation.gauss_newton_qp()
         self._lin = lin
         H, A = lin.sparsity_out(0), lin.sparsity_out(2)
+        opts: dict[str, Any]
         if self.options.qpsol == "qrqp":
             opts = {"print_iter": False, "print_header": False, "print_info": False}
         else:

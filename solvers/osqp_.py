@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.silence import silenced_stdout
@@ -68,6 +68,9 @@ class OSQPBackend(Backend):
     _STATUS: ClassVar[dict[int, Status]] = {
         1: Status.OPTIMAL, 2: Status.INACCURATE, 3: Status.INFEASIBLE, 4: Status.INFEASIBLE,
         5: Status.INFEASIBLE, 6: Status.INFEASIBLE, 7: Status.ITERATION_LIMIT, 8: Status.TIME_LIMIT}
+
+    _solver: Any  # an osqp.OSQP, or None
+    _pat: tuple[DensePattern, DensePattern] | None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

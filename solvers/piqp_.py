@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -55,6 +55,9 @@ class PIQPBackend(Backend):
     _STATUS: ClassVar[dict[str, Status]] = {
         "PIQP_SOLVED": Status.OPTIMAL, "PIQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
         "PIQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE, "PIQP_DUAL_INFEASIBLE": Status.INFEASIBLE}
+
+    _solver: Any  # a piqp solver, or None
+    _key: tuple | None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)

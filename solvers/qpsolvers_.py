@@ -27,6 +27,7 @@ import time
 import warnings
 from contextlib import nullcontext
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +36,7 @@ from mpcbench.backends.silence import silenced_stdout
 from mpcbench.core.conversions import to_qpsolvers_problem
 
 # High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
-_ACCURATE = {
+_ACCURATE: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True,
                "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},

@@ -94,7 +94,7 @@ def refresh() -> None:
 
 
 def _all_names(installed_only: bool) -> list[str]:
-    names = []
+    names: list[str] = []
     for ep_name in sorted(_entry_points()):
         obj = _load(ep_name)
         if isinstance(obj, BrokenPlugin):

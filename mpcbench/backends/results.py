@@ -24,6 +24,8 @@ class Status(str, enum.Enum):
     TIME_LIMIT = "time_limit"
     ERROR = "error"                      # the solver failed, raised or returned a non-finite point
 
+    _usable: bool  # not a member: set per member below
+
     @property
     def has_solution(self) -> bool:
         """Whether a point usable as a control move comes with this status."""

@@ -100,7 +100,7 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     reference = reference or Helix()
     dist = _disturbance(disturbance)
     rows, logs = [], {}
-    runs = [(m, m, {}) for m in methods]
+    runs: list[tuple[str, str, dict[str, Any]]] = [(m, m, {}) for m in methods]
     if compare:
         runs += [(f"{m}-no-est", m, {"disturbance_estimation": False}) for m in methods]
     for label, method, extra in runs:
@@ -114,7 +114,7 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
             _times.append(time.perf_counter() - t0)
             return out
 
-        ctrl.step = timed_step  # the whole controller step, not just the solve
+        ctrl.step = timed_step  # type: ignore[method-assign]  # the whole step, not just the solve
         log = simulate(ctrl, reference, plant=plant, disturbance=dist, duration=duration, dt=dt)
         logs[label] = log
         m = compute_metrics(log, window=(transient, math.inf))

@@ -104,7 +104,7 @@ def record_qps(n_steps: int = 2000, preset: str = "tuned", reference=None) -> Re
         inputs.append(args)
         return original(eta_e, u_prev, eta_d, vd)
 
-    ctrl.builder.build = build
+    ctrl.builder.build = build  # type: ignore[method-assign]  # records every QP built
     log = simulate(ctrl, reference, duration=n_steps * ctrl.period)
     if log.status.value != "completed":
         raise RuntimeError(f"the recording run ended early: {log.status.value} ({log.reason})")
@@ -128,7 +128,7 @@ def export_qpsolvers(seq: RecordedSequence, directory: str | Path) -> list[Path]
 
 def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
     rows = []
-    x_prev = None
+    x_prev: np.ndarray | None = None
     backend.reset()
     for qp, x_ref in zip(seq.qps, seq.reference, strict=True):
         if not warm:
@@ -207,7 +207,8 @@ def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
         raw.solve(qp)
     backend.reset()
     raw.reset()
-    t_mb, t_raw = [], []
+    t_mb: list[float] = []
+    t_raw: list[float] = []
     calls = [(backend.solve, t_mb), (raw.solve, t_raw)]
     for k, qp in enumerate(seq.qps):
         for solve, times in (calls if k % 2 == 0 else calls[::-1]):
@@ -232,7 +233,7 @@ def _full_step(name: str, seq: RecordedSequence) -> dict:
     b.reset()
     builder.reset()
     times, builds = [], []
-    x_prev = None
+    x_prev: np.ndarray | None = None
     for args in seq.inputs:
         t0 = time.perf_counter()
         qp = builder.build(*args)

@@ -19,13 +19,14 @@ __all__ = ["make_raw"]
 
 def _upper_pattern(n: int):
     """Row indices, column pointers and flat dense indices of a full upper-triangular CSC."""
-    cols, rows = [], []
+    cols: list[int] = []
+    rows: list[int] = []
     for j in range(n):
         rows.extend(range(j + 1))
         cols.extend([j] * (j + 1))
-    rows, cols = np.array(rows), np.array(cols)
+    r, c = np.array(rows), np.array(cols)
     indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-    return rows, indptr, rows * n + cols
+    return r, indptr, r * n + c
 
 
 class _Raw:

@@ -63,7 +63,7 @@ from mpcbench.core.scoring import score
 from mpcbench.errors import ParameterError
 from mpcbench.model.kinematics import body_rates, flat_attitude, nb_rotation, nb_wrap_angle
 from mpcbench.model.params import QuadrotorParams
-from mpcbench.model.references import Reference
+from mpcbench.model.references import Reference, RefSample
 from mpcbench.model.smc import SMC, SMCGains
 
 __all__ = ["MPCSMC", "PRESETS", "CascadePreset", "make_mpc_smc", "mpc_qp", "operating_point"]
@@ -110,15 +110,15 @@ class _ReferenceCache:
     def __init__(self, period: float, chunk: int = 1000) -> None:
         self.period = period
         self.chunk = chunk
-        self.reference = None
+        self.reference: Reference | None = None
         self.k0 = 0
-        self.sample = None
+        self.sample: RefSample | None = None
 
-    def reset(self, reference) -> None:
+    def reset(self, reference: Reference) -> None:
         self.reference = reference
         self.sample = None
 
-    def __call__(self, t: float, reference):
+    def __call__(self, t: float, reference: Reference):
         """(pos, vel, acc, jerk, yaw, yaw_rate) at ``t``."""
         k = round(t / self.period)
         if reference is not self.reference or abs(k * self.period - t) > 1e-9 * max(1.0, abs(t)):
@@ -189,6 +189,8 @@ class MPCSMC(Controller):
     name : str, optional
         Name for tables (default ``"mpc-smc:<backend>"``).
     """
+
+    inner: SMC  # always set: the cascade's velocity loop
 
     def __init__(self, backend: Backend | str = "daqp", settings: MPCSettings | None = None, *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,

@@ -41,6 +41,7 @@ class StandaloneSMC(Controller):
     """
 
     name = "smc"
+    inner: SMC  # always set
 
     def __init__(self, believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  position_gain: float = 1.0, period: float = 0.01) -> None:

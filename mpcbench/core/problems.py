@@ -147,7 +147,7 @@ def random_qp_sequence(n: int, m: int, count: int, rng: np.random.Generator, *,
         new = lambda: (_dense_spd(n, rng), rng.standard_normal((m, n)))  # noqa: E731
     H, A = new()
     kinds = _row_kinds(m, n, rng, free_rows=False, equality=equality)
-    qps = []
+    qps: list[QP] = []
     for _ in range(count):
         if vary_matrices and qps:
             H, A = new()

@@ -168,7 +168,8 @@ class SumOfTerms(Disturbance):
 class FunctionDisturbance(Disturbance):
     """Wrap a vectorised function ``f(t: ndarray) -> (n, 6) ndarray``."""
 
-    function: Callable = field(default=None)
+    # required in practice: with the default None, evaluate fails (kept: public signature)
+    function: Callable = field(default=None)  # type: ignore[assignment]
     name: str = "function"
 
     def evaluate(self, t) -> np.ndarray:
@@ -180,8 +181,9 @@ class FunctionDisturbance(Disturbance):
         return out
 
 
-DISTURBANCES = {"none": NoDisturbance, "constant": ConstantDisturbance, "seed": SeedDisturbance,
-                "terms": SumOfTerms}
+DISTURBANCES: dict[str, type[Disturbance]] = {"none": NoDisturbance,
+                                              "constant": ConstantDisturbance,
+                                              "seed": SeedDisturbance, "terms": SumOfTerms}
 
 
 def make_disturbance(name: str, **params) -> Disturbance:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -72,11 +73,13 @@ class QuadrotorParams:
         check_positive("kappa", self.kappa)
         check_positive("thrust_coefficient", self.thrust_coefficient)
         check_positive("thrust_min", self.thrust_min, allow_zero=True)
-        if self.thrust_max is None:
-            object.__setattr__(self, "thrust_max", 2.5 * self.mass * self.gravity / 4.0)
-        check_positive("thrust_max", self.thrust_max)
-        if self.thrust_max <= self.thrust_min:
-            raise ParameterError(f"thrust_max ({self.thrust_max:g} N) must exceed thrust_min "
+        thrust_max = self.thrust_max
+        if thrust_max is None:
+            thrust_max = 2.5 * self.mass * self.gravity / 4.0
+            object.__setattr__(self, "thrust_max", thrust_max)
+        check_positive("thrust_max", thrust_max)
+        if thrust_max <= self.thrust_min:
+            raise ParameterError(f"thrust_max ({thrust_max:g} N) must exceed thrust_min "
                                  f"({self.thrust_min:g} N)")
         check_positive("motor_time_constant", self.motor_time_constant, allow_zero=True)
         for name in ("mass", "arm_length", "gravity", "kappa", "thrust_coefficient", "thrust_min",
@@ -127,7 +130,7 @@ class QuadrotorParams:
         f = self.mass * self.gravity if collective is None else float(collective)
         # Mz = kappa (b - a) with b = F2 + F4, a = F1 + F3, a + b = f, each pair in
         # [2 Fmin, 2 Fmax].
-        b = min(f - 2 * self.thrust_min, 2 * self.thrust_max)
+        b = min(f - 2 * self.thrust_min, 2 * cast(float, self.thrust_max))  # float after init
         return self.kappa * max(2 * b - f, 0.0)
 
     def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> QuadrotorParams:

@@ -37,4 +37,4 @@ def check_vec3(name: str, value, *, positive: bool = False, allow_zero: bool = T
     if positive and (np.any(arr < 0) or (not allow_zero and np.any(arr == 0))):
         raise ParameterError(f"{name} must be {'non-negative' if allow_zero else 'positive'}, got "
                              f"{arr.tolist()}")
-    return tuple(float(a) for a in arr)
+    return float(arr[0]), float(arr[1]), float(arr[2])

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +125,7 @@ def tracking_metrics() -> tuple[str, ...]:
 
 
 def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
-                    settle_tol: float = 0.1, gravity: float = 9.81) -> dict[str, float]:
+                    settle_tol: float = 0.1, gravity: float = 9.81) -> dict[str, Any]:
     """All metrics of one run over ``window`` (s), as :func:`metric_table` defines them.
 
     ``gravity`` is the plant's (for the reference attitude). Returns ``status``, ``t_end``
@@ -132,7 +133,7 @@ def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
     ``<info>_mean/_p95/_max`` for every per-step number the controller logged).
     """
     t0, t1 = window
-    out: dict[str, float] = {"status": log.status.value, "t_end": log.t_end}
+    out: dict[str, Any] = {"status": log.status.value, "t_end": log.t_end}
     sel = (log.t >= t0) & (log.t <= t1)
     err = log.position_error
     nerr = np.linalg.norm(err, axis=1)

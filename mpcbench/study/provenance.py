@@ -44,7 +44,7 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
     from mpcbench import __version__
     from mpcbench.backends.registry import solver_info
 
-    libs = {}
+    libs: dict[str, str | None] = {}
     for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite",
                  "qpsolvers", "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed"):
         try:

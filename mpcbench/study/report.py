@@ -163,8 +163,8 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
     fig_dir.mkdir(exist_ok=True)
     for scenario, g in runs.groupby("scenario"):
         first = g.sort_values("seed").drop_duplicates(subset=["controller", "preset", "backend"])
-        traces = [(r, load_trace(out, r["run_id"])) for _, r in first.iterrows()]
-        traces = [(r, tr) for r, tr in traces if tr is not None and tr["t"].size > 1]
+        loaded = [(r, load_trace(out, r["run_id"])) for _, r in first.iterrows()]
+        traces = [(r, tr) for r, tr in loaded if tr is not None and tr["t"].size > 1]
         traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
         if not traces:
             continue

@@ -30,7 +30,7 @@ CONTROLLER_KEYS = ({"type", "presets", "backends", "options"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
                   "gains"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
-BELIEF_KEYS = ({"mass", "inertia"}, set())
+BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
 #: the preset and backend columns of a controller type without presets or backends
 NO_PRESET = NO_BACKEND = "-"
 

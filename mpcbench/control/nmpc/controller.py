@@ -147,6 +147,7 @@ class NMPCController(Controller):
             info["step_norm"] = float(res.extras["step_norm"])
         if est is not None:
             est.record(t, state, u)
+            assert d is not None  # estimated above whenever there is an estimator
             info.update(zip(("dist_fx", "dist_fy", "dist_fz", "dist_mx", "dist_my", "dist_mz"),
                             map(float, d), strict=True))
             info["dist_force_norm"] = float(np.linalg.norm(d[:3]))

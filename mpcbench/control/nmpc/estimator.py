@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -59,7 +60,8 @@ class DisturbanceEstimator:
         self.inertia = P.inertia_matrix
         self.force_max = o.disturbance_force_limit * P.mass * P.gravity
         hover = P.hover_thrust
-        roll_pitch = 2.0 * P.arm_length * min(hover - P.thrust_min, P.thrust_max - hover)
+        roll_pitch = 2.0 * P.arm_length * min(hover - P.thrust_min,
+                                              cast(float, P.thrust_max) - hover)
         self.torque_max = o.disturbance_torque_limit * np.array([roll_pitch, roll_pitch,
                                                                  P.yaw_authority()])
         self.reset()

@@ -75,11 +75,11 @@ class NMPCFormulation:
 
         X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)]
         U = [ca.SX.sym(f"u{k}", NU) for k in range(N)]
-        w = []
+        parts = []
         for k in range(N):
-            w += [X[k], U[k]]
-        w.append(X[N])
-        w = ca.vertcat(*w)
+            parts += [X[k], U[k]]
+        parts.append(X[N])
+        w = ca.vertcat(*parts)
         x_meas, u_prev = ca.SX.sym("x_meas", NX), ca.SX.sym("u_prev", NU)
         dist = ca.SX.sym("dist", ND)
         R = ca.SX.sym("ref", NREF, N + 1)
@@ -96,16 +96,16 @@ class NMPCFormulation:
                               math.sqrt(scale * o.w_velocity) * (V - r[3:6]),
                               math.sqrt(scale * o.w_rates) * (x[9:12] - r[9:12]))
 
-        res, g = [], [X[0] - x_meas]
+        res, defects = [], [X[0] - x_meas]
         su, sd = math.sqrt(h * o.w_thrust), math.sqrt(h * o.w_thrust_rate) / h
         for k in range(N):
             r = R[:, k]
             res += [state_residual(X[k], r, h), su * (U[k] - r[12] - counter),
                     sd * (U[k] - (u_prev if k == 0 else U[k - 1]))]
-            g.append(self.Fd(X[k], U[k], dist) - X[k + 1])
+            defects.append(self.Fd(X[k], U[k], dist) - X[k + 1])
         res.append(state_residual(X[N], R[:, N], h * o.terminal_factor))
         r_all = ca.vertcat(*res)
-        g = ca.vertcat(*g)
+        g = ca.vertcat(*defects)
         J = ca.sumsqr(r_all)
         self.w_sym, self.p_sym, self.r_sym, self.g_sym, self.J_sym = w, p, r_all, g, J
         self.n_par = p.shape[0]
@@ -118,7 +118,7 @@ class NMPCFormulation:
         lbw[self.u_index] = P.thrust_min
         ubw[self.u_index] = P.thrust_max
         self.lbw, self.ubw = lbw, ubw
-        self._lin = None
+        self._lin: Any = None
         self.build_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------ helpers
