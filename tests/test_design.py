@@ -186,7 +186,8 @@ def test_every_backend_declares_a_known_kind_and_problem_type(name):
     cls = solver_class(name)
     assert isinstance(cls.kind, Kind) and cls.name == name
     assert cls.problem_type is mpcbench.QP or cls.kind is Kind.NLP
-    assert cls.provider() is not None and cls.provider()[0] == "mpcbench"  # the built-in ones
+    if cls.__module__.startswith("mpcbench_solvers."):  # the built-in ones: mpcbench provides them
+        assert cls.provider() is not None and cls.provider()[0] == "mpcbench"
 
 
 def test_a_backend_refuses_a_problem_of_another_type():

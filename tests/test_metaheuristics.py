@@ -339,6 +339,7 @@ def test_algorithm_parameters_are_validated(name, option, value):
 
 @pytest.mark.parametrize("name", CONVERGENCE)
 def test_warm_start_is_injected_only_when_asked(name, mpc_problems):
+    _population_based(name)
     qps, x_stars = mpc_problems
     assert type(get_solver(name)).warm_starts
     for qp, xs in zip(qps[:3], x_stars, strict=False):

@@ -111,7 +111,9 @@ class Backend(abc.ABC):
         prov = cls.provider()
         if cls.extra and prov is not None:
             return f"pip install '{prov[0]}[{cls.extra}]'"
-        return f"pip install {cls.distribution or missing}"
+        primary = cls.requires[0] if cls.requires else None
+        dist = cls.distribution if cls.distribution and missing == primary else missing
+        return f"pip install {dist}"
 
     @classmethod
     def check_installed(cls) -> None:
@@ -123,16 +125,13 @@ class Backend(abc.ABC):
 
     @classmethod
     def version(cls) -> str:
-        """Version of the underlying solver library ("-" if it is missing); the providing
-        package's version for a backend without a library."""
+        """Version of the underlying solver library ("-" if it is missing); for a backend
+        without a library the providing package's version ("-" if no installed package
+        provides the class)."""
         dist = cls.distribution or (cls.requires[0] if cls.requires else None)
         if dist is None:
             prov = cls.provider()
-            if prov is not None:
-                return prov[1]
-            from mpcbench import __version__
-
-            return __version__
+            return prov[1] if prov is not None else "-"
         try:
             return importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
@@ -173,6 +172,11 @@ class Backend(abc.ABC):
             return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
                                extras={"error": f"{type(exc).__name__}: {exc}"})
         wall = time.perf_counter() - t0
+        if type(raw) is not RawSolution or type(raw.status) is not Status:
+            error = (f"_solve returned {type(raw).__name__} with status "
+                     f"{getattr(raw, 'status', None)!r}, not a RawSolution with a Status")
+            return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
+                               extras={"error": error})
         x, status, extras = raw.x, raw.status, raw.extras
         if x is not None:
             if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
@@ -184,6 +188,7 @@ class Backend(abc.ABC):
                           "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
                 x, status = None, Status.ERROR
         if x is None and status._usable:
+            extras = {**extras, "error": f"status {status.value} without a point"}
             status = Status.ERROR
         return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time,
                            wall, raw.evaluations, extras, problem=qp)

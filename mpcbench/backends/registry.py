@@ -76,11 +76,15 @@ def _load(name: str):
         obj = ep.load()
     except Exception as exc:  # noqa: BLE001 - a broken plugin must not break the registry
         return BrokenPlugin(name, exc)
-    if isinstance(obj, type) and issubclass(obj, BackendFamily):
-        obj = obj()
+    try:
+        if isinstance(obj, type) and issubclass(obj, BackendFamily):
+            obj = obj()
+    except Exception as exc:  # noqa: BLE001 - a family that cannot be built is a broken plugin
+        return BrokenPlugin(name, exc)
     if not (isinstance(obj, BackendFamily) or (isinstance(obj, type) and issubclass(obj, Backend))):
-        raise TypeError(f"entry point '{name}' in group {ENTRY_POINT_GROUP} must name a Backend "
-                        f"subclass or a BackendFamily, got {obj!r}")
+        return BrokenPlugin(name, TypeError(f"entry point '{name}' in group {ENTRY_POINT_GROUP} "
+                                            f"must name a Backend subclass or a BackendFamily, "
+                                            f"got {obj!r}"))
     target = type(obj) if isinstance(obj, BackendFamily) else obj
     if "_provider" not in vars(target):  # the package that declared the entry point provides it
         target._provider = _distribution(ep)
@@ -100,16 +104,20 @@ def _all_names(installed_only: bool) -> list[str]:
         if isinstance(obj, BrokenPlugin):
             continue
         if isinstance(obj, BackendFamily):
-            try:
-                members = obj.members()
-            except ImportError:
-                members = []
-            names.extend(f"{ep_name}:{m}" for m in members)
+            names.extend(f"{ep_name}:{m}" for m in _members(obj))
         elif not installed_only or obj.is_installed():
             names.append(ep_name)
     names.extend(n for n, c in sorted(_REGISTERED.items())
                  if n not in names and (not installed_only or c.is_installed()))
     return names
+
+
+def _members(family: BackendFamily) -> list[str]:
+    """A family's members; none when its library is missing or listing them fails."""
+    try:
+        return list(family.members())
+    except Exception:  # noqa: BLE001 - a failing family must not break the registry
+        return []
 
 
 def available_solvers(installed_only: bool = True) -> list[str]:
@@ -137,10 +145,7 @@ def solver_class(name: str) -> type[Backend]:
         if isinstance(family, BrokenPlugin):
             raise SolverNotInstalled(f"backend '{name}' failed to load: {family.error}")
         if isinstance(family, BackendFamily):
-            try:
-                members = family.members()
-            except ImportError:
-                members = []
+            members = _members(family)
             if not members and family.requires:
                 raise SolverNotInstalled(f"backend '{name}' needs the Python package "
                                          f"'{family.requires[0]}', which is not installed: "
@@ -214,10 +219,7 @@ def solver_info(installed_only: bool = False) -> list[BackendInfo]:
                                         ""))
             continue
         if isinstance(obj, BackendFamily):
-            try:
-                members = obj.members()
-            except ImportError:
-                members = []
+            members = _members(obj)
             if not members and not installed_only:
                 rows.append(BackendInfo(f"{ep_name}:<name>", obj.kind.value, "-", False, False,
                                         False, _package(type(obj)._provider, type(obj).__module__),
@@ -225,6 +227,9 @@ def solver_info(installed_only: bool = False) -> list[BackendInfo]:
             rows.extend(_info(solver_class(f"{ep_name}:{m}")) for m in members)
         elif obj.is_installed() or not installed_only:
             rows.append(_info(obj))
-    rows.extend(_info(c) for _, c in sorted(_REGISTERED.items())
-                if c.is_installed() or not installed_only)
-    return rows
+    # a backend registered in-process shadows an entry point of the same name (solver_class uses it)
+    by_name = {r.name: r for r in rows}
+    for n, c in sorted(_REGISTERED.items()):
+        if c.is_installed() or not installed_only:
+            by_name[n] = _info(c)
+    return list(by_name.values())

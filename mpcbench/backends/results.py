@@ -85,7 +85,8 @@ class SolveResult:
     setup_time, solve_time : float
         Seconds spent in the solver's setup/update and in its solve call.
     wall_time : float
-        Seconds for the whole :meth:`Backend.solve` call, wrapper included.
+        Seconds of the backend's ``_solve`` call as :meth:`Backend.solve` measures it (setup,
+        update and solve together; the wrapper's own checks and scoring are outside it).
     evaluations : int
         Objective evaluations (metaheuristics; 0 for exact solvers).
     extras : dict

@@ -14,8 +14,8 @@
    with :func:`mpcbench.core.scoring.score`:
    relative cost gap, constraint violation, first-move error; and time it.
 
-Reported per backend and mode: success rate (a solution with violation <= 1e-6
-and relative cost gap <= 1e-6 for exact backends; any solution for the others),
+Reported per backend and mode: success rate (a solution with violation <= 1e-6, and for
+exact backends a relative cost gap <= 1e-6 as well),
 median / p95 / max wall time per call, median setup time, deadline misses
 against Ts, median and max cost gap, max violation, and the **shifted geometric
 mean** of the wall times, ``exp(mean(log(t + s))) - s`` with ``s = 10 us``:

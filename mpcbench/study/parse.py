@@ -133,7 +133,7 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
 def _validate_gains(ctx, key, gains: dict) -> None:
     from mpcbench.model.smc import SMCGains
 
-    names = {f.name for f in dataclasses.fields(SMCGains)}
+    names = {f.name for f in dataclasses.fields(SMCGains)} - {"switching"}
     for k in gains:
         if k not in names:
             ctx.fail(f"{key}.{k}", f"an SMC gain among {', '.join(sorted(names))}")
@@ -166,7 +166,7 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
 
     _check_keys(ctx, c, key, CONTROLLER_KEYS)
     types = controller_types()
-    if c["type"] not in types:
+    if not isinstance(c["type"], str) or c["type"] not in types:
         ctx.fail(f"{key}.type", f"one of {', '.join(types)}", c["type"])
     ctype = types[c["type"]]
     if not ctype.presets:
@@ -259,6 +259,9 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         if sw not in ("sat", "sign"):
             ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
         win = _window(ctx, f"{key}.window", s["window"]) if "window" in s else None
+        if win is not None and win[0] >= duration:
+            ctx.fail(f"{key}.window", f"a window starting before the duration ({duration} s)",
+                     list(win))
         gains = s.get("gains", {})
         if not isinstance(gains, dict):
             ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)

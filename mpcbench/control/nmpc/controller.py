@@ -95,6 +95,7 @@ class NMPCController(Controller):
             self.estimator.reset()
 
     def reset(self, reference: Reference, state0: np.ndarray) -> None:
+        self.backend.reset()
         self._clear()
 
     def step(self, t: float, state: np.ndarray, reference: Reference) -> Command:

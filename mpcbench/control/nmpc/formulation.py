@@ -251,12 +251,25 @@ class NMPCProblem:
     def initial_guess(self) -> np.ndarray:
         return self.formulation.initial_guess(self.x_meas)
 
+    def _point(self, x) -> np.ndarray | None:
+        """``x`` as a float array if it is a finite decision vector of this problem, else None."""
+        if x is None:
+            return None
+        x = np.asarray(x, dtype=np.float64)
+        return x if x.shape == (self.n,) and np.all(np.isfinite(x)) else None
+
     def cost(self, x) -> float:
-        return float(self.formulation.cost_fn(np.asarray(x, dtype=np.float64), self.p))
+        """The NLP objective at ``x`` (NaN for a missing, mis-shaped or non-finite point)."""
+        w = self._point(x)
+        return math.nan if w is None else float(self.formulation.cost_fn(w, self.p))
 
     def violation(self, x) -> float:
+        """Largest dynamics / initial-state defect or thrust-bound excess at ``x`` (inf for a
+        missing, mis-shaped or non-finite point)."""
         f = self.formulation
-        x = np.asarray(x, dtype=np.float64)
+        x = self._point(x)
+        if x is None:
+            return math.inf
         g = np.asarray(f.g_fn(x, self.p)).reshape(-1)
         bound = max(float(np.max(f.lbw - x)), float(np.max(x - f.ubw)), 0.0)
         return max(float(np.max(np.abs(g))), bound)
