@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
+import numba as nb
 import numpy as np
 
 from mpcbench.errors import ParameterError
@@ -29,6 +30,16 @@ __all__ = ["PARAMS_LEN", "P_ARM", "P_FMAX", "P_FMIN", "P_G", "P_I", "P_IINV", "P
 # thrust_min, thrust_max, motor_time_constant
 P_MASS, P_I, P_IINV, P_ARM, P_KAPPA, P_G, P_FMIN, P_FMAX, P_TAU = 0, 1, 10, 19, 20, 21, 22, 23, 24
 PARAMS_LEN = 25
+
+
+def rotor_torques(f1: Any, f2: Any, f3: Any, f4: Any, l: Any, k: Any) -> tuple:
+    """The seed's mixer: body torques ``(l (F4 - F2), l (F1 - F3), kappa (F4 + F2 - F3 - F1))``
+    of rotor thrusts ``F1..F4`` with arm ``l`` and drag-to-thrust ratio ``k`` (plain arithmetic:
+    it serves floats, numpy arrays and CasADi expressions; ``nb_rotor_torques`` is compiled)."""
+    return l * (f4 - f2), l * (f1 - f3), k * (f4 + f2 - f3 - f1)
+
+
+nb_rotor_torques = nb.njit(cache=True, nogil=True)(rotor_torques)
 
 
 @dataclass(frozen=True)
@@ -117,12 +128,11 @@ class QuadrotorParams:
 
     @property
     def mixer(self) -> np.ndarray:
-        """4x4 map from rotor thrusts (N) to [collective thrust (N), Mx, My, Mz (N m)]."""
+        """4x4 map from rotor thrusts (N) to [collective thrust (N), Mx, My, Mz (N m)]
+        (:func:`rotor_torques` applied to each rotor alone)."""
         l, k = self.arm_length, self.kappa
-        return np.array([[1.0, 1.0, 1.0, 1.0],
-                         [0.0, -l, 0.0, l],
-                         [l, 0.0, -l, 0.0],
-                         [-k, k, -k, k]])
+        cols = [rotor_torques(e[0], e[1], e[2], e[3], l, k) for e in np.eye(4)]
+        return np.vstack([np.ones(4), np.array(cols).T])
 
     def yaw_authority(self, collective: float | None = None) -> float:
         """Largest |Mz| (N m) available at ``collective`` thrust (default hover) with zero

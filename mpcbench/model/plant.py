@@ -31,7 +31,16 @@ import numpy as np
 
 from mpcbench.errors import ParameterError
 from mpcbench.model.kinematics import nb_euler_rates, nb_rotation
-from mpcbench.model.params import P_ARM, P_G, P_I, P_IINV, P_KAPPA, P_MASS, QuadrotorParams
+from mpcbench.model.params import (
+    P_ARM,
+    P_G,
+    P_I,
+    P_IINV,
+    P_KAPPA,
+    P_MASS,
+    QuadrotorParams,
+    nb_rotor_torques,
+)
 
 __all__ = ["N_DIST", "N_STATE", "X_ATT", "X_POS", "X_RATES", "X_VEL", "Quadrotor", "mix",
            "nb_derivative", "nb_rk4", "rk4_step", "state_derivative", "unmix"]
@@ -78,9 +87,10 @@ def nb_derivative(x, F, dist, p, out):
     Iw0 = I[0] * wx + I[1] * wy + I[2] * wz
     Iw1 = I[3] * wx + I[4] * wy + I[5] * wz
     Iw2 = I[6] * wx + I[7] * wy + I[8] * wz
-    t0 = l * (F[3] - F[1]) + dist[3] - (wy * Iw2 - wz * Iw1)
-    t1 = l * (F[0] - F[2]) + dist[4] - (wz * Iw0 - wx * Iw2)
-    t2 = k * (F[3] + F[1] - F[2] - F[0]) + dist[5] - (wx * Iw1 - wy * Iw0)
+    m0, m1, m2 = nb_rotor_torques(F[0], F[1], F[2], F[3], l, k)
+    t0 = m0 + dist[3] - (wy * Iw2 - wz * Iw1)
+    t1 = m1 + dist[4] - (wz * Iw0 - wx * Iw2)
+    t2 = m2 + dist[5] - (wx * Iw1 - wy * Iw0)
     Ii = p[P_IINV:P_IINV + 9]
     out[9] = Ii[0] * t0 + Ii[1] * t1 + Ii[2] * t2
     out[10] = Ii[3] * t0 + Ii[4] * t1 + Ii[5] * t2
@@ -132,13 +142,9 @@ def mix(params: QuadrotorParams, thrusts) -> np.ndarray:
 
 
 def unmix(params: QuadrotorParams, wrench) -> np.ndarray:
-    """Inverse of :func:`mix`: [collective, Mx, My, Mz] -> rotor thrusts (no saturation)."""
-    f, tx, ty, tz = _vec("wrench", wrench, 4)
-    l, k = params.arm_length, params.kappa
-    b = 0.5 * (f + tz / k)  # F2 + F4
-    a = 0.5 * (f - tz / k)  # F1 + F3
-    return np.array([0.5 * (a + ty / l), 0.5 * (b - tx / l), 0.5 * (a - ty / l),
-                     0.5 * (b + tx / l)])
+    """Inverse of :func:`mix`: [collective, Mx, My, Mz] -> rotor thrusts (no saturation; the
+    SMC's compiled allocation, which desaturates, is :func:`mpcbench.model.smc.nb_allocate`)."""
+    return np.linalg.solve(params.mixer, _vec("wrench", wrench, 4))
 
 
 def state_derivative(state, thrusts, params: QuadrotorParams | None = None, force=None,

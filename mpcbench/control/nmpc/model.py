@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from mpcbench.model.kinematics import euler_rates, rotation_entries
-from mpcbench.model.params import QuadrotorParams
+from mpcbench.model.params import QuadrotorParams, rotor_torques
 from mpcbench.model.plant import N_DIST, N_STATE
 
 __all__ = ["ND", "NREF", "NU", "NX", "casadi_dynamics", "casadi_rk4", "casadi_rotation"]
@@ -58,7 +58,7 @@ def casadi_dynamics(params: QuadrotorParams | None = None):
     thrust = u[0] + u[1] + u[2] + u[3]
     v_dot = -ca.cross(w, v) + (T.T @ f_ext + ca.vertcat(0, 0, thrust)) / m
     l, k = P.arm_length, P.kappa
-    M = ca.vertcat(l * (u[3] - u[1]), l * (u[0] - u[2]), k * (u[3] + u[1] - u[2] - u[0])) + d[3:6]
+    M = ca.vertcat(*rotor_torques(u[0], u[1], u[2], u[3], l, k)) + d[3:6]
     w_dot = Iinv @ (M - ca.cross(w, I @ w))
     return ca.Function("quadrotor_ode", [x, u, d], [ca.vertcat(pos_dot, att_dot, v_dot, w_dot)],
                        ["x", "u", "d"], ["xdot"])
