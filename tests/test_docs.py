@@ -138,6 +138,16 @@ def test_every_python_block_of_the_readme_runs(tmp_path):
 
 
 # ------------------------------------------------------------------------------ README
+def test_readme_plugin_example_is_the_packaged_example():
+    """The README shows docs/plugin_example as it is (the package the tests install)."""
+    text = README.read_text()
+    section = _section(text, "## Writing a backend plugin")
+    toml = re.search(r"```toml\n(.*?)```", section, flags=re.S).group(1)
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    assert toml == (DOCS / "plugin_example" / "pyproject.toml").read_text()
+    assert code == (DOCS / "plugin_example" / "mpcbench_slsqp" / "__init__.py").read_text()
+
+
 def test_readme_links_the_contracts():
     text = README.read_text()
     for page in ("docs/backends.md", "docs/studies.md", "docs/metrics.md", "docs/deviations.md"):
