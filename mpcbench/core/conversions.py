@@ -40,10 +40,10 @@ __all__ = ["DensePattern", "canonical_csc", "row_kinds", "to_qpsolvers_problem"]
 def row_kinds(lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Boolean masks ``(eq, up, lo)``: equality rows, rows with a finite upper side and rows
     with a finite lower side that are not equality rows (see the module docstring)."""
-    eq = (lb == ub) & np.isfinite(lb)
-    up = np.isfinite(ub) & ~eq
-    lo = np.isfinite(lb) & ~eq
-    return eq, up, lo
+    finite_lb = np.isfinite(lb)
+    eq = (lb == ub) & finite_lb
+    other = ~eq
+    return eq, np.isfinite(ub) & other, finite_lb & other
 
 
 def to_qpsolvers_problem(qp: QP, *, sparse: bool = False, dense: bool = True) -> Any:
