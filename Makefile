@@ -27,7 +27,7 @@ test: $(STAMP)
 
 bench: benchmarks
 
-# Regenerate every committed table, figure and trace under results/ (about 6 minutes on 2 cores).
+# Regenerate every committed table, figure and trace under results/ (about 4 minutes on 2 cores).
 studies: $(STAMP)
 	for s in default optimisers disturbance robustness switching presets smoke; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --out results/$$s || exit 1; \
