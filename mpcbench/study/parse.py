@@ -84,12 +84,14 @@ def _str_list(ctx, key, v, *, allow_empty=False):
     return tuple(v)
 
 
-def _window(ctx, key, v):
+def _window(ctx, key, v, duration: float):
     if not isinstance(v, list) or len(v) != 2:
         ctx.fail(key, "a list [start, end] of two numbers", v)
     a, b = (_number(ctx, key, x, nonneg=True) for x in v)
     if b <= a:
         ctx.fail(key, "end > start", v)
+    if a >= duration:
+        ctx.fail(key, f"a window starting before the duration ({duration} s)", v)
     return (a, b)
 
 
@@ -231,7 +233,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     time_limit = st.get("time_limit")
     if time_limit is not None:
         time_limit = _number(ctx, "study.time_limit", time_limit, positive=True)
-    window = _window(ctx, "study.window", st["window"]) if "window" in st else (0.0, duration)
+    window = (_window(ctx, "study.window", st["window"], duration) if "window" in st
+              else (0.0, duration))
     settle_tol = _number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
 
     ctrls = data["controllers"]
@@ -258,10 +261,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         sw = s.get("switching", "sat")
         if sw not in ("sat", "sign"):
             ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
-        win = _window(ctx, f"{key}.window", s["window"]) if "window" in s else None
-        if win is not None and win[0] >= duration:
-            ctx.fail(f"{key}.window", f"a window starting before the duration ({duration} s)",
-                     list(win))
+        win = _window(ctx, f"{key}.window", s["window"], duration) if "window" in s else None
         gains = s.get("gains", {})
         if not isinstance(gains, dict):
             ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
@@ -309,9 +309,6 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
                   settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
                   text)
-    if window[0] >= duration:
-        ctx.fail("study.window", f"a window starting before the duration ({duration} s)",
-                 list(window))
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study
