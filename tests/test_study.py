@@ -195,6 +195,11 @@ BAD = {
     "bad baseline": (TINY.replace('"chattering"]', '"chattering"]\nbaseline = "moon"'),
                      "tables[0].baseline"),
     "missing tables": (TINY.split("[[tables]]")[0], "tables: missing required key"),
+    "type not a string": (TINY.replace('type = "smc"', 'type = ["smc"]'),
+                          "controllers[0].type: expected one of"),
+    "scenario window past the end": (
+        TINY.replace('switching = "sign"', 'switching = "sign"\nwindow = [2.0, 3.0]'),
+        "scenarios[2].window: expected a window starting before the duration"),
 }
 
 
