@@ -48,11 +48,14 @@ def cmd_run(args) -> int:
 
     study = load_study(args.study)
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
+    if args.resume and args.overwrite:
+        raise StudyError("--resume and --overwrite: give one of them")
     if args.resume and not (out / "runs").is_dir():
         raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
-                     scheduler=args.scheduler, resume=args.resume, progress=not args.quiet)
+                     scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
+                     progress=not args.quiet)
     write_report(out, study)
     n_ok = int((runs["status"] == "completed").sum())
     print((out / "summary.md").read_text())
@@ -223,7 +226,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local process pool (default) or a Dask distributed cluster")
     r.add_argument("--scheduler", help="address of a running Dask scheduler (with --executor dask)")
     r.add_argument("--resume", action="store_true",
-                   help="run only the grid points missing from --out")
+                   help="run only the grid points missing from --out (the stored ones must match "
+                        "the study)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="delete the runs stored in --out and run the study again")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 

@@ -91,8 +91,9 @@ def _progress(total: int, initial: int, enabled: bool):
 
 
 def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
-              scheduler: str | None = None, resume: bool = False, progress: bool = True,
-              on_result: Callable[[dict], None] | None = None) -> pd.DataFrame:
+              scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
+              progress: bool = True, on_result: Callable[[dict], None] | None = None
+              ) -> pd.DataFrame:
     """Run every missing grid point of ``study`` into ``out`` and return the run table."""
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
