@@ -30,7 +30,7 @@ bench: benchmarks
 # Regenerate every committed table, figure and trace under results/ (about 4 minutes on 2 cores).
 studies: $(STAMP)
 	for s in default optimisers disturbance robustness switching presets smoke; do \
-		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --out results/$$s || exit 1; \
+		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
 	done
 
 # The performance benchmarks quoted in the README (ratios against their reference, one run each);

@@ -133,7 +133,7 @@ def test_interrupt_keeps_finished_runs(tmp_path):
 
 def test_parallel_pool_matches_serial(tmp_path):
     study = load_study(_write(tmp_path, TINY))
-    a = run_study(study, tmp_path / "a", progress=False, workers=1)
+    a = run_study(study, tmp_path / "a", progress=False, executor="inline")
     b = run_study(study, tmp_path / "b", progress=False, workers=2)
     pd.testing.assert_frame_equal(_stable(a), _stable(b))
 

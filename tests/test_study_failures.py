@@ -71,7 +71,8 @@ metrics = ["rmse_z", "solver_failures", "fallback_mean"]
 
 def test_failing_backends_are_recorded_and_the_study_completes(tmp_path, bad_backends):
     study = parse_study(STUDY, tmp_path / "failures.toml")
-    runs = run_study(study, tmp_path / "out", progress=False).set_index("backend")
+    # backends registered in-process: the inline executor (worker processes do not see them)
+    runs = run_study(study, tmp_path / "out", progress=False, executor="inline").set_index("backend")
     assert len(runs) == 5
     # every solve failed: recorded per step, the cascade held its previous command and flew on
     for name in ("test-raising", "test-nan"):
@@ -94,7 +95,7 @@ def test_controller_construction_error_is_a_recorded_run(tmp_path, bad_backends,
 
     monkeypatch.setattr(runner, "build_controller", broken)
     study = parse_study(STUDY, tmp_path / "failures.toml")
-    runs = run_study(study, tmp_path / "out", progress=False)
+    runs = run_study(study, tmp_path / "out", progress=False, executor="inline")
     assert set(runs["status"]) == {"error"}
     assert runs["reason"].str.contains("cannot build").all()
 
@@ -104,7 +105,7 @@ def test_a_run_over_its_time_limit_is_recorded(tmp_path, bad_backends):
                          'name = "slow"\nduration = 5.0\ntime_limit = 0.5')
     text = text.replace('backends = ["test-raising", "test-nan", "test-slow", "daqp"]',
                         'backends = ["test-slow"]')
-    runs = run_study(parse_study(text, tmp_path / "slow.toml"), tmp_path / "out",
+    runs = run_study(parse_study(text, tmp_path / "slow.toml"), tmp_path / "out", executor="inline",
                      progress=False).set_index("backend")
     assert runs.loc["test-slow", "status"] == "time_limit"
     assert "wall time" in runs.loc["test-slow", "reason"]

@@ -1,33 +1,58 @@
 """The study runner: every grid point is an independent closed-loop run.
 
-Runs go to a local process pool (default) or to a Dask distributed cluster.
-As soon as a run ends, its row is written atomically (``runs/<id>.json`` by
-write-then-rename) and ``runs.csv`` is rewritten atomically from all finished
-rows, so an interrupted study (Ctrl-C, kill -9) loses nothing finished;
-``resume=True`` runs only what is missing. A run that diverges, whose backend
-fails or raises, or that exceeds the per-run time limit is recorded with its
-status and reason, and the study goes on.
+Runs go to supervised local worker processes (default), a Dask cluster or the calling process
+(:mod:`mpcbench.study.executors`). As soon as a run ends, its record is written atomically
+(``runs/<id>.json`` by write-then-rename) and ``runs.csv`` is rewritten from all records, so an
+interrupted study (Ctrl-C, kill -9) loses nothing finished. A run that diverges, whose backend
+fails, raises or crashes its process, or that exceeds its time limit is recorded with its status
+and reason, and the study goes on.
+
+What a directory holds is never lost or reused without being asked: a directory with stored
+runs is refused unless ``resume`` (run only the missing ones) or ``overwrite`` (delete them and
+start again) is given; ``resume`` refuses a directory of another study, and every stored run
+whose full definition (its :class:`~mpcbench.study.schema.RunSpec`: duration, dt, window,
+gains, options, scenario, seed) differs from the study's, naming the difference; a record that
+cannot be read is named and run again. A lock keeps a second runner out of the directory.
+
+Each worker runs every (controller, preset, backend) once for a few controller steps before its
+first timed run of it (:func:`warm_up`), so that numba's compilation or cache load and the
+first-call costs of solver libraries never fall inside a timed step.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import dataclasses
+import hashlib
 import json
 import sys
 import time
+import tomllib
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from mpcbench.errors import MpcbenchError, StudyError
 from mpcbench.study.provenance import provenance
 from mpcbench.study.schema import RunSpec, Study
-from mpcbench.study.storage import atomic_write, load_rows, runs_table, store_result, trace_of_log
+from mpcbench.study.storage import (
+    atomic_write,
+    clean_temporary,
+    load_store,
+    runs_table,
+    store_result,
+    study_lock,
+    trace_of_log,
+)
 
-__all__ = ["build_controller", "execute_run", "run_study"]
+__all__ = ["WARM_UP_STEPS", "build_controller", "execute_run", "run_study", "spec_dict",
+           "spec_hash", "warm_up"]
+
+#: controller steps of the untimed warm-up run of each (controller, preset, backend) per process
+WARM_UP_STEPS = 3
 
 
 # ------------------------------------------------------------ building a run
@@ -58,27 +83,78 @@ def build_controller(spec: RunSpec, believed):
     return ctype.build(BuildRequest(spec.preset, spec.backend, options, gains, believed))
 
 
-def execute_run(spec: RunSpec) -> dict[str, Any]:
-    """Run one grid point; never raises. Returns ``{"row": {...}, "trace": {...}}``."""
-    from mpcbench.simulation.metrics import compute_metrics
+def spec_dict(spec: RunSpec) -> dict[str, Any]:
+    """Everything that defines a run, as plain JSON data (what its record stores)."""
+    return json.loads(json.dumps(dataclasses.asdict(spec), sort_keys=True, default=list))
+
+
+def spec_hash(spec: RunSpec) -> str:
+    """A fingerprint of :func:`spec_dict`: equal exactly when the runs are defined alike."""
+    return hashlib.sha256(json.dumps(spec_dict(spec), sort_keys=True).encode()).hexdigest()
+
+
+def _simulate(spec: RunSpec, duration: float | None = None):
+    """Build the run's scenario and controller and fly it; ``(log, plant)``."""
     from mpcbench.simulation.simulate import simulate
 
-    row: dict[str, Any] = dict(spec.key())
-    t0 = time.perf_counter()
-    trace: dict[str, np.ndarray] = {}
+    ref, dist, plant, believed = _scenario_objects(spec)
+    controller = build_controller(spec, believed)
+    log = simulate(controller, ref, plant=plant, disturbance=dist, dt=spec.dt,
+                   duration=spec.duration if duration is None else duration,
+                   time_limit=None if duration is not None else spec.time_limit)
+    return log, plant
+
+
+_WARMED: set[tuple[str, str, str]] = set()
+
+
+def warm_up(spec: RunSpec) -> None:
+    """Fly ``spec``'s controller for :data:`WARM_UP_STEPS` steps, untimed, once per process and
+    (controller, preset, backend): compiles (or loads from numba's cache) every kernel it uses and
+    pays the solver libraries' first-call costs outside the timed run. Failures are left to the
+    timed run to record."""
+    key = (spec.controller, spec.preset, spec.backend)
+    if key in _WARMED:
+        return
+    _WARMED.add(key)
     try:
-        ref, dist, plant, believed = _scenario_objects(spec)
-        controller = build_controller(spec, believed)
-        log = simulate(controller, ref, plant=plant, disturbance=dist, duration=spec.duration,
-                       dt=spec.dt, time_limit=spec.time_limit)
+        believed = _scenario_objects(spec)[3]
+        period = build_controller(spec, believed).period
+        _simulate(spec, duration=WARM_UP_STEPS * period)
+    except Exception:  # noqa: BLE001 - the timed run records what fails
+        pass
+
+
+def execute_run(spec: RunSpec, inline: bool = False) -> dict[str, Any]:
+    """Run one grid point; returns ``{"row": {...}, "trace": {...}}`` and never raises, except a
+    KeyboardInterrupt with ``inline`` (in the calling process it is the user's Ctrl-C; in a worker,
+    which ignores SIGINT, it can only come from the code under test and is recorded)."""
+    from mpcbench.simulation.metrics import compute_metrics
+
+    row: dict[str, Any] = dict(spec.key())
+    trace: dict[str, np.ndarray] = {}
+    warm_up(spec)
+    t0 = time.perf_counter()
+    try:
+        log, plant = _simulate(spec)
         row.update(compute_metrics(log, window=spec.window, settle_tol=spec.settle_tol,
                                    gravity=plant.gravity))
         row["reason"] = log.reason
+        messages = getattr(log, "failure_messages", None)
+        if messages:
+            row["failure_messages"] = [str(m) for m in messages]
         trace = trace_of_log(log)
     except Exception as exc:  # noqa: BLE001 - a failing run is a result
         row.update(status="error", reason=f"{type(exc).__name__}: {exc}",
                    traceback=traceback.format_exc(limit=5))
+    except (SystemExit, KeyboardInterrupt) as exc:
+        if inline and isinstance(exc, KeyboardInterrupt):
+            raise
+        row.update(status="error", reason=f"{type(exc).__name__} raised inside the run: {exc}",
+                   traceback=traceback.format_exc(limit=5))
     row["wall_time"] = time.perf_counter() - t0
+    row["spec_hash"] = spec_hash(spec)
+    row["spec"] = spec_dict(spec)
     return {"row": row, "trace": trace}
 
 
@@ -90,68 +166,123 @@ def _progress(total: int, initial: int, enabled: bool):
                 desc="runs", file=sys.stderr)
 
 
+def _difference(stored: dict[str, Any], current: dict[str, Any], prefix: str = "") -> str:
+    """The first field in which two spec dicts differ, as ``key: old -> new``."""
+    for key in sorted(set(stored) | set(current)):
+        a, b = stored.get(key, "<absent>"), current.get(key, "<absent>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            inner = _difference(a, b, f"{prefix}{key}.")
+            if inner:
+                return inner
+        elif a != b:
+            return f"{prefix}{key}: {a!r} -> {b!r}"
+    return ""
+
+
+def _stored_study_name(out: Path) -> str | None:
+    try:
+        return str(tomllib.loads((out / "study.toml").read_text())["study"]["name"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _check_store(out: Path, study: Study, specs: list[RunSpec], stored: dict[str, dict],
+                 corrupt: list[str], resume: bool, overwrite: bool) -> None:
+    """Refuse what would lose or silently reuse stored runs (see the module docstring)."""
+    if not (stored or corrupt) or overwrite:
+        return
+    if not resume:
+        raise StudyError(f"{out}: holds {len(stored) + len(corrupt)} stored runs; give --resume "
+                         f"to run only the missing ones, or --overwrite to delete them and start "
+                         f"again")
+    name = _stored_study_name(out)
+    if name is not None and name != study.name:
+        raise StudyError(f"{out}: holds the runs of study '{name}', not of '{study.name}'; "
+                         f"resume that study there, or choose another --out")
+    current = {s.run_id: s for s in specs}
+    for run_id, row in sorted(stored.items()):
+        spec = current.get(run_id)
+        if spec is None:
+            raise StudyError(f"{out}: stored run {run_id} is not in the study any more; "
+                             f"--overwrite to start again, or another --out")
+        if row.get("spec_hash") != spec_hash(spec):
+            diff = (_difference(row["spec"], spec_dict(spec)) if isinstance(row.get("spec"), dict)
+                    else "stored without its definition (by an older mpcbench)")
+            raise StudyError(f"{out}: stored run {run_id} was defined otherwise ({diff}); "
+                             f"--overwrite to run the study again, or another --out")
+
+
+def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None, handle) -> None:
+    from mpcbench.study import executors
+
+    if executor == "dask":
+        executors.run_dask(todo, workers, scheduler, handle)
+    elif executor == "inline":
+        executors.run_inline(todo, handle)
+    else:
+        executors.run_local(todo, workers, handle)
+
+
 def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
               scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = True, on_result: Callable[[dict], None] | None = None
               ) -> pd.DataFrame:
-    """Run every missing grid point of ``study`` into ``out`` and return the run table."""
+    """Run every grid point of ``study`` into ``out`` (with ``resume``, only those not stored yet)
+    and return the run table.
+
+    Raises
+    ------
+    StudyError
+        ``out`` holds runs and neither ``resume`` nor ``overwrite`` is given, or ``resume`` finds
+        runs of another study or defined otherwise, or another runner holds ``out``.
+    """
+    from mpcbench.study.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        raise MpcbenchError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if resume and overwrite:
+        raise MpcbenchError("resume and overwrite: give one of them")
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    specs = study.runs()
-    rows = load_rows(out) if resume else {}
-    done = set(rows)
-    if not resume:
-        for p in (out / "runs").glob("*"):
-            p.unlink()
-    todo = [s for s in specs if s.run_id not in done]
-    (out / "study.toml").write_text(study.text)
-    prov = provenance(study, workers, executor)
-    prov["resumed"] = bool(resume)
-    atomic_write(out / "provenance.json", json.dumps(prov, indent=1).encode())
-    bar = _progress(len(specs), len(specs) - len(todo), progress)
-    failures = 0
-
-    def handle(result):
-        nonlocal failures
-        store_result(out, result, rows)
-        if result["row"].get("status") != "completed":
-            failures += 1
-        bar.update(1)
-        bar.set_postfix(failures=failures, refresh=False)
-        if on_result:
-            on_result(result)
-
     try:
-        if executor == "dask":
-            _run_dask(todo, workers, scheduler, handle)
-        elif workers <= 1:
-            for spec in todo:
-                handle(execute_run(spec))
-        else:
-            _run_pool(todo, workers, handle)
-    finally:
-        bar.close()
-    return runs_table(rows)
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"{out}: cannot create the results directory: {exc}") from None
+    specs = study.runs()
+    with study_lock(out):
+        clean_temporary(out)
+        stored, corrupt = load_store(out)
+        _check_store(out, study, specs, stored, corrupt, resume, overwrite)
+        for line in corrupt:
+            print(f"mpcbench run: stored run unreadable, run again: {out / 'runs'}/{line}",
+                  file=sys.stderr)
+        if overwrite:
+            for p in (out / "runs").glob("*"):
+                p.unlink()
+            stored = {}
+        rows = stored if resume else {}
+        todo = [s for s in specs if s.run_id not in rows]
+        atomic_write(out / "study.toml", study.text.encode())
+        prov = provenance(study, workers, executor)
+        prov.update(resumed=bool(resume), warm_up_steps=WARM_UP_STEPS)
+        atomic_write(out / "provenance.json", json.dumps(prov, indent=1).encode())
+        bar = _progress(len(specs), len(specs) - len(todo), progress)
+        failures = 0
 
+        def handle(result):
+            nonlocal failures
+            store_result(out, result, rows)
+            if result["row"].get("status") != "completed":
+                failures += 1
+            bar.update(1)
+            bar.set_postfix(failures=failures, refresh=False)
+            if on_result:
+                on_result(result)
 
-def _run_pool(todo: Iterable[RunSpec], workers: int, handle) -> None:
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")  # no inherited solver or thread state between runs
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(execute_run, s): s for s in todo}
         try:
-            for fut in cf.as_completed(futures):
-                spec = futures[fut]
-                try:
-                    handle(fut.result())
-                except cf.process.BrokenProcessPool as exc:
-                    handle({"row": {**spec.key(), "status": "error",
-                                    "reason": f"worker died: {exc}"}, "trace": {}})
-        except KeyboardInterrupt:
-            for f in futures:
-                f.cancel()
-            raise
+            _run(todo, executor, workers, scheduler, handle)
+        finally:
+            bar.close()
+    return runs_table(rows)
 
 
 def _run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle) -> None:

@@ -4,8 +4,12 @@
 its compact trace (for figures: position, attitude and reference, solve times and the
 per-step numbers, every one sampled at :data:`TRACE_RATE` and stored as float32, so that
 the committed results stay small: about 30 kB per minute of flight); ``runs.csv`` is the
-table of all records. Every file is written to a temporary name and renamed, so a reader
-never sees half a file and an interrupted study loses nothing finished.
+table of all records, a derived view rebuilt from them. Every file is written to a temporary
+name and renamed, so a reader never sees half a file and an interrupted study loses nothing
+finished; leftover temporary files are removed by the next run. Every record is validated when
+read (:func:`load_store`): one that cannot be read or does not have the shape of a record is
+named, left out of tables and run again by ``--resume``. A lock file (``.mpcbench.lock``) keeps
+two runners out of one directory.
 """
 
 from __future__ import annotations
@@ -14,13 +18,20 @@ import io
 import json
 import math
 import os
+import socket
+import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["ID_COLUMNS", "TRACE_RATE", "atomic_write", "load_rows", "load_trace", "read_runs",
-           "runs_table", "store_result", "trace_of_log"]
+__all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_RATE", "atomic_write", "clean_temporary",
+           "load_rows", "load_store", "load_trace", "read_runs", "runs_table", "store_result",
+           "study_lock", "trace_of_log"]
 
 ID_COLUMNS = ["run_id", "controller", "preset", "backend", "scenario", "seed"]
 #: samples per second of the stored traces (inner-rate and controller-rate arrays alike)
@@ -71,16 +82,122 @@ def _parse_row(text: str | bytes) -> dict:
     return {k: (float(v) if v in ("inf", "-inf") else v) for k, v in json.loads(text).items()}
 
 
-def load_rows(out: Path) -> dict[str, dict]:
-    """The stored rows under ``out/runs`` by run id."""
-    rows = {}
-    for p in sorted((out / "runs").glob("*.json")):
+#: the statuses a stored run can have: the simulator's (completed, diverged, controller_error,
+#: time_limit) and the runner's (error: the run failed outside the simulation; crashed: its
+#: process died)
+STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", "crashed")
+_TEXT = {"run_id", "controller", "preset", "backend", "scenario", "status", "reason", "traceback",
+         "spec_hash"}
+
+
+def _check_row(row: Any, run_id: str) -> None:
+    """Raise ValueError unless ``row`` has the shape of a stored run record of ``run_id``."""
+    if not isinstance(row, dict):
+        raise ValueError(f"a record is a JSON object, this is a {type(row).__name__}")
+    if row.get("run_id") != run_id:
+        raise ValueError(f"run_id {row.get('run_id')!r} does not match the file name")
+    if row.get("status") not in STATUSES:
+        raise ValueError(f"status {row.get('status')!r} is not one of {', '.join(STATUSES)}")
+    for key, value in row.items():
+        if key in _TEXT:
+            if not isinstance(value, str):
+                raise ValueError(f"'{key}' is {value!r}, not a string")
+        elif key == "seed":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"'seed' is {value!r}, not an integer")
+        elif key == "failure_messages":
+            if not (isinstance(value, list) and all(isinstance(m, str) for m in value)):
+                raise ValueError("'failure_messages' is not a list of strings")
+        elif key == "spec":
+            if not isinstance(value, dict):
+                raise ValueError("'spec' is not a JSON object")
+        elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise ValueError(f"metric '{key}' is {value!r}, not a number")
+
+
+def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
+    """The valid run records under ``out/runs`` by run id, and one line per file that is not one
+    (unreadable, not JSON, or not shaped like a record: see :func:`_check_row`)."""
+    rows: dict[str, dict] = {}
+    corrupt: list[str] = []
+    for p in sorted((Path(out) / "runs").glob("*.json")):
         try:
-            row = _parse_row(p.read_text())
-        except (json.JSONDecodeError, OSError):
-            continue  # a torn file cannot exist (rename is atomic), but never trust the disk
+            row = _parse_row(p.read_bytes().decode("utf-8"))
+            _check_row(row, p.name.removesuffix(".json"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
+            corrupt.append(f"{p.name}: {exc}")
+            continue
         rows[row["run_id"]] = row
-    return rows
+    return rows, corrupt
+
+
+def load_rows(out: Path) -> dict[str, dict]:
+    """The valid stored rows under ``out/runs`` by run id (see :func:`load_store`)."""
+    return load_store(out)[0]
+
+
+def clean_temporary(out: Path) -> list[Path]:
+    """Remove the temporary files an interrupted write left in ``out`` and ``out/runs`` (call it
+    while holding the directory's lock); returns them."""
+    out = Path(out)
+    left = [p for d in (out, out / "runs") if d.is_dir() for p in d.glob(".*.tmp")]
+    for p in left:
+        p.unlink(missing_ok=True)
+    return left
+
+
+LOCK_FILE = ".mpcbench.lock"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextmanager
+def study_lock(out: Path) -> Iterator[None]:
+    """Hold ``out``'s lock while the block runs: a second runner on the same directory gets a
+    :class:`~mpcbench.errors.StudyError` naming the holder. A lock whose process is gone (on this
+    host) is taken over."""
+    from mpcbench.errors import StudyError
+
+    out = Path(out)
+    path = out / LOCK_FILE
+    me: dict[str, Any] = {"pid": os.getpid(), "host": socket.gethostname(),
+                          "since": datetime.now(UTC).isoformat()}
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                holder = json.loads(path.read_text())
+                pid, host, since = int(holder["pid"]), str(holder["host"]), holder.get("since", "?")
+            except (OSError, ValueError, KeyError, TypeError):  # half-written by a killed run
+                pid, host, since = -1, me["host"], "?"
+            if host == me["host"] and (pid < 0 or not _alive(pid)):
+                path.unlink(missing_ok=True)  # stale: its runner is gone
+                continue
+            raise StudyError(f"{out}: in use by another mpcbench run (pid {pid} on {host}, since "
+                             f"{since}); wait for it, or remove {path} if that process is "
+                             f"gone") from None
+        with os.fdopen(fd, "w") as fh:
+            json.dump(me, fh)
+        break
+    else:  # pragma: no cover - the lock kept reappearing
+        raise StudyError(f"{out}: could not take the lock {path}")
+    try:
+        yield
+    finally:
+        try:
+            if json.loads(path.read_text()).get("pid") == me["pid"]:
+                path.unlink()
+        except (OSError, ValueError):
+            pass
 
 
 def runs_table(rows: dict[str, dict]) -> pd.DataFrame:
@@ -88,13 +205,13 @@ def runs_table(rows: dict[str, dict]) -> pd.DataFrame:
         return pd.DataFrame(columns=ID_COLUMNS)
     df = pd.DataFrame(list(rows.values()))
     first = [c for c in [*ID_COLUMNS, "status", "reason"] if c in df.columns]
-    df = df[first + sorted(c for c in df.columns if c not in first and c != "traceback")
-            + (["traceback"] if "traceback" in df.columns else [])]
+    last = [c for c in ("spec", "traceback") if c in df.columns]
+    df = df[first + sorted(c for c in df.columns if c not in first and c not in last) + last]
     return df.sort_values("run_id").reset_index(drop=True)
 
 
 def read_runs(out: Path) -> pd.DataFrame:
-    """All finished runs stored under ``out/runs`` as a table (one row per run)."""
+    """All valid runs stored under ``out/runs`` as a table (one row per run)."""
     return runs_table(load_rows(Path(out)))
 
 
@@ -117,9 +234,13 @@ def store_result(out: Path, result: dict, rows: dict[str, dict]) -> None:
 
 
 def load_trace(out: Path, run_id: str) -> dict[str, np.ndarray] | None:
-    """The stored trace of run ``run_id`` under ``out``, or None if there is none."""
+    """The stored trace of run ``run_id`` under ``out``, or None if there is none or it cannot be
+    read (a truncated or foreign file)."""
     p = Path(out) / "runs" / f"{run_id}.npz"
     if not p.exists():
         return None
-    with np.load(p) as z:
-        return {k: z[k] for k in z.files}
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None

@@ -1,0 +1,163 @@
+"""Where a study's runs execute: supervised worker processes (local), a Dask cluster, or the
+calling process (inline).
+
+**Local** (the default): a pool of worker processes started with ``spawn`` and supervised by
+`pebble <https://pypi.org/project/Pebble/>`__, which, unlike ``concurrent.futures`` (whose pool
+breaks as a whole when one worker dies), isolates every run: a run whose process dies (a
+segfault, ``os.abort()``, ``os._exit()``) is recorded as ``crashed`` with the signal or exit
+code and its worker replaced; a run over its hard time limit (``time_limit`` plus a grace, for
+a step that never returns) has its process killed and is recorded as ``time_limit``; every
+other run goes on. Workers ignore SIGINT (a Ctrl-C belongs to the runner, which stops the pool
+and keeps every finished run) and end themselves when the runner dies (a watchdog thread: pool
+workers outlive a ``kill -9`` of their parent otherwise).
+
+**Dask**: ``client.map`` on a ``distributed`` cluster; a run whose worker dies is recorded as
+``crashed``; time limits are the simulator's (between controller steps) only.
+
+**Inline**: the runs one after the other in the calling process, without isolation: for
+backends registered in-process with ``register()`` (worker processes do not see them), tests
+and debugging. A KeyboardInterrupt there stops the study.
+
+A run that never reached storage (the runner itself killed, the cluster lost) has no record
+and is run again by ``--resume``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from mpcbench.errors import MpcbenchError
+from mpcbench.study.schema import RunSpec
+
+__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "failed_result", "hard_limit", "run_dask", "run_inline",
+           "run_local"]
+
+EXECUTORS = ("local", "dask", "inline")
+#: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
+#: before its process is killed: the simulator's own check ends a run between steps
+HARD_LIMIT_GRACE = (5.0, 0.1)
+
+Handle = Callable[[dict[str, Any]], None]
+
+
+def hard_limit(spec: RunSpec) -> float | None:
+    """The wall-clock time after which a run's process is killed (None: no limit)."""
+    if spec.time_limit is None:
+        return None
+    return spec.time_limit + max(HARD_LIMIT_GRACE[0], HARD_LIMIT_GRACE[1] * spec.time_limit)
+
+
+def failed_result(spec: RunSpec, status: str, reason: str) -> dict[str, Any]:
+    """The stored result of a run that ended without a simulation log."""
+    from mpcbench.study.runner import spec_hash
+
+    return {"row": {**spec.key(), "status": status, "reason": reason, "spec_hash": spec_hash(spec)},
+            "trace": {}}
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"the run's process died on signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"the run's process died on signal {-code}"
+    return f"the run's process exited with code {code}"
+
+
+# ------------------------------------------------------------------------------- workers
+def _watch_parent(parent: int) -> None:
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != parent:  # the runner died: this worker is an orphan
+            os._exit(1)
+
+
+def _worker_init(parent: int) -> None:
+    """Run in every local worker before its first run."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-runner").start()
+
+
+def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
+    """Every run of ``todo`` in ``workers`` supervised processes (see the module docstring)."""
+    import multiprocessing as mp
+
+    from pebble import ProcessExpired, ProcessPool
+
+    from mpcbench.study.runner import execute_run
+
+    pool = ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
+                       initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        futures: dict[cf.Future, RunSpec] = {
+            pool.schedule(execute_run, args=(spec,), timeout=hard_limit(spec)): spec
+            for spec in todo}
+        for fut in cf.as_completed(futures):
+            spec = futures[fut]
+            try:
+                result = fut.result()
+            except cf.TimeoutError:
+                result = failed_result(spec, "time_limit",
+                                       f"killed at the hard limit of {hard_limit(spec):g} s "
+                                       f"(a controller step did not return)")
+            except ProcessExpired as exc:
+                result = failed_result(spec, "crashed", _exit_reason(exc.exitcode))
+            except Exception as exc:  # noqa: BLE001 - e.g. a result that cannot be pickled
+                result = failed_result(spec, "error", f"{type(exc).__name__}: {exc}")
+            handle(result)
+    except BaseException:
+        pool.stop()  # a Ctrl-C (or a failure of the runner itself): kill the workers now
+        raise
+    finally:
+        pool.close()
+        pool.join()
+
+
+def run_inline(todo: Iterable[RunSpec], handle: Handle) -> None:
+    """Every run of ``todo`` in the calling process, one after the other."""
+    from mpcbench.study.runner import execute_run
+
+    for spec in todo:
+        handle(execute_run(spec, inline=True))
+
+
+def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: Handle) -> None:
+    """Every run of ``todo`` on a Dask ``distributed`` cluster (a local one without
+    ``scheduler``)."""
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise MpcbenchError("--executor dask needs dask.distributed: "
+                            "pip install 'mpcbench[dask]'") from None
+    from mpcbench.study.runner import execute_run
+
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as exc:
+            raise MpcbenchError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+    else:
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = client.map(execute_run, todo, pure=False)
+        specs = dict(zip(futures, todo, strict=True))
+        for fut in as_completed(futures):
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its worker
+                result = failed_result(specs[fut], "crashed", f"the Dask worker running it died: "
+                                       f"{type(exc).__name__}: {exc}")
+            handle(result)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
