@@ -167,7 +167,8 @@ class Backend(abc.ABC):
         t0 = time.perf_counter()
         try:
             raw = self._solve(qp, warm_start)
-        except Exception as exc:  # noqa: BLE001 - a failing solver is a result, not a crash
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failing solver is a result:
+            # a library's sys.exit() too (a KeyboardInterrupt is left to the runner to judge)
             wall = time.perf_counter() - t0
             return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
                                extras={"error": f"{type(exc).__name__}: {exc}"})
