@@ -16,8 +16,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[all,test]'
 	touch $(STAMP)
 
+# The main job's own output directory is replaced on every `make run` (--overwrite); a study run
+# by hand into a directory that already holds runs is refused unless --resume or --overwrite.
 run: $(STAMP)
-	$(BIN)/mpcbench run
+	$(BIN)/mpcbench run --overwrite
 
 # The gates first (lint, types), then the whole test suite.
 test: $(STAMP)

@@ -9,7 +9,8 @@ code and its worker replaced; a run over its hard time limit (``time_limit`` plu
 a step that never returns) has its process killed and is recorded as ``time_limit``; every
 other run goes on. Workers ignore SIGINT (a Ctrl-C belongs to the runner, which stops the pool
 and keeps every finished run) and end themselves when the runner dies (a watchdog thread: pool
-workers outlive a ``kill -9`` of their parent otherwise).
+workers outlive a ``kill -9`` of their parent otherwise). Before the timed runs, one untimed
+warm-up per (controller, preset, backend) fills the numba cache (see ``runner.warm_up``).
 
 **Dask**: ``client.map`` on a ``distributed`` cluster; a run whose worker dies is recorded as
 ``crashed``; time limits are the simulator's (between controller steps) only.
@@ -35,13 +36,16 @@ from typing import Any
 from mpcbench.errors import MpcbenchError
 from mpcbench.study.schema import RunSpec
 
-__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "failed_result", "hard_limit", "run_dask", "run_inline",
-           "run_local"]
+__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "WARM_UP_LIMIT", "failed_result", "hard_limit",
+           "run_dask", "run_inline", "run_local"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
 #: before its process is killed: the simulator's own check ends a run between steps
 HARD_LIMIT_GRACE = (5.0, 0.1)
+#: seconds the untimed warm-up of one (controller, preset, backend) may take (compilation into
+#: an empty numba cache included) before its process is killed and the runs go ahead regardless
+WARM_UP_LIMIT = 900.0
 
 Handle = Callable[[dict[str, Any]], None]
 
@@ -90,11 +94,19 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
 
     from pebble import ProcessExpired, ProcessPool
 
-    from mpcbench.study.runner import execute_run
+    from mpcbench.study.runner import execute_run, warm_up
 
+    todo = list(todo)
     pool = ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
                        initializer=_worker_init, initargs=(os.getpid(),))
     try:
+        # first one untimed warm-up per (controller, preset, backend), outside the runs' hard
+        # limits: on an empty numba cache it compiles for a minute or more, which must count
+        # neither in a timed step nor against a run's limit; the runs' own warm-ups then load
+        # from the cache. A warm-up that fails or hangs is left to the runs to record.
+        first = {(s.controller, s.preset, s.backend): s for s in reversed(todo)}
+        cf.wait([pool.schedule(warm_up, args=(spec,), timeout=WARM_UP_LIMIT)
+                 for spec in first.values()])
         futures: dict[cf.Future, RunSpec] = {
             pool.schedule(execute_run, args=(spec,), timeout=hard_limit(spec)): spec
             for spec in todo}
