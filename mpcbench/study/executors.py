@@ -12,8 +12,11 @@ and keeps every finished run) and end themselves when the runner dies (a watchdo
 workers outlive a ``kill -9`` of their parent otherwise). Before the timed runs, one untimed
 warm-up per (controller, preset, backend) fills the numba cache (see ``runner.warm_up``).
 
-**Dask**: ``client.map`` on a ``distributed`` cluster; a run whose worker dies is recorded as
-``crashed``; time limits are the simulator's (between controller steps) only.
+**Dask**: ``client.map`` on a ``distributed`` cluster; a run whose workers die (Dask retries a
+task on another worker up to ``distributed.scheduler.allowed-failures`` times, then raises
+``KilledWorker``) is recorded as ``crashed``; a run lost to the cluster itself (a lost
+connection, a scheduler gone) is not stored, so that ``--resume`` runs it again; time limits
+are the simulator's (between controller steps) only.
 
 **Inline**: the runs one after the other in the calling process, without isolation: for
 backends registered in-process with ``register()`` (worker processes do not see them), tests
@@ -28,6 +31,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -143,7 +147,7 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
     """Every run of ``todo`` on a Dask ``distributed`` cluster (a local one without
     ``scheduler``)."""
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, KilledWorker, LocalCluster, as_completed
     except ImportError:
         raise MpcbenchError("--executor dask needs dask.distributed: "
                             "pip install 'mpcbench[dask]'") from None
@@ -162,13 +166,22 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
     try:
         futures = client.map(execute_run, todo, pure=False)
         specs = dict(zip(futures, todo, strict=True))
+        lost = 0
         for fut in as_completed(futures):
             try:
                 result = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run killed its worker
-                result = failed_result(specs[fut], "crashed", f"the Dask worker running it died: "
-                                       f"{type(exc).__name__}: {exc}")
+            except KilledWorker as exc:  # the run took down every worker it was retried on
+                result = failed_result(specs[fut], "crashed", f"the Dask workers running it died "
+                                       f"({exc})")
+            except Exception as exc:  # noqa: BLE001 - the cluster, not the run, failed: no record
+                lost += 1
+                print(f"mpcbench run: {specs[fut].run_id} not stored (the Dask cluster failed: "
+                      f"{type(exc).__name__}: {exc}); --resume runs it again", file=sys.stderr)
+                continue
             handle(result)
+        if lost:
+            print(f"mpcbench run: {lost} runs not stored (cluster failures); --resume runs them",
+                  file=sys.stderr)
     finally:
         client.close()
         if cluster is not None:

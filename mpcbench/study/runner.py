@@ -3,9 +3,9 @@
 Runs go to supervised local worker processes (default), a Dask cluster or the calling process
 (:mod:`mpcbench.study.executors`). As soon as a run ends, its record is written atomically
 (``runs/<id>.json`` by write-then-rename) and ``runs.csv`` is rewritten from all records, so an
-interrupted study (Ctrl-C, kill -9) loses nothing finished. A run that diverges, whose backend
-fails, raises or crashes its process, or that exceeds its time limit is recorded with its status
-and reason, and the study goes on.
+interrupted study (Ctrl-C, SIGTERM, kill -9) loses nothing finished. A run that diverges, whose
+backend fails, raises or crashes its process, or that exceeds its time limit is recorded with its
+status and reason, and the study goes on.
 
 What a directory holds is never lost or reused without being asked: a directory with stored
 runs is refused unless ``resume`` (run only the missing ones) or ``overwrite`` (delete them and
@@ -24,11 +24,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import signal
 import sys
+import threading
 import time
 import tomllib
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -223,6 +226,24 @@ def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None
         executors.run_local(todo, workers, handle)
 
 
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the block runs (in the main thread), SIGTERM stops the study as Ctrl-C does: the
+    workers stopped, every finished run kept, the lock released."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
               scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = True, on_result: Callable[[dict], None] | None = None
@@ -279,32 +300,9 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
                 on_result(result)
 
         try:
-            _run(todo, executor, workers, scheduler, handle)
+            with _sigterm_as_interrupt():
+                _run(todo, executor, workers, scheduler, handle)
         finally:
             bar.close()
     return runs_table(rows)
 
-
-def _run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle) -> None:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        from mpcbench.errors import MpcbenchError
-
-        raise MpcbenchError("--executor dask needs dask.distributed: "
-                            "pip install 'mpcbench[dask]'") from None
-    cluster = None
-    if scheduler:
-        client = Client(scheduler)
-    else:
-        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
-    try:
-        futures = client.map(execute_run, todo, pure=False)
-        for fut in as_completed(futures):
-            handle(fut.result())
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
