@@ -117,7 +117,9 @@ def _check_row(row: Any, run_id: str) -> None:
 
 def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
     """The valid run records under ``out/runs`` by run id, and one line per file that is not one
-    (unreadable, not JSON, or not shaped like a record: see :func:`_check_row`)."""
+    (unreadable, not JSON, or not shaped like a record: see :func:`_check_row`; or a record whose
+    trace file is there but damaged). A run named there is left out, and ``--resume`` runs it
+    again."""
     rows: dict[str, dict] = {}
     corrupt: list[str] = []
     for p in sorted((Path(out) / "runs").glob("*.json")):
@@ -127,8 +129,24 @@ def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
             corrupt.append(f"{p.name}: {exc}")
             continue
+        trace = p.with_suffix(".npz")
+        problem = _trace_problem(trace) if trace.exists() else None
+        if problem:
+            corrupt.append(f"{trace.name}: {problem}")
+            continue
         rows[row["run_id"]] = row
     return rows, corrupt
+
+
+def _trace_problem(path: Path) -> str | None:
+    """Why the trace file ``path`` cannot be read back (None: it can): every member's CRC is
+    checked, which reads the whole file (about 30 kB per minute of flight)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+        return f"not a readable trace ({exc})"
+    return f"member {bad} is damaged" if bad else None
 
 
 def load_rows(out: Path) -> dict[str, dict]:
@@ -224,6 +242,8 @@ def store_result(out: Path, result: dict, rows: dict[str, dict]) -> None:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result["trace"])
         atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue())
+    else:  # the trace of an earlier run of this id (rerun by --resume) is not this run's
+        (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
     data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default,
                       indent=1).encode()
     atomic_write(runs / f"{row['run_id']}.json", data)
