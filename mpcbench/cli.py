@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -40,18 +41,100 @@ def _positive_int(text: str) -> int:
     return v
 
 
+#: the largest --workers: 8 per CPU, at least 64 (more processes than that only oversubscribe the
+#: machine, and a pool far larger fails part-way, after the study's files are written)
+MAX_WORKERS = max(64, 8 * (os.cpu_count() or 1))
+
+#: the address schemes of a Dask scheduler (``distributed.comm``; ``inproc`` is in-process only)
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_LABEL = r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+_SCHEDULER = re.compile(rf"(?:(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://)?"
+                        rf"(?P<host>\[[0-9A-Fa-f:.]+\]|{_LABEL}(?:\.{_LABEL})*)"
+                        rf":(?P<port>[0-9]{{1,5}})")
+
+
+def _workers(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if not 1 <= v <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {MAX_WORKERS}, got "
+                                         f"{text!r}")
+    return v
+
+
+def _scheduler(text: str) -> str:
+    m = _SCHEDULER.fullmatch(text)
+    if m is None or (m["scheme"] is not None and m["scheme"].lower() not in DASK_SCHEMES) \
+            or not 1 <= int(m["port"]) <= 65535:
+        raise argparse.ArgumentTypeError(
+            f"expected host:port or <scheme>://host:port with scheme {', '.join(DASK_SCHEMES)} "
+            f"(e.g. tcp://10.0.0.5:8786), got {text!r}")
+    return text
+
+
+def _check_scheduler_reachable(address: str) -> None:
+    """Open (and close) a TCP connection to the scheduler, so that a wrong host or port is one
+    line before anything is written (the Dask handshake itself happens when the runs start)."""
+    import socket
+
+    m = _SCHEDULER.fullmatch(address)
+    assert m is not None  # checked by _scheduler
+    if (m["scheme"] or "tcp").lower() == "ucx":  # not plain TCP: left to Dask
+        return
+    host, port = m["host"].strip("[]"), int(m["port"])
+    try:
+        socket.create_connection((host, port), timeout=5.0).close()
+    except OSError as exc:
+        raise MpcbenchError(f"--scheduler {address}: cannot connect to {host} port {port} "
+                            f"({exc.strerror or exc or type(exc).__name__})") from None
+
+
+def _check_out(out: Path, label: str) -> None:
+    """The results directory can be created and written: not a file, not under a file, and the
+    directory itself (or its nearest existing parent) writable."""
+    runs = out / "runs"
+    for d in (out, runs):
+        if d.exists() and not d.is_dir():
+            raise MpcbenchError(f"{label} {out}: expected a directory, but {d} is a file")
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise MpcbenchError(f"{label} {out}: cannot be created, {existing} is a file")
+    for d in (existing, runs):
+        if d.exists() and not os.access(d, os.W_OK | os.X_OK):
+            raise MpcbenchError(f"{label} {out}: {d} is not writable")
+
+
 # ------------------------------------------------------------------- commands
 def cmd_run(args) -> int:
     from mpcbench.study.parse import load_study
     from mpcbench.study.report import write_report
     from mpcbench.study.runner import run_study
 
-    study = load_study(args.study)
-    out = Path(args.out) if args.out else DEFAULT_OUT / study.name
+    # every argument, the study file and the output folder are checked before anything is written
     if args.resume and args.overwrite:
         raise StudyError("--resume and --overwrite: give one of them")
+    if args.scheduler is not None and args.executor != "dask":
+        raise MpcbenchError(f"--scheduler {args.scheduler}: only used with --executor dask "
+                            f"(the executor is {args.executor})")
+    if args.executor == "dask":
+        import importlib.util
+
+        if importlib.util.find_spec("distributed") is None:
+            raise MpcbenchError("--executor dask needs dask.distributed: "
+                                "pip install 'mpcbench[dask]'")
+    if args.out is not None and not args.out.strip():
+        raise MpcbenchError("--out: expected a directory, got an empty path")
+    study = load_study(args.study)
+    out = Path(args.out) if args.out else DEFAULT_OUT / study.name
+    _check_out(out, "--out" if args.out else "the results directory (see --out)")
     if args.resume and not (out / "runs").is_dir():
         raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
+    if args.scheduler is not None:
+        _check_scheduler_reachable(args.scheduler)
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
@@ -220,11 +303,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "studies'; default: default)")
     r.add_argument("--out",
                    help="results directory (default: out/<study name> in the current directory)")
-    r.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
-                   help=f"parallel runs (default: the number of CPUs, {os.cpu_count() or 1} here)")
+    r.add_argument("--workers", type=_workers, default=os.cpu_count() or 1,
+                   help=f"parallel runs, 1 to {MAX_WORKERS} (8 per CPU, at least 64; default: "
+                        f"the number of CPUs, {os.cpu_count() or 1} here)")
     r.add_argument("--executor", choices=["local", "dask"], default="local",
                    help="local process pool (default) or a Dask distributed cluster")
-    r.add_argument("--scheduler", help="address of a running Dask scheduler (with --executor dask)")
+    r.add_argument("--scheduler", type=_scheduler,
+                   help="address of a running Dask scheduler, host:port or tcp://host:port "
+                        "(only with --executor dask; default: a local cluster of --workers)")
     r.add_argument("--resume", action="store_true",
                    help="run only the grid points missing from --out (the stored ones must match "
                         "the study)")

@@ -200,6 +200,24 @@ BAD = {
     "scenario window past the end": (
         TINY.replace('switching = "sign"', 'switching = "sign"\nwindow = [2.0, 3.0]'),
         "scenarios[2].window: expected a window starting before the duration"),
+    "window ending after the duration": (TINY.replace("window = [0.5, 1.5]", "window = [0.5, 2.0]"),
+                                         "study.window: expected a window ending at or before"),
+    "study name is a path": (TINY.replace('name = "tiny"', 'name = "../tiny"'),
+                             "study.name: expected a name of 1 to 64 characters"),
+    "scenario name with a slash": (TINY.replace('name = "helix-heavy"', 'name = "helix/heavy"'),
+                                   "scenarios[2].name: expected a name of 1 to 64 characters"),
+    "gain of the wrong type": (TINY.replace('switching = "sign"',
+                                            'switching = "sign"\ngains = { k_v = "high" }'),
+                               "scenarios[2].gains: k_v must be a number or 3 numbers"),
+    "dt not dividing the period": (TINY.replace("duration = 1.5", "duration = 1.5\ndt = 0.003"),
+                                   "study.dt: expected a step that divides the period of every "
+                                   "controller"),
+    "backend listed twice": (TINY.replace('type = "smc"\npresets = ["tuned", "seed"]',
+                                          'type = "mpc-smc"\nbackends = ["daqp", "DAQP"]'),
+                             "controllers[0].backends: expected distinct backend names"),
+    "reference parameter of the wrong type": (
+        TINY.replace('position = [0.0, 0.0, 0.5] }', 'position = [0.0, 0.0, 0.5], yaw = "north" }'),
+        "scenarios[0].reference: hover yaw must be a finite number"),
 }
 
 

@@ -83,6 +83,11 @@ class ControllerType:
     """Kinds of backend it takes; empty: the type takes no backends (it has no optimiser)."""
     step_info: tuple[StepInfo, ...] = ()
     """The per-step numbers its controllers log."""
+    period: Callable[[str, str, Mapping[str, Any]], float] | None = None
+    """``period(preset, backend, options)``: the outer-loop period (s) of the controller a run
+    with this preset, backend and backend options builds, without building it (a study's ``dt``
+    must divide it; checked when the study is read). None: known only once built (checked when
+    each run starts)."""
 
     def gains(self, preset: str, switching: str, overrides: Mapping[str, Any]) -> SMCGains | None:
         """The SMC gains of ``preset`` with the scenario's switching function and gain overrides."""
@@ -157,6 +162,26 @@ def _build_nmpc(req: BuildRequest) -> Controller:
     return make_nmpc(method=req.backend, believed=req.believed, **req.options)
 
 
+def _smc_period(preset: str, backend: str, options: Mapping[str, Any]) -> float:
+    import inspect
+
+    from mpcbench.control.standalone import StandaloneSMC
+
+    return float(inspect.signature(StandaloneSMC).parameters["period"].default)
+
+
+def _cascade_period(preset: str, backend: str, options: Mapping[str, Any]) -> float:
+    from mpcbench.control.cascade import PRESETS
+
+    return float(PRESETS[preset].mpc.sample_time)
+
+
+def _nmpc_period(preset: str, backend: str, options: Mapping[str, Any]) -> float:
+    from mpcbench.backends.registry import solver_class
+
+    return float(solver_class(backend).parse_options(dict(options)).step)
+
+
 def _builtin_types() -> list[ControllerType]:
     from mpcbench.control.cascade import PRESETS
 
@@ -164,16 +189,17 @@ def _builtin_types() -> list[ControllerType]:
         ControllerType("smc",
                        "the standalone SMC: velocity command from the position error, no optimiser",
                        _build_smc, presets={"seed": SMCGains.seed(), "tuned": SMCGains.tuned()},
-                       default_presets=("tuned",)),
+                       default_presets=("tuned",), period=_smc_period),
         ControllerType("mpc-smc",
                        "the seed's cascade: velocity-loop MPC (a QP backend) over the SMC",
                        _build_cascade, presets={name: p.gains for name, p in PRESETS.items()},
                        default_presets=("tuned",),
                        backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC}),
-                       step_info=_CASCADE_INFO),
+                       step_info=_CASCADE_INFO, period=_cascade_period),
         ControllerType("nmpc",
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
-                       _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO),
+                       _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO,
+                       period=_nmpc_period),
     ]
 
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import abc
 import math
-from collections.abc import Callable
+import numbers
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -43,6 +45,21 @@ def _window(t, t_start, t_end):
     return ((t >= t_start) & (t <= t_end)).astype(np.float64)[:, None]
 
 
+def _is_real(v: Any) -> TypeGuard[float]:
+    """A real number (Python or numpy), not a boolean."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+def _check_times(what: str, t_start, t_end) -> None:
+    """ParameterError naming the field unless both are real numbers (not NaN; +-inf allowed)
+    with ``t_end >= t_start``."""
+    for key, v in (("t_start", t_start), ("t_end", t_end)):
+        if not _is_real(v) or math.isnan(v):
+            raise ParameterError(f"{what} {key} must be a number (s), got {v!r}")
+    if not t_end >= t_start:
+        raise ParameterError(f"{what} t_end ({t_end}) must be >= t_start ({t_start})")
+
+
 @dataclass(frozen=True)
 class NoDisturbance(Disturbance):
     name: str = "none"
@@ -63,14 +80,14 @@ class ConstantDisturbance(Disturbance):
 
     def __post_init__(self):
         for key in ("force", "torque"):
-            v = np.asarray(getattr(self, key), dtype=float)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
+            v = getattr(self, key)
+            items = list(v) if isinstance(v, (list, tuple, np.ndarray)) else None
+            if items is None or len(items) != 3 or not all(_is_real(a) and math.isfinite(a)
+                                                           for a in items):
                 raise ParameterError(f"constant disturbance {key} must be a finite 3-vector, got "
-                                     f"{getattr(self, key)!r}")
-            object.__setattr__(self, key, tuple(float(a) for a in v))
-        if not self.t_end >= self.t_start:
-            raise ParameterError(f"disturbance t_end ({self.t_end}) must be >= t_start "
-                                 f"({self.t_start})")
+                                     f"{v!r}")
+            object.__setattr__(self, key, tuple(float(a) for a in items))
+        _check_times("constant disturbance", self.t_start, self.t_end)
 
     def evaluate(self, t) -> np.ndarray:
         t = _t(t)
@@ -95,6 +112,12 @@ class SeedDisturbance(Disturbance):
     t_end: float = 60.0
     scale: float = 1.0
     name: str = "seed"
+
+    def __post_init__(self):
+        _check_times("seed disturbance", self.t_start, self.t_end)
+        if not _is_real(self.scale) or not math.isfinite(self.scale):
+            raise ParameterError(f"seed disturbance scale must be a finite number, got "
+                                 f"{self.scale!r}")
 
     def evaluate(self, t) -> np.ndarray:
         t = _t(t)
@@ -125,7 +148,13 @@ class SumOfTerms(Disturbance):
     def __post_init__(self):
         parsed = []
         allowed = {"channel", "amplitude", "omega", "phase", "t_start", "t_end"}
+        if not isinstance(self.terms, (list, tuple)):
+            raise ParameterError(f"disturbance terms must be a list of tables (keys "
+                                 f"{', '.join(sorted(allowed))}), got {self.terms!r}")
         for i, term in enumerate(self.terms):
+            if not isinstance(term, Mapping):
+                raise ParameterError(f"disturbance term {i} must be a table (keys "
+                                     f"{', '.join(sorted(allowed))}), got {term!r}")
             term = dict(term)
             unknown = sorted(set(term) - allowed)
             if unknown:
@@ -141,8 +170,11 @@ class SumOfTerms(Disturbance):
             for key, default in (("amplitude", None), ("omega", 0.0), ("phase", math.pi / 2),
                                  ("t_start", 0.0), ("t_end", math.inf)):
                 v = term.get(key, default)
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-                    raise ParameterError(f"disturbance term {i}: '{key}' must be a number, got "
+                if not _is_real(v) or math.isnan(v) or (key in ("amplitude", "omega", "phase")
+                                                        and not math.isfinite(v)):
+                    what = "a finite number" if key in ("amplitude", "omega", "phase") \
+                        else "a number"
+                    raise ParameterError(f"disturbance term {i}: '{key}' must be {what}, got "
                                          f"{v!r}")
                 vals.append(float(v))
             if vals[4] < vals[3]:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import abc
 import math
+import numbers
 from dataclasses import dataclass, fields
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -56,6 +58,27 @@ def _t(t) -> np.ndarray:
     return np.atleast_1d(np.asarray(t, dtype=np.float64))
 
 
+def _is_real(v: Any) -> TypeGuard[float]:
+    """A real number (Python or numpy), not a boolean."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+def _check_number(ref: str, field: str, v, *, positive: bool = False) -> None:
+    """ParameterError naming the field unless ``v`` is a finite (positive) real number."""
+    if not _is_real(v) or not math.isfinite(v) or (positive and not v > 0):
+        raise ParameterError(f"{ref} {field} must be a {'positive' if positive else 'finite'} "
+                             f"{'finite ' if positive else ''}number, got {v!r}")
+
+
+def _check_vec3(ref: str, field: str, v) -> tuple[float, float, float]:
+    """A finite 3-vector of real numbers as a tuple of floats (ParameterError naming the field)."""
+    items = list(v) if isinstance(v, (list, tuple, np.ndarray)) else None
+    if items is None or len(items) != 3 or not all(_is_real(a) and math.isfinite(a)
+                                                   for a in items):
+        raise ParameterError(f"{ref} {field} must be a finite 3-vector, got {v!r}")
+    return float(items[0]), float(items[1]), float(items[2])
+
+
 @dataclass(frozen=True)
 class Helix(Reference):
     """The seed's helix ``x = R sin(w t), y = R - R cos(w t), z = c t, psi = w t``.
@@ -71,10 +94,12 @@ class Helix(Reference):
     name: str = "helix"
 
     def __post_init__(self):
-        if not self.radius > 0 or not math.isfinite(self.radius):
-            raise ParameterError(f"helix radius must be positive, got {self.radius!r}")
-        if not math.isfinite(self.omega) or not math.isfinite(self.climb):
-            raise ParameterError("helix omega and climb must be finite")
+        _check_number("helix", "radius", self.radius, positive=True)
+        _check_number("helix", "omega", self.omega)
+        _check_number("helix", "climb", self.climb)
+        if not isinstance(self.yaw_follows, (bool, np.bool_)):
+            raise ParameterError(f"helix yaw_follows must be true or false, got "
+                                 f"{self.yaw_follows!r}")
 
     def evaluate(self, t) -> RefSample:
         t = _t(t)
@@ -104,10 +129,8 @@ class Hover(Reference):
     name: str = "hover"
 
     def __post_init__(self):
-        p = np.asarray(self.position, dtype=float)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ParameterError(f"hover position must be a finite 3-vector, got {self.position!r}")
-        object.__setattr__(self, "position", tuple(float(v) for v in p))
+        object.__setattr__(self, "position", _check_vec3("hover", "position", self.position))
+        _check_number("hover", "yaw", self.yaw)
 
     def evaluate(self, t) -> RefSample:
         t = _t(t)
@@ -133,11 +156,9 @@ class Step(Reference):
 
     def __post_init__(self):
         for key in ("start", "end"):
-            p = np.asarray(getattr(self, key), dtype=float)
-            if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise ParameterError(f"step {key} must be a finite 3-vector, got "
-                                     f"{getattr(self, key)!r}")
-            object.__setattr__(self, key, tuple(float(v) for v in p))
+            object.__setattr__(self, key, _check_vec3("step", key, getattr(self, key)))
+        _check_number("step", "t_step", self.t_step)
+        _check_number("step", "yaw", self.yaw)
 
     def evaluate(self, t) -> RefSample:
         t = _t(t)
@@ -164,8 +185,9 @@ class Lemniscate(Reference):
     name: str = "lemniscate"
 
     def __post_init__(self):
-        if not self.amplitude > 0:
-            raise ParameterError(f"lemniscate amplitude must be positive, got {self.amplitude!r}")
+        _check_number("lemniscate", "amplitude", self.amplitude, positive=True)
+        for key in ("omega", "height", "yaw"):
+            _check_number("lemniscate", key, getattr(self, key))
 
     def evaluate(self, t) -> RefSample:
         t = _t(t)

@@ -32,6 +32,7 @@ All of it uses the parameters the controller *believes* in.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +54,16 @@ __all__ = ["CMD_LEN", "GAINS_LEN", "MODE_ATTITUDE", "MODE_RATES", "MODE_THRUST",
 G_LV, G_KV, G_PHIV, G_LW, G_KW, G_PHIW, G_KATT = 0, 3, 6, 9, 12, 15, 18
 G_SIGN, G_TILT, G_ILV, G_ILW = 21, 22, 23, 24
 GAINS_LEN = 25
+
+
+def _check_real(name: str, value: Any, expected: str) -> None:
+    """ParameterError naming the gain unless ``value`` is a real number or a sequence of them
+    (a string, a boolean or a table is no gain; the shape is checked afterwards)."""
+    vector = isinstance(value, (list, tuple, np.ndarray))
+    items = np.ravel(np.asarray(value, dtype=object)) if vector else [value]
+    if not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+               for v in items):
+        raise ParameterError(f"{name} must be {expected}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -92,6 +103,10 @@ class SMCGains:
     integral_limit_w: float = 0.5
 
     def __post_init__(self) -> None:
+        for name in ("lambda_v", "k_v", "phi_v", "lambda_w", "k_w", "phi_w", "attitude_gain"):
+            _check_real(name, getattr(self, name), "a number or 3 numbers (one per axis)")
+        for name in ("max_tilt", "integral_limit_v", "integral_limit_w"):
+            _check_real(name, getattr(self, name), "a number")
         for name in ("lambda_v", "k_v", "lambda_w", "k_w", "attitude_gain"):
             object.__setattr__(self, name, check_vec3(name, getattr(self, name), positive=True))
         for name in ("phi_v", "phi_w"):

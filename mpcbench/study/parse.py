@@ -22,6 +22,8 @@ from mpcbench.errors import MpcbenchError, StudyError
 from mpcbench.study.schema import (
     BELIEF_KEYS,
     CONTROLLER_KEYS,
+    NAME_RULE,
+    NO_BACKEND,
     NO_PRESET,
     SCENARIO_KEYS,
     STUDY_KEYS,
@@ -31,6 +33,7 @@ from mpcbench.study.schema import (
     Scenario,
     Study,
     TableSpec,
+    is_safe_name,
 )
 
 __all__ = ["load_study", "parse_study", "shipped_studies"]
@@ -77,6 +80,26 @@ def _str(ctx, key, v):
     return v
 
 
+def _name(ctx, key, v):
+    """A study, scenario or table name: a safe slug (:data:`~mpcbench.study.schema.NAME_RULE`),
+    since names become folder and file names."""
+    if not is_safe_name(v):
+        ctx.fail(key, NAME_RULE, v)
+    return v
+
+
+def _distinct(ctx, key, values, what: str):
+    seen: set = set()
+    for v in values:
+        if v in seen:
+            ctx.fail(key, f"distinct {what} ('{v}' is listed twice)", list(values))
+        seen.add(v)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _str_list(ctx, key, v, *, allow_empty=False):
     if not isinstance(v, list) or (not v and not allow_empty) \
             or not all(isinstance(s, str) and s for s in v):
@@ -92,6 +115,8 @@ def _window(ctx, key, v, duration: float):
         ctx.fail(key, "end > start", v)
     if a >= duration:
         ctx.fail(key, f"a window starting before the duration ({duration} s)", v)
+    if b > duration:
+        ctx.fail(key, f"a window ending at or before the duration ({duration} s)", v)
     return (a, b)
 
 
@@ -122,12 +147,22 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         make_disturbance(d.pop("name"), **d)
     except (MpcbenchError, TypeError, ValueError) as exc:
         raise StudyError(f"{ctx.path}: {key}.disturbance: {exc}") from None
+    known = {f.name for f in dataclasses.fields(QuadrotorParams)}
+    for k, v in sc.plant.items():
+        if k not in known:
+            raise StudyError(f"{ctx.path}: {key}.plant.{k}: unknown parameter of the quadrotor "
+                             f"(parameters: {', '.join(sorted(known))})")
+        if k == "inertia":
+            rows = v if isinstance(v, list) and len(v) == 3 else None
+            if rows is None or not (all(_is_number(x) for x in rows) or all(
+                    isinstance(r, list) and len(r) == 3 and all(_is_number(x) for x in r)
+                    for r in rows)):
+                ctx.fail(f"{key}.plant.inertia", "3 numbers (principal moments, kg m^2) or a 3x3 "
+                                                 "array of arrays of numbers", v)
+        elif not _is_number(v):
+            ctx.fail(f"{key}.plant.{k}", "a number", v)
     try:
         QuadrotorParams(**sc.plant)
-    except TypeError as exc:
-        bad = str(exc).split("'")[1] if "'" in str(exc) else str(exc)
-        raise StudyError(f"{ctx.path}: {key}.plant.{bad}: unknown parameter of the "
-                         f"quadrotor") from None
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
 
@@ -181,26 +216,45 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
         for p in presets:
             if p not in ctype.presets:
                 ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
+        _distinct(ctx, f"{key}.presets", presets, "presets")
     options = c.get("options", {})
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
+    # backend names are case-insensitive (as in the registry): the registered, lower-case name
+    # is what run ids and the options use
+    normalised: dict[str, dict] = {}
+    for b, o in options.items():
+        nb = _backend_key(b)
+        if nb in normalised:
+            ctx.fail(f"{key}.options.{b}", f"one option table per backend ('{nb}' has two; "
+                                           f"backend names ignore case)")
+        normalised[nb] = o
+    options = normalised
     if not ctype.backend_kinds:
         if "backends" in c:
             ctx.fail(f"{key}.backends",
                      f"no backends for an {ctype.name} controller (it has no optimiser)",
                      c["backends"])
+        if options:
+            ctx.fail(f"{key}.options",
+                     f"no options for an {ctype.name} controller (it has no backends)", options)
         backends: tuple[str, ...] = ()
     else:
         if "backends" not in c:
             raise StudyError(f"{ctx.path}: {key}.backends: missing required key "
                              f"(a {ctype.name} controller needs backends)")
         raw = _str_list(ctx, f"{key}.backends", c["backends"])
-        backends = tuple(_expand_backends(raw))
+        _distinct(ctx, f"{key}.backends", [_backend_key(b) for b in raw],
+                  "backend names (ignoring case)")
+        backends = tuple(_expand_backends([_backend_key(b) for b in raw]))
         if not backends:
             ctx.fail(f"{key}.backends", "at least one installed backend", list(raw))
         for j, b in enumerate(backends):
             _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype, options.get(b, {}))
     for b in options:
+        if b in BACKEND_ALIASES:
+            ctx.fail(f"{key}.options.{b}", f"options under each backend's own name ('{b}' stands "
+                                           f"for several backends and takes no options)")
         if b not in backends:
             ctx.fail(f"{key}.options.{b}",
                      f"options only for the listed backends ({', '.join(backends) or 'none'})")
@@ -218,7 +272,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     _check_keys(ctx, data, "", TOP_KEYS)
     st = data["study"]
     _check_keys(ctx, st, "study", STUDY_KEYS)
-    name = _str(ctx, "study.name", st["name"])
+    name = _name(ctx, "study.name", st["name"])
     description = st.get("description", "")
     if not isinstance(description, str):
         ctx.fail("study.description", "a string", description)
@@ -241,6 +295,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     if not isinstance(ctrls, list) or not ctrls:
         ctx.fail("controllers", "a non-empty array of tables [[controllers]]", ctrls)
     groups = [_controller_group(ctx, f"controllers[{i}]", c) for i, c in enumerate(ctrls)]
+    for i, g in enumerate(groups):
+        _check_periods(ctx, f"controllers[{i}]", g, dt)
 
     scs = data["scenarios"]
     if not isinstance(scs, list) or not scs:
@@ -249,7 +305,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     for i, s in enumerate(scs):
         key = f"scenarios[{i}]"
         _check_keys(ctx, s, key, SCENARIO_KEYS)
-        sname = _str(ctx, f"{key}.name", s["name"])
+        sname = _name(ctx, f"{key}.name", s["name"])
         ref = _named_table(ctx, f"{key}.reference", s["reference"])
         dist = _named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
         plant = s.get("plant", {})
@@ -286,8 +342,9 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     for i, t in enumerate(tbs):
         key = f"tables[{i}]"
         _check_keys(ctx, t, key, TABLE_KEYS)
-        tname = _str(ctx, f"{key}.name", t["name"])
+        tname = _name(ctx, f"{key}.name", t["name"])
         metrics = _str_list(ctx, f"{key}.metrics", t["metrics"])
+        _distinct(ctx, f"{key}.metrics", metrics, "metric names")
         for m in metrics:
             if m not in known_metrics:
                 ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. "
@@ -298,6 +355,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
             for s in tsc:
                 if s not in names:
                     ctx.fail(f"{key}.scenarios", f"scenario names among {', '.join(names)}", s)
+            _distinct(ctx, f"{key}.scenarios", tsc, "scenario names")
         title = t.get("title", tname)
         if not isinstance(title, str):
             ctx.fail(f"{key}.title", "a string", title)
@@ -312,6 +370,31 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study
+
+
+def _backend_key(name: str) -> str:
+    """A backend name as the registry keys it (``" DAQP"`` -> ``"daqp"``)."""
+    return name.strip().lower()
+
+
+def _check_periods(ctx: _Ctx, key: str, group: ControllerGroup, dt: float) -> None:
+    """``dt`` must divide the period of every controller of the group, as the simulator requires
+    (the same test and tolerance as :func:`mpcbench.simulation.simulate.simulate`)."""
+    from mpcbench.control.registry import controller_type
+
+    ctype = controller_type(group.type)
+    if ctype.period is None:  # known only once the controller is built: checked per run
+        return
+    for preset in group.presets:
+        for backend in group.backends or (NO_BACKEND,):
+            period = ctype.period(preset, backend, group.options.get(backend, {}))
+            n_sub = round(period / dt)
+            if n_sub < 1 or abs(n_sub * dt - period) > 1e-9 * max(1.0, period):
+                where = ", ".join(f"{k} {v}" for k, v in (("preset", preset),
+                                                         ("backend", backend)) if v != "-")
+                raise StudyError(f"{ctx.path}: study.dt: expected a step that divides the period "
+                                 f"of every controller, got {dt:g} s ({key}: {group.type}"
+                                 f"{', ' + where if where else ''}, period {period:g} s)")
 
 
 def _expand_backends(raw) -> list[str]:

@@ -17,9 +17,9 @@ from typing import Any
 
 from mpcbench.errors import StudyError
 
-__all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NO_BACKEND", "NO_PRESET", "SCENARIO_KEYS",
-           "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup", "RunSpec", "Scenario",
-           "Study", "TableSpec"]
+__all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEND", "NO_PRESET",
+           "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup",
+           "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id"]
 
 #: the keys of each section of a study file (required ones in the second set)
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
@@ -33,6 +33,38 @@ TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "m
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
 #: the preset and backend columns of a controller type without presets or backends
 NO_PRESET = NO_BACKEND = "-"
+
+#: Study, scenario and table names become folder and file names (``out/<study name>``,
+#: ``runs/<run id>.json``, where a run id contains the scenario name), so each must be a safe
+#: slug: 1 to NAME_MAX ASCII letters, digits, ``-``, ``_`` or ``.``, not starting with ``.``
+#: (no path separator, no ``..`` on its own, never hidden).
+NAME_MAX = 64
+NAME_RULE = (f"a name of 1 to {NAME_MAX} characters, each a letter, a digit, '-', '_' or '.', "
+             f"not starting with '.'")
+_NAME_RE = re.compile(rf"[A-Za-z0-9_-][A-Za-z0-9_.-]{{0,{NAME_MAX - 1}}}")
+#: The longest run id: ``runs/<id>.json``, ``.npz`` and their temporary names (``.<id>.json.<pid>
+#: .tmp``) stay well below the usual limit of 255 bytes per file name.
+RUN_ID_MAX = 200
+_RUN_ID_RE = re.compile(rf"[A-Za-z0-9_+-][A-Za-z0-9_.+-]{{0,{RUN_ID_MAX - 1}}}")
+
+
+def is_safe_name(name: Any) -> bool:
+    """Whether ``name`` is a string following :data:`NAME_RULE`."""
+    return isinstance(name, str) and _NAME_RE.fullmatch(name) is not None
+
+
+def run_id(parts: list[str]) -> str:
+    """The id of a run from its parts (type, preset, backend, scenario[, ``s<seed>``]): joined by
+    ``.``, with every character other than letters, digits and ``_ . + -`` replaced by ``_``
+    (e.g. the ``:`` of ``qpsolvers:osqp``). ``StudyError`` if the result is no safe file name
+    (longer than :data:`RUN_ID_MAX` or starting with ``.``)."""
+    rid = re.sub(r"[^A-Za-z0-9_.+-]", "_", ".".join(parts))
+    if _RUN_ID_RE.fullmatch(rid) is None:
+        short = rid if len(rid) <= 60 else rid[:57] + "..."
+        raise StudyError(f"run id '{short}' ({len(rid)} characters): expected at most "
+                         f"{RUN_ID_MAX} characters, not starting with '.' (it names the run's "
+                         f"files)")
+    return rid
 
 
 @dataclass(frozen=True)
@@ -118,8 +150,11 @@ class Study:
                         for seed in (self.seeds if stochastic else (0,)):
                             parts = [group.type, preset, backend, sc.name] \
                                 + ([f"s{seed}"] if stochastic else [])
-                            run_id = re.sub(r"[^A-Za-z0-9_.+-]", "_", ".".join(parts))
-                            out.append(RunSpec(run_id, group.type, preset, backend,
+                            try:
+                                rid = run_id(parts)
+                            except StudyError as exc:
+                                raise StudyError(f"{self.path}: {exc}") from None
+                            out.append(RunSpec(rid, group.type, preset, backend,
                                                dict(group.options.get(backend, {})), sc, int(seed),
                                                self.duration, self.dt, sc.window or self.window,
                                                self.settle_tol, self.time_limit, stochastic))
