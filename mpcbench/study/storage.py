@@ -31,7 +31,7 @@ import pandas as pd
 
 __all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_RATE", "atomic_write", "clean_temporary",
            "load_rows", "load_store", "load_trace", "read_runs", "runs_table", "store_result",
-           "study_lock", "trace_of_log"]
+           "study_lock", "trace_of_log", "write_runs_csv"]
 
 ID_COLUMNS = ["run_id", "controller", "preset", "backend", "scenario", "seed"]
 #: samples per second of the stored traces (inner-rate and controller-rate arrays alike)
@@ -79,7 +79,10 @@ def _clean(v):
 
 
 def _parse_row(text: str | bytes) -> dict:
-    return {k: (float(v) if v in ("inf", "-inf") else v) for k, v in json.loads(text).items()}
+    data = json.loads(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"a record is a JSON object, this is a {type(data).__name__}")
+    return {k: (float(v) if v in ("inf", "-inf") else v) for k, v in data.items()}
 
 
 #: the statuses a stored run can have: the simulator's (completed, diverged, controller_error,
@@ -248,9 +251,14 @@ def store_result(out: Path, result: dict, rows: dict[str, dict]) -> None:
                       indent=1).encode()
     atomic_write(runs / f"{row['run_id']}.json", data)
     rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
-    df = runs_table(rows)
-    atomic_write(out / "runs.csv",
-                 df.drop(columns=["traceback"], errors="ignore").to_csv(index=False).encode())
+    write_runs_csv(out, rows)
+
+
+def write_runs_csv(out: Path, rows: dict[str, dict]) -> None:
+    """Rewrite ``out/runs.csv``, the table of the records ``rows`` (a derived view: never read
+    back by the runner), without their tracebacks and full definitions (in the records)."""
+    df = runs_table(rows).drop(columns=["traceback", "spec"], errors="ignore")
+    atomic_write(Path(out) / "runs.csv", df.to_csv(index=False).encode())
 
 
 def load_trace(out: Path, run_id: str) -> dict[str, np.ndarray] | None:
