@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 from mpcbench.core.conversions import DensePattern, canonical_csc, row_kinds
 
 
@@ -49,6 +50,12 @@ class ClarabelOptions:
     """Rescale the problem data before solving."""
     verbose: bool = False
     """Print Clarabel's log."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self,
+                     positive=("tol_gap_abs", "tol_gap_rel", "tol_feas"),
+                     non_negative=("time_limit",),
+                     at_least_one=("max_iter",))
 
 
 class ClarabelBackend(Backend):

@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 
 _INF = 1e30  # DAQP's infinity
 
@@ -42,6 +43,12 @@ class DAQPOptions:
     """Active-set iteration budget."""
     time_limit: float = 0.0
     """Seconds per solve; 0 means none."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self,
+                     positive=("primal_tol", "dual_tol"),
+                     non_negative=("time_limit",),
+                     at_least_one=("iter_limit",))
 
 
 class DAQPBackend(Backend):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 from mpcbench.backends.silence import silenced_stdout
 from mpcbench.core.conversions import DensePattern, canonical_csc
 
@@ -52,6 +53,12 @@ class OSQPOptions:
     """Seconds per solve; 0 means none."""
     verbose: bool = False
     """Print OSQP's log."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self,
+                     positive=("rho",),
+                     non_negative=("eps_abs", "eps_rel", "time_limit"),
+                     at_least_one=("max_iter",))
 
 
 class OSQPBackend(Backend):

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 from mpcbench.core.conversions import canonical_csc, row_kinds
 
 
@@ -41,6 +42,11 @@ class PIQPOptions:
     """Interior-point iteration budget."""
     verbose: bool = False
     """Print PIQP's log."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self,
+                     non_negative=("eps_abs", "eps_rel"),
+                     at_least_one=("max_iter",))
 
 
 class PIQPBackend(Backend):

@@ -29,8 +29,12 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 from mpcbench.core.conversions import canonical_csc
-from mpcbench.errors import OptionError
+
+#: ProxQP's ``InitialGuess`` names (lower case), the values of option ``previous_result``
+_GUESSES = ("cold_start_with_previous_result", "warm_start_with_previous_result",
+            "equality_constrained_initial_guess", "no_initial_guess")
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,15 @@ class ProxQPOptions:
     verbose: bool = False
     """Print ProxQP's log."""
 
+    def __post_init__(self) -> None:
+        check_ranges(self,
+                     non_negative=("eps_abs", "eps_rel", "eps_duality_gap_abs",
+                                   "eps_duality_gap_rel"),
+                     at_least_one=("max_iter",))
+        if self.previous_result not in _GUESSES:
+            raise ValueError(f"option 'previous_result' must be one of {', '.join(_GUESSES)}, got "
+                             f"{self.previous_result!r}")
+
 
 class ProxQPBackend(Backend):
     name = "proxqp"
@@ -75,14 +88,8 @@ class ProxQPBackend(Backend):
         "PROXQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE, "PROXQP_DUAL_INFEASIBLE": Status.INFEASIBLE,
         "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.INFEASIBLE}
 
-    _GUESSES = ("cold_start_with_previous_result", "warm_start_with_previous_result",
-                "equality_constrained_initial_guess", "no_initial_guess")
-
     def __init__(self, **options) -> None:
         super().__init__(**options)
-        if self.options.previous_result not in self._GUESSES:
-            raise OptionError(f"backend 'proxqp': option 'previous_result' must be one of "
-                              f"{', '.join(self._GUESSES)}, got {self.options.previous_result!r}")
         self.reset()
 
     def reset(self) -> None:

@@ -338,6 +338,29 @@ def test_malformed_backend_lists_and_options(controller, needle):
     _fails(_study(controller=controller), needle)
 
 
+@pytest.mark.parametrize("backend, option, value, needle", [
+    ("daqp", "iter_limit", 0, "option 'iter_limit' must be >= 1, got 0"),
+    ("osqp", "max_iter", -1, "option 'max_iter' must be >= 1, got -1"),
+    ("clarabel", "max_iter", 0, "option 'max_iter' must be >= 1, got 0"),
+    ("piqp", "max_iter", 0, "option 'max_iter' must be >= 1, got 0"),
+    ("proxqp", "max_iter", 0, "option 'max_iter' must be >= 1, got 0"),
+    ("daqp", "primal_tol", 0.0, "option 'primal_tol' must be finite and > 0, got 0.0"),
+    ("clarabel", "tol_feas", -1e-8, "option 'tol_feas' must be finite and > 0"),
+    ("osqp", "eps_abs", -1.0, "option 'eps_abs' must be finite and >= 0, got -1.0"),
+    ("osqp", "time_limit", float("inf"), "option 'time_limit' must be finite and >= 0"),
+    ("proxqp", "previous_result", "sometimes", "option 'previous_result' must be one of"),
+])
+def test_exact_solver_budgets_and_tolerances_are_checked_when_reading(backend, option, value,
+                                                                      needle):
+    """An iteration budget of 0 makes every solve fail (OSQP, PIQP) or stop at once (the rest):
+    refused with the study file, not discovered as 100 % solver failures."""
+    literal = repr(value) if not isinstance(value, str) else f'"{value}"'
+    literal = "inf" if value == float("inf") else literal
+    _fails(_study(controller=f'type = "mpc-smc"\nbackends = ["{backend}"]\n'
+                             f'options = {{ {backend} = {{ {option} = {literal} }} }}'),
+           f"backend '{backend}': {needle}")
+
+
 def test_zero_iterations_of_a_metaheuristic_is_a_legitimate_value():
     """``iterations`` counts generations after the initial population (documented >= 0): 0 is
     the initial population alone (a random search, or the warm start alone), a real baseline."""

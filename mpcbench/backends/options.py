@@ -13,7 +13,7 @@ import numpy as np
 
 from mpcbench.errors import OptionError
 
-__all__ = ["NoOptions", "parse_options"]
+__all__ = ["NoOptions", "check_ranges", "parse_options"]
 
 
 @dataclass(frozen=True)
@@ -64,3 +64,17 @@ def parse_options(backend: str, options_cls: type, options: dict[str, Any]) -> A
         return options_cls(**checked)
     except (ValueError, TypeError) as exc:
         raise OptionError(f"backend '{backend}': {exc}") from None
+
+
+def check_ranges(options: Any, *, positive: tuple[str, ...] = (),
+                 non_negative: tuple[str, ...] = (), at_least_one: tuple[str, ...] = ()) -> None:
+    """``ValueError`` naming the first option of ``options`` (a dataclass instance, called from its
+    ``__post_init__``) outside its range: ``positive`` finite and > 0, ``non_negative`` finite
+    and >= 0, ``at_least_one`` an iteration budget >= 1 (a budget of 0 makes every solve fail)."""
+    for names, ok, want in ((positive, lambda v: np.isfinite(v) and v > 0, "finite and > 0"),
+                            (non_negative, lambda v: np.isfinite(v) and v >= 0, "finite and >= 0"),
+                            (at_least_one, lambda v: v >= 1, ">= 1")):
+        for name in names:
+            value = getattr(options, name)
+            if not ok(value):
+                raise ValueError(f"option '{name}' must be {want}, got {value!r}")

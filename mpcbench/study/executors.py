@@ -157,7 +157,7 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # unreachable, or not an address Dask can parse
             raise MpcbenchError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
     else:
         cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
