@@ -12,17 +12,24 @@ receive objects that follow the same :class:`Problem` protocol.
 
 from __future__ import annotations
 
+import math
 from functools import cached_property
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg.lapack import dpotrf
 
 from mpcbench.errors import ProblemError
 
-__all__ = ["QP", "Problem"]
+__all__ = ["PSD_CHECK_MAX_N", "PSD_RTOL", "QP", "Problem"]
 
 _SYM_RTOL = 1e-9
+_F64 = np.dtype(np.float64)
+#: ``H`` must be positive semi-definite up to this fraction of its Frobenius norm
+PSD_RTOL = 1e-8
+#: QPs with more variables are not checked for convexity (the check costs O(n^3))
+PSD_CHECK_MAX_N = 1000
 
 
 @runtime_checkable
@@ -46,13 +53,34 @@ class Problem(Protocol):
     def violation(self, x: Any) -> float: ...
 
 
+def _real(name: str, v) -> np.ndarray:
+    """``v`` as a float64 array; ``ProblemError`` naming ``name`` unless it holds real numbers
+    (complex, string, object and ragged input is refused, never cast)."""
+    if type(v) is np.ndarray and (v.dtype is _F64 or v.dtype == _F64):  # fast path: as given
+        return v
+    if isinstance(v, (str, bytes)):
+        raise ProblemError(f"{name} must be an array of real numbers, got a {type(v).__name__}")
+    try:
+        a = np.asarray(v)
+    except (ValueError, TypeError) as exc:
+        raise ProblemError(f"{name} must be a rectangular array of real numbers: {exc}") from None
+    if a.dtype.kind not in "biuf":
+        what = {"c": "complex", "U": "string", "S": "bytes", "O": "object (ragged or mixed)"}
+        raise ProblemError(f"{name} must be an array of real numbers, got "
+                           f"{what.get(a.dtype.kind, str(a.dtype))} entries")
+    return a.astype(np.float64, copy=False)
+
+
 def _as_matrix(name: str, M, shape: tuple[int, int]):
     """Return ``M`` as a float64 dense array or CSC matrix of the expected shape."""
     if sp.issparse(M):
+        if M.dtype.kind not in "biuf":
+            raise ProblemError(f"{name} must have real entries, got a sparse matrix of dtype "
+                               f"{M.dtype}")
         M = sp.csc_matrix(M, dtype=np.float64)
         data = M.data
     else:
-        M = np.asarray(M, dtype=np.float64)
+        M = _real(name, M)
         if M.ndim != 2:
             raise ProblemError(f"{name} must be a 2-D array of shape {shape}, got {M.ndim}-D shape "
                                f"{M.shape}")
@@ -65,7 +93,7 @@ def _as_matrix(name: str, M, shape: tuple[int, int]):
 
 
 def _as_vector(name: str, v, n: int, *, allow_inf: bool) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
+    v = _real(name, v)
     if v.ndim == 2 and 1 in v.shape:
         v = v.reshape(-1)
     if v.shape != (n,):
@@ -78,13 +106,32 @@ def _as_vector(name: str, v, n: int, *, allow_inf: bool) -> np.ndarray:
     return v
 
 
+def _check_convex(H, n: int) -> None:
+    """``ProblemError`` unless ``H + PSD_RTOL ||H||_F I`` has a Cholesky factor (``H`` positive
+    semi-definite to that tolerance); skipped above :data:`PSD_CHECK_MAX_N` variables."""
+    if n == 0 or n > PSD_CHECK_MAX_N:
+        return
+    K = np.array(H.toarray() if sp.issparse(H) else H, order="C")  # a copy; K.T is Fortran
+    flat = K.reshape(-1)  # a view (C order)
+    shift = PSD_RTOL * math.sqrt(float(flat @ flat))
+    if shift == 0.0:  # H = 0: a linear program
+        return
+    flat[:: n + 1] += shift
+    _, info = dpotrf(K.T, lower=False, clean=False, overwrite_a=True)
+    if info > 0:
+        low = float(np.linalg.eigvalsh(H.toarray() if sp.issparse(H) else H)[0])
+        raise ProblemError(f"H must be positive semi-definite (a convex QP), but its smallest "
+                           f"eigenvalue is {low:.3g} (tolerance {-shift:.3g})")
+
+
 class QP:
     """A convex quadratic program with two-sided linear constraints.
 
     Parameters
     ----------
     H : (n, n) array_like or sparse matrix
-        Symmetric positive semi-definite cost matrix.
+        Symmetric positive semi-definite cost matrix (checked for ``n <=``
+        :data:`PSD_CHECK_MAX_N`: ``H + PSD_RTOL ||H||_F I`` must have a Cholesky factor).
     g : (n,) array_like
         Linear cost vector.
     A : (m, n) array_like or sparse matrix, optional
@@ -99,8 +146,10 @@ class QP:
     Raises
     ------
     ProblemError
-        On a wrong shape, a non-finite entry, an asymmetric ``H`` or ``lb > ub``.
-        The message names the array, the expected and the found shape.
+        On a wrong shape, entries that are not real numbers (complex, strings, a ragged
+        array), a non-finite entry, an asymmetric or indefinite ``H``, ``lb > ub``, or a
+        row that can never hold (``lb = ub = +inf`` or ``-inf``). The message names the
+        array, the expected and the found shape.
 
     Notes
     -----
@@ -111,7 +160,7 @@ class QP:
     __slots__ = ("A", "H", "__dict__", "g", "lb", "m", "n", "offset", "ub")
 
     def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0):
-        g_arr = np.asarray(g, dtype=np.float64)
+        g_arr = _real("g", g)
         n = g_arr.reshape(-1).shape[0] if g_arr.ndim <= 2 else -1
         if g_arr.ndim > 2 or (g_arr.ndim == 2 and 1 not in g_arr.shape):
             raise ProblemError(f"g must be a vector of shape (n,), got {g_arr.shape}")
@@ -123,8 +172,9 @@ class QP:
                 raise ProblemError("lb/ub given without A: bounds need constraint rows A of shape "
                                    "(m, n)")
             A = np.zeros((0, n))
-        m = A.shape[0] if hasattr(A, "shape") and len(A.shape) == 2 else np.asarray(A).shape[0]
-        self.m = int(m)
+        elif not sp.issparse(A):
+            A = _real("A", A)
+        self.m = int(A.shape[0]) if A.ndim >= 1 else 0
         self.A = _as_matrix("A", A, (self.m, n))
         self.lb = _as_vector("lb", -np.inf * np.ones(self.m) if lb is None else lb, self.m,
                              allow_inf=True)
@@ -135,10 +185,23 @@ class QP:
             i = int(bad[0])
             raise ProblemError(f"lb must be <= ub, but lb[{i}] = {self.lb[i]:g} > ub[{i}] = "
                                f"{self.ub[i]:g}")
+        if self.m and (self.lb.max() == math.inf or self.ub.min() == -math.inf):
+            self._never_holds()
         self._check_symmetric()
+        _check_convex(self.H, n)
+        if isinstance(offset, (str, bytes, complex, np.complexfloating)):
+            raise ProblemError(f"offset must be a real number, got {offset!r}")
         self.offset = float(offset)
         if not np.isfinite(self.offset):
             raise ProblemError(f"offset must be finite, got {offset!r}")
+
+    def _never_holds(self) -> None:
+        for name, v, inf in (("lb", self.lb, math.inf), ("ub", self.ub, -math.inf)):
+            bad = np.flatnonzero(v == inf)
+            if bad.size:
+                i = int(bad[0])
+                raise ProblemError(f"{name}[{i}] = {inf:+g}: row {i} can never hold (lb = ub = "
+                                   f"{inf:+g}); a free row has lb = -inf and ub = +inf")
 
     def _check_symmetric(self) -> None:
         H = self.H
