@@ -1,7 +1,10 @@
-"""Every answer is checked by the problem's own violation, and failures keep their messages.
+"""Every answer is checked by the problem's own violation.
 
 The QP type refuses problems no backend should receive (rows that can never hold, entries
-that are not real numbers, an indefinite H). No test depends on wall-clock thresholds.
+that are not real numbers, an indefinite H); the cascade logs the QP's own violation of the
+applied point at every step for every backend and the NMPC controller the NLP's own; the
+metric ``solver_failures`` counts a usable point that violates its QP by more than
+``VIOLATION_TOL``. No test depends on wall-clock thresholds.
 """
 
 from __future__ import annotations
@@ -9,14 +12,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from test_backends import USABLE_BUT_VIOLATING
 
 import mpcbench
 import mpcbench.core.qp as qp_module
-from mpcbench import ProblemError
-from mpcbench.control.cascade import mpc_qp
+from mpcbench import Backend, Kind, ProblemError, RawSolution, Status
+from mpcbench.backends.registry import solver_class
+from mpcbench.control.cascade import MPCSMC, mpc_qp
 from mpcbench.control.mpc import MPCSettings, QPBuilder
-from mpcbench.model.references import Helix
+from mpcbench.control.registry import controller_type
+from mpcbench.core.problems import infeasible_qp
+from mpcbench.core.qp import VIOLATION_TOL
+from mpcbench.model.references import Helix, Hover
+from mpcbench.simulation.metrics import compute_metrics
+from mpcbench.simulation.simulate import simulate
 
+EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
 I2 = np.eye(2)
 BASE = {"H": I2, "g": [0.0, 0.0], "A": I2, "lb": [0.0, 0.0], "ub": [1.0, 1.0]}
 
@@ -115,3 +126,126 @@ def test_the_mpc_qps_are_convex_and_the_trusted_path_skips_every_check(monkeypat
            for k in range(4)]
     assert len(calls) == 3  # the first QP of the builder only
     assert all(q.A is qps[0].A for q in qps)
+
+
+# ---------------------------------------------- conformance: no usable violating point
+def _ill_conditioned(seed: int, n: int = 10, m: int = 20) -> mpcbench.QP:
+    """Normalised rows, a feasible box around A x0; eigenvalues of H from 1e-9 to 1e3."""
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    H = Q @ np.diag(10.0 ** np.linspace(-9.0, 3.0, n)) @ Q.T
+    A = rng.standard_normal((m, n))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    r = A @ rng.uniform(-1.0, 1.0, n)
+    w = rng.uniform(0.0, 0.5, m)
+    return mpcbench.QP(0.5 * (H + H.T), rng.standard_normal(n) * 1e6, A, r - w, r + w)
+
+
+CASES = {
+    "ill-conditioned": lambda: [_ill_conditioned(s) for s in (12, 13, 26, 27)],
+    "infeasible": lambda: [infeasible_qp(np.random.default_rng(s), sparse=sparse)
+                           for s in range(4) for sparse in (False, True)],
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("name", EXACT)
+def test_a_usable_status_comes_with_a_feasible_point(name, case):
+    """What the cascade would apply (``result.ok``) satisfies the QP to VIOLATION_TOL; a backend
+    that cannot solve a QP says so with a status that has no solution."""
+    lies = []
+    for i, qp in enumerate(CASES[case]()):
+        r = mpcbench.get_solver(name).solve(qp)
+        if r.ok and not r.violation <= VIOLATION_TOL:
+            lies.append(f"#{i}: {r.status.value} with violation {r.violation:.3g} "
+                        f"({r.extras.get('raw_status')})")
+    if lies and (name, case) in USABLE_BUT_VIOLATING:
+        pytest.xfail(f"known: {USABLE_BUT_VIOLATING[name, case]}; now: {'; '.join(lies)}")
+    assert not lies, lies
+
+
+# ------------------------------------------------------ backends that lie or fail
+class _Wrapped(Backend):
+    """DAQP's answer, altered by ``alter(x) -> RawSolution``."""
+
+    kind = Kind.EXACT_QP
+
+    def __init__(self, alter):
+        super().__init__()
+        self.inner = mpcbench.get_solver("daqp")
+        self.alter = alter
+
+    def reset(self):
+        self.inner.reset()
+
+    def _solve(self, qp, warm_start):
+        return self.alter(self.inner.solve(qp, warm_start=warm_start).x)
+
+
+def _bump(x, by):
+    """``x`` with the second move's first increment ``by`` beyond its bound (1.0): that row is
+    violated by ``by``, and the applied first move is the honest one."""
+    y = x.copy()
+    y[6] = 1.0 + by
+    return y
+
+
+def _fly(backend, duration=0.3):
+    ctrl = MPCSMC(backend, MPCSettings.tuned())
+    log = simulate(ctrl, Hover(position=(0.5, 0.0, 1.0)), duration=duration)
+    return log, compute_metrics(log)
+
+
+@pytest.mark.parametrize("status", [Status.OPTIMAL, Status.ITERATION_LIMIT, Status.INACCURATE])
+def test_a_backend_that_claims_a_usable_status_for_a_violating_point_is_counted(status):
+    log, m = _fly(_Wrapped(lambda x: RawSolution(_bump(x, 0.01), status,
+                                                 extras={"raw_status": "ok"})))
+    steps = log.outer_t.size
+    v = log.info["violation"]
+    assert v.shape == (steps,) and np.allclose(v, 0.01)
+    assert m["fallback_mean"] == 0.0  # applied, as a controller trusting its solver would
+    assert m["solver_failures"] == steps
+
+
+def test_a_point_far_outside_the_bounds_is_a_failure_even_if_the_run_diverges():
+    log, m = _fly(_Wrapped(lambda x: RawSolution(x + 1e3, Status.OPTIMAL)), duration=2.0)
+    assert np.nanmin(log.info["violation"]) > 999.0
+    assert m["solver_failures"] == log.outer_t.size >= 1
+
+
+def test_an_honest_backend_logs_its_violation_at_every_step_and_no_failure():
+    log, m = _fly(mpcbench.get_solver("daqp"))
+    v = log.info["violation"]
+    assert v.shape == log.outer_t.shape and np.all(v <= 1e-9)
+    assert m["solver_failures"] == 0.0
+    assert m["violation_max"] == float(v.max())
+
+
+def test_a_violation_within_the_tolerance_is_no_failure():
+    log, m = _fly(_Wrapped(lambda x: RawSolution(_bump(x, 1e-5), Status.OPTIMAL)))
+    assert np.allclose(log.info["violation"], 1e-5) and m["solver_failures"] == 0.0
+
+
+def test_the_per_step_violations_are_declared():
+    names = {t: {i.name for i in controller_type(t).step_info} for t in ("mpc-smc", "nmpc")}
+    assert "violation" in names["mpc-smc"] and "nlp_violation" in names["nmpc"]
+    assert "violation" not in names["nmpc"]  # an NLP's defects are not the QP's rule
+
+
+def test_the_nmpc_logs_the_violation_of_its_problem_but_does_not_count_it():
+    ctrl = mpcbench.make_nmpc("rti", horizon=8)
+    results = []
+    step = ctrl.step
+
+    def spy(t, state, reference):
+        cmd = step(t, state, reference)
+        results.append(cmd.solve)
+        return cmd
+
+    ctrl.step = spy
+    log = simulate(ctrl, Hover(position=(0.3, 0.0, 1.0)), duration=0.5)
+    v = log.info["nlp_violation"]
+    assert v.size == log.outer_t.size == len(results)
+    assert all(r.ok for r in results)
+    np.testing.assert_array_equal(v, [r.violation for r in results])
+    assert compute_metrics(log)["solver_failures"] == 0.0

@@ -42,6 +42,19 @@ NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp"]
 # detects all three), for any eps_primal_inf from 1e-2 to 1e-8.
 NO_INFEASIBILITY_STATUS = {("qpsolvers:daqp", "dense"), ("qpsolvers:daqp", "sparse"),
                            ("proxqp", "sparse")}
+# (backend, case) of tests/test_answers.py::test_a_usable_status_comes_with_a_feasible_point
+# that return a usable status with a point violating the QP by more than VIOLATION_TOL (1e-3);
+# the check is xfailed for them while they do. Measured with daqp 0.11.0, osqp 1.1.3, proxsuite
+# 0.8.0, quadprog 0.1.14, qpsolvers 4.13.0. "ill-conditioned": normalised rows, eigenvalues of
+# H from 1e-9 to 1e3, |g| ~ 1e6 (seeds 12, 13, 26, 27); "infeasible": four infeasible_qp.
+USABLE_BUT_VIOLATING = {
+    ("daqp", "ill-conditioned"): "optimal with violation 0.015 (seed 12) and 0.18 (seed 27)",
+    ("osqp", "ill-conditioned"): "iteration_limit (1e5 iterations), violation 0.0018, seed 26",
+    ("qpsolvers:daqp", "ill-conditioned"): "optimal ('found') with violation 0.17 to 2 (all 4)",
+    ("qpsolvers:quadprog", "ill-conditioned"): "optimal ('found') with violation 0.39, seed 13",
+    ("proxqp", "infeasible"): "sparse backend: iteration_limit (PROXQP_MAX_ITER_REACHED) with "
+                              "violation 1 on 3 of 4",
+}
 
 RTOL, VTOL = 1e-6, 1e-6
 

@@ -25,6 +25,10 @@ Each outer step (period ``T_s``, the MPC's sampling time):
    **Fallback:** if the solve fails (``not result.ok``) the increment is zero,
    i.e. the previous error command is held (the shifted plan's first move is not
    used: a failing solver says nothing about it); ``info["fallback"] = 1``.
+   Every step logs ``info["violation"]``, the QP's own violation of the applied
+   point (inf on a fallback step), whatever backend and status; a usable point that
+   violates the QP is applied as a controller trusting its solver would, and counted
+   as a failure by the metric ``solver_failures`` (``docs/metrics.md``).
 5. **Command.** The SMC tracks an *inertial* velocity, so the body-frame command
    is rotated by ``T`` of the measured attitude (``velocity_frame="measured"``:
    the MPC's own model ``X' = T(delta) v``, so what the MPC predicts is what it
@@ -36,7 +40,7 @@ Each outer step (period ``T_s``, the MPC's sampling time):
 
 ``score_against="daqp"`` (any exact backend) solves every QP a second time with
 that backend, *after* the backend under test, on its own state, and logs
-``cost_gap``, ``violation``, ``first_move_error`` and ``evaluations`` into
+``cost_gap``, ``first_move_error`` and ``evaluations`` into
 ``Command.info``; the control and ``Command.solve`` are those of the backend
 under test alone.
 
@@ -267,22 +271,19 @@ class MPCSMC(Controller):
             x = result.x
             du = x[:6]
             self._x_prev = x
-            info["fallback"] = 0.0
+            info.update(fallback=0.0, violation=result.violation)  # the QP's own, every backend
         else:
             x = None
             du = np.zeros(6)
             self._x_prev = None
-            info["fallback"] = 1.0
+            info.update(fallback=1.0, violation=math.inf)  # no point applied
         if self.reference_backend is not None:
             ref = self.reference_backend.solve(qp)
             if ref.ok:
                 sc = score(qp, x, ref.x, 6)
-                info.update(cost_gap=sc.cost_gap, violation=sc.violation,
-                            first_move_error=sc.first_move_error)
+                info.update(cost_gap=sc.cost_gap, first_move_error=sc.first_move_error)
             else:
-                info.update(cost_gap=math.nan,
-                            violation=qp.violation(x) if x is not None else math.inf,
-                            first_move_error=math.nan)
+                info.update(cost_gap=math.nan, first_move_error=math.nan)
             info["evaluations"] = float(result.evaluations)
             info["reference_failed"] = 0.0 if ref.ok else 1.0
         self.u_prev = self.u_prev + du

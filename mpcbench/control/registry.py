@@ -107,8 +107,9 @@ _CASCADE_INFO = (
     StepInfo("cost_gap", "",
              "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
              aggregate="all"),
-    StepInfo("violation", "", "largest constraint violation of the returned point (row units)",
-             aggregate="all"),
+    StepInfo("violation", "",
+             "largest constraint violation of the applied point, the QP's own (row units), "
+             "every backend", aggregate="all"),
     StepInfo("first_move_error", "",
              "largest deviation of the applied first move from the exact one", aggregate="all"),
     StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)",
@@ -118,6 +119,9 @@ _CASCADE_INFO = (
 _NMPC_INFO = (
     _FALLBACK,
     StepInfo("cost", "", "the NLP objective at the solution"),
+    StepInfo("nlp_violation", "",
+             "largest defect or thrust-bound excess of the backend's point, the NLP's own",
+             aggregate="all"),
     StepInfo("plan_thrust_min", "N", "smallest rotor thrust of the planned inputs used"),
     StepInfo("plan_thrust_max", "N", "largest rotor thrust of the planned inputs used"),
     StepInfo("step_norm", "", "infinity norm of the real-time iteration's SQP step"),

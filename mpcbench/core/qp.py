@@ -22,7 +22,7 @@ from scipy.linalg.lapack import dpotrf
 
 from mpcbench.errors import ProblemError
 
-__all__ = ["PSD_CHECK_MAX_N", "PSD_RTOL", "QP", "Problem"]
+__all__ = ["PSD_CHECK_MAX_N", "PSD_RTOL", "QP", "VIOLATION_TOL", "Problem"]
 
 _SYM_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
@@ -30,6 +30,10 @@ _F64 = np.dtype(np.float64)
 PSD_RTOL = 1e-8
 #: QPs with more variables are not checked for convexity (the check costs O(n^3))
 PSD_CHECK_MAX_N = 1000
+#: a point that violates its QP by more than this (:meth:`QP.violation`, row units) is not a
+#: solution of it, whatever status it came with: the closed-loop metric ``solver_failures``
+#: counts such a step as a failure (``docs/metrics.md``)
+VIOLATION_TOL = 1e-3
 
 
 @runtime_checkable

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from mpcbench.backends.base import Status
+from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.model.kinematics import reference_attitude, wrap_angle
 from mpcbench.simulation.simulate import SimLog
 
@@ -84,7 +85,7 @@ BASE_METRICS: tuple[Metric, ...] = (
     _m("deadline_miss_rate", "", _R, _A, True,
        "fraction of controller steps that miss the deadline"),
     _m("solver_failures", "", _R, _A, False,
-       "controller steps whose solve returned no usable point"),
+       "controller steps whose solve returned no usable point, or one violating its QP"),
     _m("t_end", "s", _R, _A, False, "simulated time at which the run ended"),
     _m("wall_time", "s", _R, _A, True,
        "wall-clock time of the whole run (set up, simulate, score)"),
@@ -184,9 +185,14 @@ def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
     else:
         out.update(solve_time_mean=math.nan, solve_time_median=math.nan, solve_time_p95=math.nan,
                    solve_time_max=math.nan, deadline_misses=math.nan, deadline_miss_rate=math.nan)
-    statuses = [s for s in log.solve_status if s]
-    if statuses:
-        out["solver_failures"] = float(sum(not Status(s).has_solution for s in statuses))
+    if any(log.solve_status):
+        solved = np.array([bool(s) for s in log.solve_status])
+        usable = np.array([bool(s) and Status(s).has_solution for s in log.solve_status])
+        failures = int(np.sum(solved & ~usable))
+        v = log.info.get("violation")  # the QP's own, at every step of the cascade
+        if v is not None:  # a usable point that violates its QP is no solution of it
+            failures += int(np.sum(usable & (v > VIOLATION_TOL)))
+        out["solver_failures"] = float(failures)
     for name, arr in sorted(log.info.items()):
         a = arr[np.isfinite(arr)]
         if a.size:

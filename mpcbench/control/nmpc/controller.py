@@ -59,7 +59,11 @@ class NMPCController(Controller):
     The period is the NMPC step ``h`` (default 0.05 s; it must be a multiple of the
     simulator's ``dt``). Per step it logs (``Command.info``) ``fallback`` (1 if the
     shifted previous plan was applied), ``plan_thrust_min``/``plan_thrust_max`` (of the
-    planned inputs used) and ``cost``; with ``disturbance_estimation`` (the default)
+    planned inputs used), ``cost`` and ``nlp_violation`` (the problem's own violation of the
+    backend's point, whatever status it came with: dynamics and initial-state defects,
+    thrust-bound excess; inf when the plan was not renewed; recorded, not acted on: a
+    real-time iteration's point is not NLP-feasible by design); with
+    ``disturbance_estimation`` (the default)
     also the estimate used by that step's predictions, ``dist_fx``, ``dist_fy``,
     ``dist_fz`` (N, inertial), ``dist_mx``, ``dist_my``, ``dist_mz`` (N m, body), and
     ``dist_force_norm`` (see :class:`DisturbanceEstimator`).
@@ -129,7 +133,7 @@ class NMPCController(Controller):
                 self._lam = f.shift_duals(lx, lg) if lx is not None and lg is not None else None
             except Exception:  # noqa: BLE001
                 self._w, self._lam = None, None
-            info.update(fallback=0.0, cost=res.cost)
+            info.update(fallback=0.0, cost=res.cost, nlp_violation=res.violation)
         else:
             self._failures += 1
             if self._plan is not None and len(self._plan) > 1:
@@ -139,7 +143,7 @@ class NMPCController(Controller):
             if self._w is not None:
                 self._w = f.shift(self._w, d) if self._failures < 3 else None
             self._lam = None
-            info.update(fallback=1.0, cost=math.nan)
+            info.update(fallback=1.0, cost=math.nan, nlp_violation=math.inf)  # no point used
         u = np.clip(self._plan[0], P.thrust_min, P.thrust_max)
         info.update(plan_thrust_min=float(np.min(self._plan)),
                     plan_thrust_max=float(np.max(self._plan)))
