@@ -31,6 +31,7 @@ def test_top_level_help_lists_subcommands(capsys):
         assert sub in out
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("args, needle", [
     (["simulate", "--duration", "-3"], "--duration"),
     (["simulate", "--reference", "spiral"], "--reference"),

@@ -94,6 +94,7 @@ def test_report_rebuilds_without_rerunning(tmp_path):
     assert mtimes == {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
 
 
+@pytest.mark.fault
 def test_resume_after_kill_9_gives_the_same_table(tmp_path):
     path = _write(tmp_path, TINY)
     full = tmp_path / "full"
@@ -118,6 +119,7 @@ def test_resume_after_kill_9_gives_the_same_table(tmp_path):
     pd.testing.assert_frame_equal(_stable(resumed), _stable(ref))
 
 
+@pytest.mark.fault
 def test_interrupt_keeps_finished_runs(tmp_path):
     study = load_study(_write(tmp_path, TINY))
     out = tmp_path / "out"
@@ -221,6 +223,7 @@ BAD = {
 }
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_malformed_study_files_get_one_line_errors(tmp_path, case):
     text, needle = BAD[case]
@@ -248,6 +251,7 @@ def test_table_with_a_baseline_reports_the_change(tmp_path):
     assert len(summary) == 6
 
 
+@pytest.mark.bad_input
 def test_missing_study_file(tmp_path):
     with pytest.raises(StudyError, match="no such study file"):
         load_study(tmp_path / "nope.toml")

@@ -11,6 +11,8 @@ from mpcbench.backends.registry import register, unregister
 from mpcbench.study.parse import parse_study
 from mpcbench.study.runner import run_study
 
+pytestmark = pytest.mark.fault
+
 
 class Raising(Backend):
     name = "test-raising"
@@ -72,7 +74,8 @@ metrics = ["rmse_z", "solver_failures", "fallback_mean"]
 def test_failing_backends_are_recorded_and_the_study_completes(tmp_path, bad_backends):
     study = parse_study(STUDY, tmp_path / "failures.toml")
     # backends registered in-process: the inline executor (worker processes do not see them)
-    runs = run_study(study, tmp_path / "out", progress=False, executor="inline").set_index("backend")
+    runs = run_study(study, tmp_path / "out", progress=False, executor="inline"
+                     ).set_index("backend")
     assert len(runs) == 5
     # every solve failed: recorded per step, the cascade held its previous command and flew on
     for name in ("test-raising", "test-nan"):

@@ -94,6 +94,7 @@ def _tree(path: Path) -> list[str]:
 
 
 # ------------------------------------------------------------------------ item 4: safe names
+@pytest.mark.bad_input
 @pytest.mark.parametrize("bad", ["../x", "/tmp/abs", "a/b", "a\\\\b", ".hidden", "..", "",
                                  "a b", "x" * 300, "x" * (NAME_MAX + 1), "caf\u00e9", "-\n"])
 @pytest.mark.parametrize("where", ["study", "scenario", "table"])
@@ -116,6 +117,7 @@ def test_safe_names_are_accepted(good):
     assert study.runs()[0].run_id == f"smc.tuned.-.{good}"
 
 
+@pytest.mark.bad_input
 def test_a_name_that_is_not_a_string_is_refused():
     _fails(_study(name="3"), f"study.name: expected {NAME_RULE}, got 3")
     _fails(_study(scenario_name="[1]"), "scenarios[0].name: expected a name")
@@ -148,6 +150,7 @@ def test_the_longest_names_give_run_ids_well_below_the_file_name_limit():
     assert len(f".{spec.run_id}.json.{2**22}.tmp") < 255
 
 
+@pytest.mark.bad_input
 def test_a_path_like_study_name_writes_nothing_anywhere(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
@@ -160,6 +163,7 @@ def test_a_path_like_study_name_writes_nothing_anywhere(tmp_path):
     assert _tree(tmp_path) == ["work", "work/s.toml"]
 
 
+@pytest.mark.bad_input
 def test_a_scenario_name_with_a_slash_is_refused_before_running(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(_study(scenario_name='"a/b"'))
@@ -181,6 +185,7 @@ def test_shipped_studies_keep_their_run_ids():
 
 
 # ---------------------------------------------------------------------- item 10: gains
+@pytest.mark.bad_input
 @pytest.mark.parametrize("gains, needle", [
     ('{ k_v = "high" }', "k_v must be a number or 3 numbers (one per axis), got 'high'"),
     ('{ k_v = "5" }', "k_v must be a number or 3 numbers"),
@@ -208,6 +213,7 @@ def test_gains_still_take_numbers_and_arrays():
 
 
 # ------------------------------------------------------------------ item 10: dt and periods
+@pytest.mark.bad_input
 @pytest.mark.parametrize("controller, study, needle", [
     ('type = "smc"', "dt = 0.003", "(controllers[0]: smc, preset tuned, period 0.01 s)"),
     ('type = "smc"\npresets = ["seed"]', "dt = 0.02", "smc, preset seed, period 0.01 s"),
@@ -226,6 +232,7 @@ def test_a_dt_that_does_not_divide_a_period_is_refused_when_reading(controller, 
     assert ": study.dt: expected a step that divides the period of every controller, got " in msg
 
 
+@pytest.mark.bad_input
 def test_the_second_controller_entry_is_named():
     text = _study(study="dt = 0.002").replace(
         '[[controllers]]\ntype = "smc"',
@@ -279,6 +286,7 @@ def test_a_type_registered_without_a_period_is_checked_only_when_it_runs():
 
 
 # ----------------------------------------------------------------------- item 10: windows
+@pytest.mark.bad_input
 @pytest.mark.parametrize("where", ["study", "scenario"])
 @pytest.mark.parametrize("window, needle", [
     ("[1.0, 2.0]", "a window starting before the duration (1.0 s)"),
@@ -312,6 +320,7 @@ def test_backend_names_are_normalised_to_the_registered_name():
     assert "daqp" in exact.controllers[0].backends
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("controller, needle", [
     ('type = "mpc-smc"\nbackends = ["daqp", "DAQP"]',
      "controllers[0].backends: expected distinct backend names (ignoring case) ('daqp' is listed "
@@ -338,6 +347,7 @@ def test_malformed_backend_lists_and_options(controller, needle):
     _fails(_study(controller=controller), needle)
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("backend, option, value, needle", [
     ("daqp", "iter_limit", 0, "option 'iter_limit' must be >= 1, got 0"),
     ("osqp", "max_iter", -1, "option 'max_iter' must be >= 1, got -1"),
@@ -373,6 +383,7 @@ def test_zero_iterations_of_a_metaheuristic_is_a_legitimate_value():
 
 
 # ---------------------------------------------- item 10: references, disturbances and the plant
+@pytest.mark.bad_input
 @pytest.mark.parametrize("reference, needle", [
     ('{ name = "hover", yaw = "north" }', "hover yaw must be a finite number, got 'north'"),
     ('{ name = "hover", yaw = nan }', "hover yaw must be a finite number, got nan"),
@@ -401,6 +412,7 @@ def test_reference_parameters_of_the_wrong_type(reference, needle):
     _fails(_study(reference=reference), f"scenarios[0].reference: {needle}")
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("reference, needle", [
     ("{ name = 3 }", "reference.name: expected a non-empty string"),
     ("{ radius = 3.0 }", "reference.name: missing required key"),
@@ -410,6 +422,7 @@ def test_malformed_reference_entries(reference, needle):
     _fails(_study(reference=reference), f"scenarios[0].{needle}")
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("disturbance, needle", [
     ('{ name = "seed", scale = "x" }', "seed disturbance scale must be a finite number, got 'x'"),
     ('{ name = "seed", scale = inf }', "seed disturbance scale must be a finite number"),
@@ -439,6 +452,7 @@ def test_disturbance_parameters_of_the_wrong_type(disturbance, needle):
     _fails(_study(scenario=f"disturbance = {disturbance}"), f"scenarios[0].disturbance: {needle}")
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("plant, needle", [
     ("{ inertia = [1, 2] }", "plant.inertia: expected 3 numbers (principal moments, kg m^2) or a "
                              "3x3 array of arrays of numbers, got [1, 2]"),
@@ -475,6 +489,7 @@ def test_valid_parameters_keep_their_values():
 
 
 # ------------------------------------------------------- more malformed study files (one line)
+@pytest.mark.bad_input
 @pytest.mark.parametrize("text, needle", [
     (BASE.replace("duration = 1.0", 'duration = "1"'), "study.duration: expected a finite number"),
     (BASE.replace("duration = 1.0", "duration = inf"), "study.duration: expected a finite number"),
@@ -539,6 +554,7 @@ def _main_fails(capsys, args, needle):
     assert len(err.strip().splitlines()) == 1 and needle in err, err
 
 
+@pytest.mark.bad_input
 def test_out_pointing_at_a_file_or_under_a_file(tmp_path, study_file, capsys):
     f = tmp_path / "afile"
     f.write_text("keep")
@@ -557,6 +573,7 @@ def test_out_pointing_at_a_file_or_under_a_file(tmp_path, study_file, capsys):
     assert _tree(tmp_path) == sorted([*before, "o", "o/runs"]) and f.read_text() == "keep"
 
 
+@pytest.mark.bad_input
 def test_out_in_an_unwritable_place(tmp_path, study_file, capsys):
     if os.geteuid() != 0:
         locked = tmp_path / "locked"
@@ -579,6 +596,7 @@ def test_the_default_out_is_checked_too(tmp_path, study_file):
                         f"created, out is a file")
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("value", ["1e20", "100000000000000000000", str(MAX_WORKERS + 1), "0",
                                    "-3", "two", "1.5"])
 def test_workers_out_of_range(tmp_path, study_file, value):
@@ -596,6 +614,7 @@ def test_workers_bound_is_in_the_help(capsys):
     assert MAX_WORKERS == max(64, 8 * (os.cpu_count() or 1))
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("value", ["nonsense", "localhost", "tcp://localhost", "host:", ":8786",
                                    "host:0", "host:65536", "host:99999", "foo://host:8786",
                                    "tcp://host:8786/path", "tcp://a b:1", "http://host:8786",
@@ -621,6 +640,7 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.bad_input
 def test_scheduler_without_the_dask_executor_is_refused(tmp_path, study_file, capsys):
     _main_fails(capsys, ["run", str(study_file), "--scheduler", "tcp://127.0.0.1:8786", "--out",
                          str(tmp_path / "o")],
@@ -628,6 +648,7 @@ def test_scheduler_without_the_dask_executor_is_refused(tmp_path, study_file, ca
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.bad_input
 def test_an_unreachable_scheduler_is_one_line_before_anything_is_written(tmp_path, study_file):
     pytest.importorskip("distributed")
     port = _closed_port()
@@ -639,6 +660,7 @@ def test_an_unreachable_scheduler_is_one_line_before_anything_is_written(tmp_pat
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.bad_input
 def test_a_failed_dask_connection_is_an_mpcbench_error(tmp_path):
     """The runner's own connection (after the CLI's check, or from Python) fails with one line."""
     pytest.importorskip("distributed")
