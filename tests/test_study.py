@@ -264,3 +264,10 @@ def test_shipped_studies_are_valid():
     for f in files:
         study = load_study(f)
         assert study.runs()
+
+
+def test_a_shipped_study_by_name_beside_a_folder_of_that_name(tmp_path, monkeypatch):
+    """``mpcbench run smoke`` where ``smoke/`` (say, its results) exists: still the shipped study."""
+    (tmp_path / "smoke").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_study("smoke").name == "smoke"

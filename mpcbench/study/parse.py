@@ -426,10 +426,11 @@ def load_study(path: str | Path) -> Study:
     """Read and validate a study file, or a shipped study given by name (``"default"``).
 
     An existing file wins; a bare name (no folder, no suffix) that is not a file names a
-    shipped study (:func:`shipped_studies`).
+    shipped study (:func:`shipped_studies`), also where a folder of that name exists (``mpcbench
+    run default`` next to the results folder ``default/``).
     """
     p = Path(path)
-    if not p.exists() and p.suffix == "" and p.name == str(path):
+    if not p.is_file() and p.suffix == "" and p.name == str(path):
         shipped = shipped_studies()
         if str(path) in shipped:
             return parse_study(shipped[str(path)].read_text(), f"{path} (shipped study)")
