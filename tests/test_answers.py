@@ -1,13 +1,17 @@
-"""Every answer is checked by the problem's own violation.
+"""Every answer is checked by the problem's own violation, and failures keep their messages.
 
 The QP type refuses problems no backend should receive (rows that can never hold, entries
 that are not real numbers, an indefinite H); the cascade logs the QP's own violation of the
 applied point at every step for every backend and the NMPC controller the NLP's own; the
 metric ``solver_failures`` counts a usable point that violates its QP by more than
-``VIOLATION_TOL``. No test depends on wall-clock thresholds.
+``VIOLATION_TOL``; the simulator keeps the first distinct failure messages of a run and the
+study report lists them. No test depends on wall-clock thresholds.
 """
 
 from __future__ import annotations
+
+import json
+import math
 
 import numpy as np
 import pytest
@@ -25,7 +29,9 @@ from mpcbench.core.problems import infeasible_qp
 from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.model.references import Helix, Hover
 from mpcbench.simulation.metrics import compute_metrics
-from mpcbench.simulation.simulate import simulate
+from mpcbench.simulation.simulate import MAX_FAILURE_MESSAGES, simulate
+from mpcbench.study.parse import parse_study
+from mpcbench.study.report import write_report
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
 I2 = np.eye(2)
@@ -205,6 +211,8 @@ def test_a_backend_that_claims_a_usable_status_for_a_violating_point_is_counted(
     assert v.shape == (steps,) and np.allclose(v, 0.01)
     assert m["fallback_mean"] == 0.0  # applied, as a controller trusting its solver would
     assert m["solver_failures"] == steps
+    assert log.failure_messages == [
+        f"{steps} x {status.value} with a point violating the QP by more than 0.001"]
 
 
 def test_a_point_far_outside_the_bounds_is_a_failure_even_if_the_run_diverges():
@@ -217,7 +225,7 @@ def test_an_honest_backend_logs_its_violation_at_every_step_and_no_failure():
     log, m = _fly(mpcbench.get_solver("daqp"))
     v = log.info["violation"]
     assert v.shape == log.outer_t.shape and np.all(v <= 1e-9)
-    assert m["solver_failures"] == 0.0
+    assert m["solver_failures"] == 0.0 and log.failure_messages == []
     assert m["violation_max"] == float(v.max())
 
 
@@ -249,3 +257,78 @@ def test_the_nmpc_logs_the_violation_of_its_problem_but_does_not_count_it():
     assert all(r.ok for r in results)
     np.testing.assert_array_equal(v, [r.violation for r in results])
     assert compute_metrics(log)["solver_failures"] == 0.0
+
+
+# ----------------------------------------------------------------- failure messages
+class _Raises(Backend):
+    kind = Kind.EXACT_QP
+
+    def __init__(self, message=lambda k: "solver exploded"):
+        super().__init__()
+        self.message, self.calls = message, 0
+
+    def _solve(self, qp, warm_start):
+        self.calls += 1
+        raise RuntimeError(self.message(self.calls))
+
+
+def test_a_backend_that_always_raises_leaves_its_message_and_count():
+    log, m = _fly(_Raises(), duration=2.5)
+    assert m["solver_failures"] == 250.0
+    assert log.failure_messages == ["250 x RuntimeError: solver exploded"]
+
+
+def test_only_the_first_distinct_messages_are_kept_with_their_counts():
+    log, m = _fly(_Raises(lambda k: f"failure {min(k, 8)}"), duration=0.2)
+    assert m["solver_failures"] == 20.0
+    assert len(log.failure_messages) == MAX_FAILURE_MESSAGES == 5
+    assert log.failure_messages == [f"1 x RuntimeError: failure {k}" for k in range(1, 6)]
+
+
+@pytest.mark.parametrize("extras, expected", [
+    ({"error": "ValueError: bad", "raw_status": "x"}, "ValueError: bad"),
+    ({"raw_status": "primal  infeasible\n(detected)"}, "primal infeasible (detected)"),
+    ({}, "infeasible"),
+])
+def test_a_message_is_the_error_else_the_raw_status_else_the_status(extras, expected):
+    log, _ = _fly(_Wrapped(lambda x: RawSolution(None, Status.INFEASIBLE, extras=dict(extras))),
+                  duration=0.1)
+    assert log.failure_messages == [f"10 x {expected}"]
+
+
+def _write_study(out, records):
+    study = parse_study('[study]\nname = "msgs"\nduration = 1.0\n[[controllers]]\n'
+                        'type = "mpc-smc"\nbackends = ["daqp"]\n[[scenarios]]\nname = "hover"\n'
+                        'reference = "hover"\n[[tables]]\nname = "t"\n'
+                        'metrics = ["solver_failures"]\n')
+    (out / "runs").mkdir(parents=True)
+    for r in records:
+        row = {"controller": "mpc-smc", "preset": "tuned", "backend": "daqp", "scenario": "hover",
+               "seed": 0, "status": "completed", "reason": "", **r}
+        (out / "runs" / f"{r['run_id']}.json").write_text(json.dumps(row))
+    return study
+
+
+def test_the_report_lists_the_failure_messages_of_the_runs_that_have_any(tmp_path):
+    study = _write_study(tmp_path, [
+        {"run_id": "a", "solver_failures": 250.0,
+         "failure_messages": ["249 x RuntimeError: solver exploded", "1 x error | bad"]},
+        {"run_id": "b", "solver_failures": 0.0, "failure_messages": []},
+        {"run_id": "c", "solver_failures": 0.0},  # a record written before the key existed
+        {"run_id": "d", "solver_failures": None, "failure_messages": []},
+    ])
+    summary = write_report(tmp_path, study, figures=False)
+    text = (tmp_path / "summary.md").read_text()
+    section = text.split("## Solver failure messages", 1)[1]
+    assert "| a | 250 | 249 x RuntimeError: solver exploded; 1 x error / bad |" in section
+    assert "| b |" not in section and "| c |" not in section and "| d |" not in section
+    assert "failure_messages" not in summary.columns
+
+
+@pytest.mark.parametrize("records", [
+    [{"run_id": "a", "solver_failures": 0.0}],
+    [{"run_id": "a", "failure_messages": []}, {"run_id": "b", "solver_failures": math.nan}],
+], ids=["absent", "empty"])
+def test_the_report_has_no_message_section_without_messages(tmp_path, records):
+    write_report(tmp_path, _write_study(tmp_path, records), figures=False)
+    assert "failure messages" not in (tmp_path / "summary.md").read_text()

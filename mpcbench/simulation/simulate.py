@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from mpcbench.control.base import Controller
+from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.errors import ParameterError
 from mpcbench.model.disturbances import Disturbance, NoDisturbance
 from mpcbench.model.params import P_FMAX, P_FMIN, P_TAU, QuadrotorParams
@@ -39,7 +40,23 @@ from mpcbench.model.smc import (
     pack_command,
 )
 
-__all__ = ["DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
+__all__ = ["MAX_FAILURE_MESSAGES", "DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
+
+#: distinct failure messages a run keeps (:attr:`SimLog.failure_messages`)
+MAX_FAILURE_MESSAGES = 5
+
+
+def _failure_message(solve, info: dict) -> str | None:
+    """Why the step's solve failed (:attr:`SimLog.failure_messages`), or None if it did not."""
+    if solve.ok:
+        v = info.get("violation")
+        if v is None or not v > VIOLATION_TOL:
+            return None
+        msg = f"{solve.status.value} with a point violating the QP by more than {VIOLATION_TOL:g}"
+    else:
+        extras = solve.extras or {}
+        msg = extras.get("error") or extras.get("raw_status") or solve.status.value
+    return " ".join(str(msg).split())[:300]
 
 
 class ExitStatus(str, enum.Enum):
@@ -71,7 +88,20 @@ class DivergenceLimits:
 @dataclass
 class SimLog:
     """Everything a run produced. Inner-rate arrays have one row per inner sample
-    (``t``), outer-rate arrays one row per controller step (``outer_t``)."""
+    (``t``), outer-rate arrays one row per controller step (``outer_t``).
+
+    ``failure_messages`` says why solves failed: a list of at most
+    :data:`MAX_FAILURE_MESSAGES` strings ``"<count> x <message>"`` (e.g.
+    ``"250 x RuntimeError: solver exploded"``), one per distinct message in the order of
+    first occurrence, each with the number of steps that gave it over the whole run (steps
+    whose message is not among the first five distinct ones are not listed; the metric
+    ``solver_failures`` counts every failing step). A step's message is, for a solve that is
+    not ``ok``, ``extras["error"]`` if present, else ``extras["raw_status"]``, else the
+    status value; for a usable solve whose ``info["violation"]`` (the QP's own, logged by
+    the cascade) exceeds :data:`~mpcbench.core.qp.VIOLATION_TOL`, ``"<status> with a point
+    violating the QP by more than 0.001"``. Whitespace runs become one space; a message is
+    cut at 300 characters. Empty when no step failed.
+    """
 
     t: np.ndarray                 # (N,) s
     state: np.ndarray             # (N, 12)
@@ -98,6 +128,7 @@ class SimLog:
     wall_time: float
     hover_thrust: float = float("nan")   # per rotor, of the true plant (N)
     controller: dict = field(default_factory=dict)
+    failure_messages: list[str] = field(default_factory=list)  # see the class doc
 
     @property
     def diverged(self) -> bool:
@@ -224,6 +255,7 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     sstatus = [""] * n_outer
     iters = np.zeros(n_outer, dtype=np.int64)
     info: dict[str, np.ndarray] = {}
+    failures: dict[str, int] = {}  # message -> steps, in the order of first occurrence
     cmd_arr = np.zeros(CMD_LEN)
     Fact = np.full(4, plant.hover_thrust)  # rotors spinning at hover when the run starts
 
@@ -253,6 +285,9 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
             stime[k] = cmd.solve.wall_time
             sstatus[k] = cmd.solve.status.value
             iters[k] = cmd.solve.iterations
+            msg = _failure_message(cmd.solve, cmd.info)
+            if msg is not None and (msg in failures or len(failures) < MAX_FAILURE_MESSAGES):
+                failures[msg] = failures.get(msg, 0) + 1
         for key, val in cmd.info.items():
             arr = info.get(key)
             if arr is None:
@@ -286,4 +321,5 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         info={a: b[:k_end] for a, b in info.items()},
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
         wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
+        failure_messages=[f"{c} x {m}" for m, c in failures.items()],
     )

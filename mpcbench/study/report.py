@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ast
+import json
 import math
 from pathlib import Path
 
@@ -16,7 +18,7 @@ from mpcbench.study.storage import ID_COLUMNS, TRACE_RATE, load_trace, read_runs
 __all__ = ["GROUP_COLUMNS", "summarise", "write_report"]
 
 GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
-_NON_METRIC = {*ID_COLUMNS, "status", "reason", "traceback"}
+_NON_METRIC = {*ID_COLUMNS, "status", "reason", "traceback", "failure_messages"}
 
 
 def _t95(n: int) -> float:
@@ -142,10 +144,47 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                          f"{_fmt(r.get('t_end', math.nan), None)} | "
                          f"{str(r.get('reason', '')).replace('|', '/')} |")
         parts.append("")
+    parts += _failure_section(runs)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
         _figures(out, runs)
     return summary
+
+
+def _messages(value) -> list[str]:
+    """A run record's ``failure_messages`` (a list of strings; absent, None, NaN or empty in
+    records written before it existed or by runs without failures: none)."""
+    if isinstance(value, str):  # a list that went through a CSV file, as JSON or as repr
+        for parse in (json.loads, ast.literal_eval):
+            try:
+                value = parse(value)
+                break
+            except (ValueError, SyntaxError):
+                continue
+        if isinstance(value, str):
+            value = [value]
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        return []  # None, NaN, a number: no messages
+    return [str(m) for m in value if isinstance(m, str) and m.strip()]
+
+
+def _failure_section(runs: pd.DataFrame) -> list[str]:
+    """summary.md's list of the runs that stored failure messages (none: no section)."""
+    if "failure_messages" not in runs.columns:
+        return []
+    lines = []
+    for _, r in runs.iterrows():
+        msgs = _messages(r["failure_messages"])
+        if msgs:
+            text = "; ".join(m.replace("|", "/") for m in msgs)
+            lines.append(f"| {r['run_id']} | {_fmt(r.get('solver_failures', math.nan), None)} "
+                         f"| {text} |")
+    if not lines:
+        return []
+    return ["## Solver failure messages", "",
+            "Why solves failed, per run that stored messages: the first distinct messages, each "
+            "as `count x message` (solver_failures counts every failing step, docs/metrics.md).",
+            "", "| run | solver_failures | messages |", "|---|---|---|", *lines, ""]
 
 
 def _label(r) -> str:
