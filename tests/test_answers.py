@@ -2,10 +2,11 @@
 
 The QP type refuses problems no backend should receive (rows that can never hold, entries
 that are not real numbers, an indefinite H); the cascade logs the QP's own violation of the
-applied point at every step for every backend and the NMPC controller the NLP's own; the
-metric ``solver_failures`` counts a usable point that violates its QP by more than
-``VIOLATION_TOL``; the simulator keeps the first distinct failure messages of a run and the
-study report lists them. No test depends on wall-clock thresholds.
+backend's point at every step for every backend and the NMPC controller the NLP's own; a
+usable point that violates its QP by more than ``VIOLATION_TOL`` is not applied by the
+cascade and counted by the metric ``solver_failures``; the simulator keeps the first distinct
+failure messages of a run and the study report lists them. No test depends on wall-clock
+thresholds.
 """
 
 from __future__ import annotations
@@ -203,22 +204,24 @@ def _fly(backend, duration=0.3):
 
 
 @pytest.mark.parametrize("status", [Status.OPTIMAL, Status.ITERATION_LIMIT, Status.INACCURATE])
-def test_a_backend_that_claims_a_usable_status_for_a_violating_point_is_counted(status):
+def test_a_usable_status_with_a_violating_point_is_a_failure_and_not_applied(status):
     log, m = _fly(_Wrapped(lambda x: RawSolution(_bump(x, 0.01), status,
                                                  extras={"raw_status": "ok"})))
     steps = log.outer_t.size
     v = log.info["violation"]
     assert v.shape == (steps,) and np.allclose(v, 0.01)
-    assert m["fallback_mean"] == 0.0  # applied, as a controller trusting its solver would
+    assert np.all(log.info["fallback"] == 1.0)  # the previous command held, as on a failure
     assert m["solver_failures"] == steps
     assert log.failure_messages == [
         f"{steps} x {status.value} with a point violating the QP by more than 0.001"]
 
 
-def test_a_point_far_outside_the_bounds_is_a_failure_even_if_the_run_diverges():
+def test_a_point_far_outside_the_bounds_claimed_optimal_is_not_flown():
     log, m = _fly(_Wrapped(lambda x: RawSolution(x + 1e3, Status.OPTIMAL)), duration=2.0)
-    assert np.nanmin(log.info["violation"]) > 999.0
-    assert m["solver_failures"] == log.outer_t.size >= 1
+    assert log.status.value == "completed" and log.outer_t.size == 200
+    assert np.min(log.info["violation"]) > 999.0
+    assert m["solver_failures"] == 200.0 and m["fallback_mean"] == 1.0
+    assert np.abs(log.state[:, :3]).max() < 0.1  # the zero command held: nothing 1e3 m/s off
 
 
 def test_an_honest_backend_logs_its_violation_at_every_step_and_no_failure():
@@ -231,7 +234,8 @@ def test_an_honest_backend_logs_its_violation_at_every_step_and_no_failure():
 
 def test_a_violation_within_the_tolerance_is_no_failure():
     log, m = _fly(_Wrapped(lambda x: RawSolution(_bump(x, 1e-5), Status.OPTIMAL)))
-    assert np.allclose(log.info["violation"], 1e-5) and m["solver_failures"] == 0.0
+    assert np.allclose(log.info["violation"], 1e-5)
+    assert m["solver_failures"] == 0.0 and m["fallback_mean"] == 0.0
 
 
 def test_the_per_step_violations_are_declared():

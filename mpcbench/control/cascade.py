@@ -22,13 +22,12 @@ Each outer step (period ``T_s``, the MPC's sampling time):
 4. **Receding horizon.** ``vartheta_e(t) = u_prev + dU*(t|t)`` (the seed's
    ``vartheta_d(t) = vartheta_d(t-1) + d vartheta_e*(t|t)`` read in error
    coordinates) and the command ``vartheta_cmd = vartheta_d + vartheta_e(t)``.
-   **Fallback:** if the solve fails (``not result.ok``) the increment is zero,
-   i.e. the previous error command is held (the shifted plan's first move is not
-   used: a failing solver says nothing about it); ``info["fallback"] = 1``.
-   Every step logs ``info["violation"]``, the QP's own violation of the applied
-   point (inf on a fallback step), whatever backend and status; a usable point that
-   violates the QP is applied as a controller trusting its solver would, and counted
-   as a failure by the metric ``solver_failures`` (``docs/metrics.md``).
+   **Fallback:** if the solve fails (``not result.ok``), or its point violates the
+   QP by more than :data:`~mpcbench.core.qp.VIOLATION_TOL` whatever status it came
+   with, the increment is zero, i.e. the previous error command is held (the
+   shifted plan's first move is not used: a failing solver says nothing about it);
+   ``info["fallback"] = 1``. Every step logs ``info["violation"]``, the QP's own
+   violation of the backend's point (inf without one), for every backend.
 5. **Command.** The SMC tracks an *inertial* velocity, so the body-frame command
    is rotated by ``T`` of the measured attitude (``velocity_frame="measured"``:
    the MPC's own model ``X' = T(delta) v``, so what the MPC predicts is what it
@@ -62,7 +61,7 @@ from mpcbench.backends.registry import get_solver
 from mpcbench.control.base import Command, Controller
 from mpcbench.control.mpc.builder import QPBuilder
 from mpcbench.control.mpc.settings import MPCSettings
-from mpcbench.core.qp import QP
+from mpcbench.core.qp import QP, VIOLATION_TOL
 from mpcbench.core.scoring import score
 from mpcbench.errors import ParameterError
 from mpcbench.model.kinematics import body_rates, flat_attitude, nb_rotation, nb_wrap_angle
@@ -267,16 +266,17 @@ class MPCSMC(Controller):
             warm = np.concatenate([self._x_prev[6:], np.zeros(6)])
         result = self.backend.solve(qp, warm_start=warm)
         info: dict[str, float] = {"build_time": self.builder.last_build_time}
-        if result.ok:
+        violation = result.violation if result.ok else math.inf  # the QP's own, every backend
+        if violation <= VIOLATION_TOL:  # a usable status and a point that satisfies the QP
             x = result.x
             du = x[:6]
             self._x_prev = x
-            info.update(fallback=0.0, violation=result.violation)  # the QP's own, every backend
+            info.update(fallback=0.0, violation=violation)
         else:
             x = None
             du = np.zeros(6)
             self._x_prev = None
-            info.update(fallback=1.0, violation=math.inf)  # no point applied
+            info.update(fallback=1.0, violation=violation)
         if self.reference_backend is not None:
             ref = self.reference_backend.solve(qp)
             if ref.ok:

@@ -108,7 +108,7 @@ _CASCADE_INFO = (
              "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
              aggregate="all"),
     StepInfo("violation", "",
-             "largest constraint violation of the applied point, the QP's own (row units), "
+             "largest constraint violation of the backend's point, the QP's own (row units), "
              "every backend", aggregate="all"),
     StepInfo("first_move_error", "",
              "largest deviation of the applied first move from the exact one", aggregate="all"),
