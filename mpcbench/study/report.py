@@ -1,4 +1,10 @@
-"""Tables and figures from stored runs (``mpcbench report DIR`` rebuilds them without rerunning)."""
+"""Tables and figures from stored runs (``mpcbench report DIR`` rebuilds them without rerunning).
+
+The report stands on the run records alone: ``runs.csv`` is rebuilt from them (it is a derived
+view), a record or trace that cannot be read is named and left out, and every group is counted
+against the runs the study defines, so that a run missing from the store shows (``2/3 (1
+missing)``) instead of shrinking the group.
+"""
 
 from __future__ import annotations
 
@@ -13,9 +19,16 @@ import pandas as pd
 from mpcbench.simulation.metrics import metric_table
 from mpcbench.study.parse import load_study
 from mpcbench.study.schema import NO_BACKEND, Study
-from mpcbench.study.storage import ID_COLUMNS, TRACE_RATE, load_trace, read_runs
+from mpcbench.study.storage import (
+    ID_COLUMNS,
+    TRACE_RATE,
+    load_store,
+    load_trace,
+    runs_table,
+    write_runs_csv,
+)
 
-__all__ = ["GROUP_COLUMNS", "summarise", "write_report"]
+__all__ = ["GROUP_COLUMNS", "MISSING_LISTED", "summarise", "with_expected", "write_report"]
 
 GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
 _NON_METRIC = {*ID_COLUMNS, "status", "reason", "traceback", "failure_messages"}
@@ -93,6 +106,43 @@ def _pct(v: float) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{100 * v:+.0f} %"
 
 
+def with_expected(summary: pd.DataFrame, runs: pd.DataFrame, study: Study) -> pd.DataFrame:
+    """``summary`` with the columns ``expected`` (runs the study defines per group) and
+    ``missing`` (of those, not stored), and a row for every group with no stored run at all;
+    groups in the order of their first run id (stored or defined), as the run table is."""
+    ids = pd.DataFrame([s.key() for s in study.runs()], columns=ID_COLUMNS)
+    expected = ids.groupby(GROUP_COLUMNS, sort=False).size().rename("expected")
+    present = runs[runs["run_id"].isin(set(ids["run_id"]))] if len(runs) else ids.iloc[:0]
+    stored = present.groupby(GROUP_COLUMNS, sort=False).size().rename("stored")
+    first = (pd.concat([ids, runs[ID_COLUMNS]]) if len(runs) else ids
+             ).groupby(GROUP_COLUMNS, sort=False)["run_id"].min().rename("first")
+    df = (summary.set_index(GROUP_COLUMNS) if len(summary)
+          else pd.DataFrame(index=expected.index[:0], columns=["runs", "completed", "statuses"]))
+    df = df.join(expected, how="outer").join(stored).join(first)
+    for col in ("runs", "completed", "expected", "stored"):
+        df[col] = df[col].fillna(0).astype(int)
+    df["statuses"] = df["statuses"].fillna("")
+    df["missing"] = df["expected"] - df["stored"]
+    return df.sort_values("first", kind="stable").drop(columns=["first", "stored"]).reset_index()
+
+
+def _completed_cell(r) -> str:
+    """``completed/expected``, then what the rest are: other statuses and runs not stored."""
+    total = max(int(r["expected"]), int(r["runs"])) if "expected" in r else int(r["runs"])
+    rest = [f"{k} {v}" for k, v in _status_counts(r["statuses"]) if k != "completed"]
+    if r.get("missing", 0):
+        rest.append(f"{int(r['missing'])} missing")
+    return f"{r['completed']}/{total}" + (f" ({', '.join(rest)})" if rest else "")
+
+
+def _status_counts(statuses: str) -> list[tuple[str, int]]:
+    out = []
+    for part in filter(None, (p.strip() for p in str(statuses).split(","))):
+        name, _, count = part.rpartition(" ")
+        out.append((name, int(count)))
+    return out
+
+
 def _markdown_table(summary: pd.DataFrame, metrics, scenarios, baseline: str | None = None) -> str:
     df = summary if scenarios is None else summary[summary["scenario"].isin(scenarios)]
     if baseline is not None and len(df):
@@ -103,8 +153,7 @@ def _markdown_table(summary: pd.DataFrame, metrics, scenarios, baseline: str | N
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for _, r in df.iterrows():
         cells = [str(r["controller"]), str(r["preset"]), str(r["backend"]), str(r["scenario"]),
-                 f"{r['completed']}/{r['runs']}"
-                 + ("" if r["completed"] == r["runs"] else f" ({r['statuses']})")]
+                 _completed_cell(r)]
         for m in metrics:
             if m.startswith("vs_"):
                 cells.append(_pct(r.get(m, math.nan)))
@@ -120,14 +169,21 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     out = Path(out)
     if study is None:
         study = load_study(out / "study.toml")
-    runs = read_runs(out)
-    summary = summarise(runs)
+    rows, corrupt = load_store(out)
+    write_runs_csv(out, rows)  # a derived view: always rebuilt from the records
+    runs = runs_table(rows)
+    summary = with_expected(summarise(runs), runs, study)
     summary.to_csv(out / "summary.csv", index=False)
+    n_expected = len(study.runs())
+    n_completed = int((runs["status"] == "completed").sum()) if len(runs) else 0
+    missing = int(summary["missing"].sum())
     parts = [f"# {study.name}", ""]
     if study.description:
         parts += [study.description.strip(), ""]
-    parts += [f"{len(runs)} runs, {int((runs['status'] == 'completed').sum()) if len(runs) else 0} "
-              f"completed. Mean over seeds, ± the half-width of a 95 % t-interval where there are "
+    stored = (f"{len(runs)} runs, {n_completed} completed" if not missing else
+              f"{len(runs)} of {n_expected} runs stored ({missing} missing), {n_completed} "
+              f"completed")
+    parts += [f"{stored}. Mean over seeds, ± the half-width of a 95 % t-interval where there are "
               f"several seeds. Metrics are defined in docs/metrics.md; times in seconds.", ""]
     for t in study.tables:
         parts += [f"## {t.title}", "",
@@ -145,6 +201,7 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                          f"{str(r.get('reason', '')).replace('|', '/')} |")
         parts.append("")
     parts += _failure_section(runs)
+    parts += _store_section(out, study, runs, corrupt)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
         _figures(out, runs)
@@ -185,6 +242,27 @@ def _failure_section(runs: pd.DataFrame) -> list[str]:
             "Why solves failed, per run that stored messages: the first distinct messages, each "
             "as `count x message` (solver_failures counts every failing step, docs/metrics.md).",
             "", "| run | solver_failures | messages |", "|---|---|---|", *lines, ""]
+
+
+#: run ids listed by name in summary.md's section on missing runs
+MISSING_LISTED = 20
+
+
+def _store_section(out: Path, study: Study, runs: pd.DataFrame, corrupt: list[str]) -> list[str]:
+    """summary.md's section on what the store lacks: files that could not be read, runs the
+    study defines that have no record (none of either: no section)."""
+    unreadable = {line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
+    stored = set(runs["run_id"]) if len(runs) else set()
+    missing = [s.run_id for s in study.runs() if s.run_id not in stored | unreadable]
+    if not (corrupt or missing):
+        return []
+    lines = ["## Runs not in the tables", "",
+             f"`mpcbench run <study> --resume --out {out}` runs them (again).", ""]
+    lines += [f"- unreadable, left out: `{line}`" for line in corrupt]
+    lines += [f"- not stored: `{rid}`" for rid in missing[:MISSING_LISTED]]
+    if len(missing) > MISSING_LISTED:
+        lines.append(f"- and {len(missing) - MISSING_LISTED} more not stored")
+    return [*lines, ""]
 
 
 def _label(r) -> str:

@@ -97,6 +97,8 @@ def _check_row(row: Any, run_id: str) -> None:
     """Raise ValueError unless ``row`` has the shape of a stored run record of ``run_id``."""
     if not isinstance(row, dict):
         raise ValueError(f"a record is a JSON object, this is a {type(row).__name__}")
+    if "run_id" not in row:
+        raise ValueError("not a run record (no run_id)")
     if row.get("run_id") != run_id:
         raise ValueError(f"run_id {row.get('run_id')!r} does not match the file name")
     if row.get("status") not in STATUSES:

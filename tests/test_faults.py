@@ -1,0 +1,354 @@
+"""The runner under faults: misbehaving backends (the test plugin ``tests/plugins/mpcbench_faulty``,
+installed as a package so that spawned workers and Dask workers find it), a runner killed
+(``kill -9``, SIGTERM, SIGINT) at random moments, and an empty numba cache.
+
+What must hold: a fault costs only its own run, recorded with its status and reason; the study
+goes on and its report is written; nothing finished is lost; ``--resume`` runs exactly what is
+missing; no worker outlives the runner; no compilation lands in a timed step. No wall-clock
+thresholds: times are compared with other times of the same run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pandas as pd
+import psutil
+import pytest
+
+from mpcbench.simulation.metrics import timing_metrics
+
+ROOT = Path(__file__).resolve().parent.parent
+PLUGIN = ROOT / "tests" / "plugins" / "mpcbench_faulty"
+FAULTS = ["sleep", "raise", "nan", "liar", "segfault", "abort", "exit", "systemexit", "keyboard"]
+
+pytestmark = pytest.mark.fault
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> Path:
+    """The faulty backends installed (without dependencies: they are mpcbench's) into a folder
+    that every subprocess puts on its path, as site-packages would be."""
+    target = tmp_path_factory.mktemp("site")
+    source = tmp_path_factory.mktemp("source") / "mpcbench-faulty"
+    shutil.copytree(PLUGIN, source,
+                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
+    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                           "--target", str(target), str(source)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return target
+
+
+def _env(site: Path | None, **extra: str) -> dict[str, str]:
+    env = {**os.environ, **extra}
+    if site is not None:
+        env["PYTHONPATH"] = str(site)
+    return env
+
+
+def _mpcbench(site: Path | None, *args: str, cwd: Path, timeout: float = 600,
+              **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, env=_env(site, **env), timeout=timeout)
+
+
+def _popen(site: Path | None, *args: str, cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mpcbench.cli", *args], cwd=cwd,
+                            env=_env(site), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _study(tmp_path: Path, backends: list[str], *, name: str = "faults", duration: float = 1.0,
+           time_limit: float | None = 1.0, extra: str = "") -> Path:
+    limit = f"time_limit = {time_limit}" if time_limit is not None else ""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(textwrap.dedent(f"""
+        [study]
+        name = "{name}"
+        duration = {duration}
+        {limit}
+
+        [[controllers]]
+        type = "mpc-smc"
+        presets = ["tuned-attitude"]
+        backends = {json.dumps(backends)}
+        {extra}
+
+        [[scenarios]]
+        name = "hover"
+        reference = {{ name = "hover", position = [0.0, 0.0, 0.2] }}
+
+        [[tables]]
+        name = "t"
+        metrics = ["rmse_z", "solver_failures", "solve_time_max"]
+    """))
+    return path
+
+
+def _runs(out: Path) -> pd.DataFrame:
+    return pd.read_csv(out / "runs.csv").set_index("backend")
+
+
+def _record_times(out: Path) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
+
+
+def _wait_for(predicate, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def _descendants(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+# -------------------------------------------------------------- misbehaving backends
+def test_every_fault_costs_only_its_own_run(site, tmp_path):
+    backends = ["daqp", *(f"faulty-{f}" for f in FAULTS)]
+    study = _study(tmp_path, backends)
+    out = tmp_path / "out"
+    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = _runs(out)
+    assert sorted(runs.index) == sorted(backends)
+    status, reason = runs["status"].to_dict(), runs["reason"].fillna("").to_dict()
+    # the healthy backend beside them flies its run as always
+    assert status["daqp"] == "completed" and runs.loc["daqp", "solver_failures"] == 0
+    # a step that never returns: the run's process killed at the hard limit (1 s + 5 s grace)
+    assert status["faulty-sleep"] == "time_limit" and "hard limit of 6 s" in reason["faulty-sleep"]
+    # a raising solver, NaN, SystemExit and a point far outside the bounds claimed optimal: each
+    # solve from the 8th on is a recorded solver failure (the controller holds its last command)
+    steps = 100  # 1 s at the MPC's 0.01 s
+    for fault in ("raise", "nan", "systemexit", "liar"):
+        name = f"faulty-{fault}"
+        assert status[name] == "completed", (name, reason[name])
+        assert runs.loc[name, "solver_failures"] == steps - 7, name
+    # the process itself dies: only that run is lost, recorded with the signal or exit code
+    assert status["faulty-segfault"] == "crashed" and "SIGSEGV" in reason["faulty-segfault"]
+    assert status["faulty-abort"] == "crashed" and "SIGABRT" in reason["faulty-abort"]
+    assert status["faulty-exit"] == "crashed" and "exited with code 3" in reason["faulty-exit"]
+    # a KeyboardInterrupt from a backend is its failure, not the user's Ctrl-C
+    assert status["faulty-keyboard"] == "error"
+    assert "KeyboardInterrupt raised inside the run" in reason["faulty-keyboard"]
+    # the report names every run that did not complete, with its reason
+    md = (out / "summary.md").read_text()
+    for fault in ("sleep", "segfault", "abort", "exit", "keyboard"):
+        assert f"faulty-{fault}.hover" in md.split("## Runs that did not complete")[1]
+    # and the failures' messages reach the report
+    assert "the solver exploded" in md
+
+    # --resume runs nothing: every run has its record, crashed ones included
+    before = _record_times(out)
+    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  "--resume", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert _record_times(out) == before
+
+
+def test_a_crash_in_the_only_worker_costs_only_its_run(site, tmp_path):
+    study = _study(tmp_path, ["faulty-segfault", "daqp", "faulty-exit"], time_limit=None)
+    out = tmp_path / "out"
+    r = _mpcbench(site, "run", str(study), "--workers", "1", "--quiet", "--out", str(out),
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    status = _runs(out)["status"].to_dict()
+    assert status == {"faulty-segfault": "crashed", "daqp": "completed", "faulty-exit": "crashed"}
+
+
+def test_a_crash_under_dask_costs_only_its_run(site, tmp_path):
+    study = _study(tmp_path, ["faulty-segfault", "daqp"], time_limit=None)
+    out = tmp_path / "out"
+    # without retries: Dask would otherwise run the crashing task on up to 3 more workers
+    r = _mpcbench(site, "run", str(study), "--executor", "dask", "--workers", "2", "--quiet",
+                  "--out", str(out), cwd=tmp_path,
+                  DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = _runs(out)
+    assert runs["status"].to_dict() == {"faulty-segfault": "crashed", "daqp": "completed"}
+    assert "Dask workers running it died" in runs.loc["faulty-segfault", "reason"]
+    assert (out / "summary.md").exists()
+
+
+# ------------------------------------------------------------------ the runner killed
+def test_a_killed_runner_leaves_no_workers_and_its_directory_is_resumed(site, tmp_path):
+    # daqp finishes at once; faulty-sleep keeps a worker busy until its hard limit (2 + 5 s)
+    study = _study(tmp_path, ["daqp", "faulty-sleep"], time_limit=2.0)
+    out = tmp_path / "out"
+    runner = _popen(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                    cwd=tmp_path)
+    try:
+        _wait_for(lambda: (out / "runs" / "mpc-smc.tuned-attitude.daqp.hover.json").exists(),
+                  120, "the first record")
+        workers = _descendants(runner.pid)
+        assert workers, "the runner has no worker processes"
+        # a second runner on the same directory is refused, naming the holder
+        second = _mpcbench(site, "run", str(study), "--resume", "--quiet", "--out", str(out),
+                           cwd=tmp_path)
+        assert second.returncode == 2
+        assert f"in use by another mpcbench run (pid {runner.pid}" in second.stderr
+        assert len(second.stderr.strip().splitlines()) == 1
+        runner.kill()
+        runner.wait(10)
+        # every worker (and the resource tracker) ends with its runner, within seconds
+        _, alive = psutil.wait_procs(workers, timeout=15)
+        assert not alive, [p.cmdline() for p in alive]
+    finally:
+        runner.kill()
+        runner.communicate()
+    # the stale lock is taken over; resume runs only the run that was in flight
+    daqp = _record_times(out)
+    r = _mpcbench(site, "run", str(study), "--resume", "--quiet", "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert _runs(out)["status"].to_dict() == {"daqp": "completed", "faulty-sleep": "time_limit"}
+    assert {k: v for k, v in _record_times(out).items() if k in daqp} == daqp
+    assert not (out / ".mpcbench.lock").exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_runner_stops_cleanly_and_keeps_its_runs(site, tmp_path, sig):
+    study = _study(tmp_path, ["daqp", "faulty-sleep"], time_limit=20.0)
+    out = tmp_path / "out"
+    runner = _popen(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                    cwd=tmp_path)
+    try:
+        _wait_for(lambda: (out / "runs" / "mpc-smc.tuned-attitude.daqp.hover.json").exists(),
+                  120, "the first record")
+        workers = _descendants(runner.pid)
+        runner.send_signal(sig)
+        _, err = runner.communicate(timeout=30)
+    finally:
+        runner.kill()
+    assert runner.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "mpcbench run: interrupted"
+    _, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive
+    assert _runs(out)["status"].to_dict() == {"daqp": "completed"}
+    assert not (out / ".mpcbench.lock").exists()
+
+
+SMC_STUDY = """
+[study]
+name = "kills"
+duration = 1.0
+
+[[controllers]]
+type = "smc"
+presets = ["tuned", "seed"]
+
+[[scenarios]]
+name = "hover"
+reference = { name = "hover", position = [0.0, 0.0, 0.5] }
+
+[[scenarios]]
+name = "helix"
+reference = "helix"
+disturbance = "seed"
+
+[[scenarios]]
+name = "step"
+reference = "step"
+
+[[scenarios]]
+name = "lemniscate"
+reference = "lemniscate"
+
+[[tables]]
+name = "t"
+metrics = ["rmse_x", "rmse_z", "max_position_error"]
+"""
+
+
+def _stable(out: Path) -> pd.DataFrame:
+    df = pd.read_csv(out / "runs.csv")
+    return df.drop(columns=[c for c in timing_metrics() if c in df.columns]
+                   ).sort_values("run_id").reset_index(drop=True)
+
+
+def test_random_kills_and_resumes_lose_and_duplicate_nothing(tmp_path):
+    """Kill -9 the runner at random moments (seeded), resume after each kill, and check the store
+    every time: whatever is stored is exactly the reference's runs, and nothing else."""
+    study = tmp_path / "kills.toml"
+    study.write_text(SMC_STUDY)
+    ref = tmp_path / "ref"
+    r = _mpcbench(None, "run", str(study), "--quiet", "--out", str(ref), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    reference = _stable(ref).set_index("run_id")
+    out = tmp_path / "out"
+    rng = random.Random(20261216)
+    kills = 0
+    for attempt in range(3):
+        args = ["run", str(study), "--quiet", "--out", str(out), "--workers", "2"]
+        runner = _popen(None, *args, *(["--resume"] if attempt else []), cwd=tmp_path)
+        time.sleep(rng.uniform(1.0, 5.0))
+        if runner.poll() is None:
+            workers = _descendants(runner.pid)
+            runner.kill()
+            kills += 1
+            assert not psutil.wait_procs(workers, timeout=15)[1]
+        runner.communicate()
+        if not (out / "runs.csv").exists():
+            continue
+        stored = _stable(out).set_index("run_id")
+        assert stored.index.is_unique and set(stored.index) <= set(reference.index)
+        pd.testing.assert_frame_equal(stored, reference.loc[stored.index])
+    r = _mpcbench(None, "run", str(study), "--quiet", "--out", str(out), "--resume",
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(_stable(out), _stable(ref))
+    assert kills >= 1  # the seed above kills at least once (else the test tests nothing)
+
+
+# --------------------------------------------------------------- empty numba cache
+def test_an_empty_numba_cache_compiles_outside_the_timed_steps(tmp_path):
+    """A fresh clone: numba compiles every kernel on first use (about a minute here). The
+    untimed warm-up must take it all: no timed step of any run, first ones included, may be far
+    above that run's own median (compilation is seconds; a step is 0.1 ms)."""
+    study = tmp_path / "cold.toml"
+    study.write_text(textwrap.dedent("""
+        [study]
+        name = "cold"
+        duration = 1.0
+
+        [[controllers]]
+        type = "mpc-smc"
+        presets = ["tuned"]
+        backends = ["daqp", "ssa"]
+
+        [[scenarios]]
+        name = "helix"
+        reference = "helix"
+
+        [[tables]]
+        name = "t"
+        metrics = ["rmse_x", "solve_time_max"]
+    """))
+    cache = tmp_path / "numba-cache"
+    out = tmp_path / "out"
+    r = _mpcbench(None, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  cwd=tmp_path, timeout=1200, NUMBA_CACHE_DIR=str(cache))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert any(cache.rglob("*.nbi")), "numba did not compile into the empty cache"
+    runs = _runs(out)
+    assert set(runs["status"]) == {"completed"}
+    for backend, row in runs.iterrows():
+        assert row["solve_time_max"] < 1000 * row["solve_time_median"], backend
+        assert row["build_time_max"] < 1000 * row["build_time_mean"], backend
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["warm_up_steps"] >= 1

@@ -1,0 +1,254 @@
+"""What a results directory holds is never lost, reused stale or trusted blindly.
+
+A directory with runs is refused without ``--resume`` or ``--overwrite``; ``--resume`` refuses
+another study's directory and runs defined otherwise, naming the difference; a lock keeps a
+second runner out; every stored file is validated when read, a damaged one named and its run
+rerun by ``--resume``; ``runs.csv`` is rebuilt from the records; leftover temporary files go.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from mpcbench import StudyError
+from mpcbench.simulation.metrics import timing_metrics
+from mpcbench.study.parse import load_study
+from mpcbench.study.runner import run_study
+from mpcbench.study.storage import LOCK_FILE, load_store, study_lock
+
+STUDY = """
+[study]
+name = "store"
+duration = 0.5
+seeds = [0, 1, 2]
+
+[[controllers]]
+type = "smc"
+presets = ["tuned"]
+
+[[controllers]]
+type = "mpc-smc"
+presets = ["tuned"]
+backends = ["pso"]
+options.pso = { iterations = 5, population = 10 }
+
+[[scenarios]]
+name = "hover"
+reference = { name = "hover", position = [0.0, 0.0, 0.5] }
+
+[[scenarios]]
+name = "helix"
+reference = "helix"
+
+[[tables]]
+name = "t"
+metrics = ["rmse_x", "rmse_z", "solve_time_max"]
+"""
+N_RUNS = 2 + 2 * 3  # smc once per scenario, pso once per scenario and seed
+
+pytestmark = pytest.mark.fault
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def _stable(df: pd.DataFrame) -> pd.DataFrame:
+    return df.drop(columns=[c for c in timing_metrics() if c in df.columns]
+                   ).sort_values("run_id").reset_index(drop=True)
+
+
+def _times(out: Path) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
+
+
+@pytest.fixture
+def stored(tmp_path) -> tuple[Path, Path, pd.DataFrame]:
+    """A study file, its complete results directory and its runs.csv."""
+    path = _write(tmp_path / "store.toml", STUDY)
+    out = tmp_path / "out"
+    run_study(load_study(path), out, executor="inline", progress=False)
+    table = pd.read_csv(out / "runs.csv")
+    assert len(table) == N_RUNS
+    return path, out, table
+
+
+def _one_line_error(r: subprocess.CompletedProcess) -> str:
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------ refusing to lose runs
+def test_a_directory_with_runs_is_refused_without_resume_or_overwrite(stored, tmp_path):
+    path, out, table = stored
+    before = _times(out)
+    line = _one_line_error(_cli("run", str(path), "--out", str(out), "--quiet", cwd=tmp_path))
+    assert f"{out}: holds {N_RUNS} stored runs" in line
+    assert "--resume" in line and "--overwrite" in line
+    assert _times(out) == before
+    # asked to, it starts again: every record rewritten, the same flights
+    r = _cli("run", str(path), "--out", str(out), "--quiet", "--overwrite", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    after = _times(out)
+    assert set(after) == set(before) and all(after[k] != before[k] for k in after)
+    pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
+
+
+def test_resume_and_overwrite_together_are_refused(stored, tmp_path):
+    path, out, _ = stored
+    line = _one_line_error(_cli("run", str(path), "--out", str(out), "--resume", "--overwrite",
+                                cwd=tmp_path))
+    assert "--resume" in line and "--overwrite" in line
+
+
+@pytest.mark.parametrize(("old", "new", "named"), [
+    ("duration = 0.5", "duration = 0.4", "duration: 0.5 -> 0.4"),
+    ("iterations = 5,", "iterations = 6,", "iterations: 5 -> 6"),
+    ('reference = "helix"', 'reference = { name = "helix", radius = 5.0 }', "radius"),
+    ('[[scenarios]]\nname = "hover"', '[[scenarios]]\nname = "hover"\nswitching = "sign"',
+     "switching: 'sat' -> 'sign'"),
+], ids=["duration", "option", "reference", "switching"])
+def test_resume_refuses_runs_defined_otherwise_naming_the_difference(stored, tmp_path, old, new,
+                                                                      named):
+    path, out, _ = stored
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    before, study_copy = _times(out), (out / "study.toml").read_text()
+    line = _one_line_error(_cli("run", str(path), "--out", str(out), "--resume", cwd=tmp_path))
+    assert "was defined otherwise" in line and named in line, line
+    assert _times(out) == before and (out / "study.toml").read_text() == study_copy
+
+
+def test_resume_refuses_another_studys_directory(stored, tmp_path):
+    _, out, _ = stored
+    other = _write(tmp_path / "other.toml", STUDY.replace('name = "store"', 'name = "other"'))
+    line = _one_line_error(_cli("run", str(other), "--out", str(out), "--resume", cwd=tmp_path))
+    assert "holds the runs of study 'store', not of 'other'" in line
+
+
+def test_resume_refuses_a_stored_run_the_study_no_longer_has(stored, tmp_path):
+    path, out, _ = stored
+    path.write_text(path.read_text().replace("seeds = [0, 1, 2]", "seeds = [0, 1]"))
+    line = _one_line_error(_cli("run", str(path), "--out", str(out), "--resume", cwd=tmp_path))
+    assert "mpc-smc.tuned.pso.h" in line and "is not in the study any more" in line
+
+
+def test_resume_runs_only_what_the_study_added(stored, tmp_path):
+    path, out, _ = stored
+    path.write_text(path.read_text().replace("seeds = [0, 1, 2]", "seeds = [0, 1, 2, 3]"))
+    before = _times(out)
+    table = run_study(load_study(path), out, executor="inline", resume=True, progress=False)
+    assert len(table) == N_RUNS + 2
+    after = _times(out)
+    assert {k: after[k] for k in before} == before
+    assert sorted(set(after) - set(before)) == sorted(
+        f"mpc-smc.tuned.pso.{s}.s3.{ext}" for s in ("helix", "hover") for ext in ("json", "npz"))
+
+
+# --------------------------------------------------------------------- the lock
+def test_a_live_runner_holds_its_directory(stored, tmp_path):
+    path, out, _ = stored
+    with study_lock(out):
+        line = _one_line_error(_cli("run", str(path), "--out", str(out), "--resume",
+                                    cwd=tmp_path))
+        assert f"in use by another mpcbench run (pid {os.getpid()}" in line
+        with pytest.raises(StudyError, match="in use by another mpcbench run"):
+            run_study(load_study(path), out, executor="inline", resume=True, progress=False)
+    assert not (out / LOCK_FILE).exists()
+
+
+@pytest.mark.parametrize("content", ["dead", "garbage"])
+def test_a_stale_or_damaged_lock_is_taken_over(stored, tmp_path, content):
+    path, out, _ = stored
+    if content == "dead":
+        gone = subprocess.Popen([sys.executable, "-c", "pass"])
+        gone.wait()
+        import socket
+
+        text = json.dumps({"pid": gone.pid, "host": socket.gethostname(), "since": "then"})
+    else:
+        text = '{"pid": 12'  # half written by a runner killed while taking it
+    (out / LOCK_FILE).write_text(text)
+    r = _cli("run", str(path), "--out", str(out), "--resume", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert not (out / LOCK_FILE).exists()
+
+
+# ------------------------------------------------------------- damaged files
+def _damage(out: Path) -> dict[str, str]:
+    """Damage five records and one trace in five ways; returns run id -> how."""
+    runs = sorted(p.stem for p in (out / "runs").glob("*.json"))
+    pso = [r for r in runs if ".pso." in r]
+    how = {pso[0]: "{}", pso[1]: "[1, 2]", pso[2]: "bytes", pso[3]: "truncated",
+           pso[4]: "string metric", pso[5]: "truncated trace"}
+    for run_id, kind in how.items():
+        rec = out / "runs" / f"{run_id}.json"
+        if kind == "bytes":
+            rec.write_bytes(bytes(range(256)) * 4)
+        elif kind == "truncated":
+            rec.write_bytes(rec.read_bytes()[:200])
+        elif kind == "string metric":
+            row = json.loads(rec.read_text())
+            row["rmse_x"] = "0.1"
+            rec.write_text(json.dumps(row))
+        elif kind == "truncated trace":
+            npz = rec.with_suffix(".npz")
+            npz.write_bytes(npz.read_bytes()[:500])
+        else:
+            rec.write_text(kind)
+    return how
+
+
+def test_damaged_files_are_named_left_out_and_rerun(stored, tmp_path):
+    path, out, table = stored
+    how = _damage(out)
+    (out / "runs.csv").write_text("run_id,status\ngarbage")
+    (out / "runs" / ".leftover.json.tmp").write_text("half")
+    (out / ".runs.csv.tmp").write_text("half")
+    rows, corrupt = load_store(out)
+    assert len(rows) == N_RUNS - len(how) and len(corrupt) == len(how)
+    for run_id in how:
+        assert sum(line.startswith(run_id + ".") for line in corrupt) == 1, (run_id, corrupt)
+
+    # the report stands on the valid records: runs.csv rebuilt from them, every damaged file
+    # named, and each group counted against what the study defines
+    r = _cli("report", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    csv = pd.read_csv(out / "runs.csv")
+    assert sorted(csv["run_id"]) == sorted(rows)
+    md = (out / "summary.md").read_text()
+    for run_id in how:
+        assert run_id in md
+    # the six damaged runs are all pso runs, 3 per scenario: each group shows what it lacks
+    assert md.count("| 0/3 (3 missing) |") == 2, md
+
+    # resume reruns exactly the damaged runs, removes the leftovers, and the table is whole again
+    before = _times(out)
+    r = _cli("run", str(path), "--out", str(out), "--resume", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for run_id in how:
+        assert f"{run_id}." in r.stderr  # named on the way in
+    after = _times(out)
+    rerun = {k.rsplit(".", 1)[0] for k in after if after[k] != before.get(k)}
+    assert rerun == set(how)
+    assert not list(out.glob(".*.tmp")) and not list((out / "runs").glob(".*.tmp"))
+    assert load_store(out)[1] == []
+    pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
