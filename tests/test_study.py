@@ -267,7 +267,7 @@ def test_shipped_studies_are_valid():
 
 
 def test_a_shipped_study_by_name_beside_a_folder_of_that_name(tmp_path, monkeypatch):
-    """``mpcbench run smoke`` where ``smoke/`` (say, its results) exists: still the shipped study."""
+    """``mpcbench run smoke`` where ``smoke/`` (its results, say) exists: the shipped study."""
     (tmp_path / "smoke").mkdir()
     monkeypatch.chdir(tmp_path)
     assert load_study("smoke").name == "smoke"

@@ -629,9 +629,9 @@ def test_scheduler_addresses_of_the_wrong_form(tmp_path, study_file, value):
 @pytest.mark.parametrize("value", ["localhost:8786", "tcp://10.0.0.5:8786", "TLS://host.example:1",
                                    "ws://[::1]:8786", "192.168.1.2:65535"])
 def test_scheduler_addresses_of_the_right_form(value):
-    from mpcbench.cli import _scheduler
+    from mpcbench.cli.arguments import scheduler_address
 
-    assert _scheduler(value) == value
+    assert scheduler_address(value) == value
 
 
 def _closed_port() -> int:

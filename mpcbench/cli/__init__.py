@@ -7,105 +7,26 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from mpcbench.cli.arguments import (
+    MAX_WORKERS,
+    check_out,
+    check_scheduler_reachable,
+    positive_float,
+    positive_int,
+    scheduler_address,
+    workers,
+)
 from mpcbench.errors import MpcbenchError, StudyError
 
 #: where ``mpcbench run`` writes without ``--out``: ``out/<study name>`` in the current directory
 #: (the committed tables under ``results/`` are rewritten only on purpose, by ``make studies``)
 DEFAULT_OUT = Path("out")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
-
-
-#: the largest --workers: 8 per CPU, at least 64 (more processes than that only oversubscribe the
-#: machine, and a pool far larger fails part-way, after the study's files are written)
-MAX_WORKERS = max(64, 8 * (os.cpu_count() or 1))
-
-#: the address schemes of a Dask scheduler (``distributed.comm``; ``inproc`` is in-process only)
-DASK_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
-_LABEL = r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
-_SCHEDULER = re.compile(rf"(?:(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://)?"
-                        rf"(?P<host>\[[0-9A-Fa-f:.]+\]|{_LABEL}(?:\.{_LABEL})*)"
-                        rf":(?P<port>[0-9]{{1,5}})")
-
-
-def _workers(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if not 1 <= v <= MAX_WORKERS:
-        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {MAX_WORKERS}, got "
-                                         f"{text!r}")
-    return v
-
-
-def _scheduler(text: str) -> str:
-    m = _SCHEDULER.fullmatch(text)
-    if m is None or (m["scheme"] is not None and m["scheme"].lower() not in DASK_SCHEMES) \
-            or not 1 <= int(m["port"]) <= 65535:
-        raise argparse.ArgumentTypeError(
-            f"expected host:port or <scheme>://host:port with scheme {', '.join(DASK_SCHEMES)} "
-            f"(e.g. tcp://10.0.0.5:8786), got {text!r}")
-    return text
-
-
-def _check_scheduler_reachable(address: str) -> None:
-    """Open (and close) a TCP connection to the scheduler, so that a wrong host or port is one
-    line before anything is written (the Dask handshake itself happens when the runs start)."""
-    import socket
-
-    m = _SCHEDULER.fullmatch(address)
-    assert m is not None  # checked by _scheduler
-    if (m["scheme"] or "tcp").lower() == "ucx":  # not plain TCP: left to Dask
-        return
-    host, port = m["host"].strip("[]"), int(m["port"])
-    try:
-        socket.create_connection((host, port), timeout=5.0).close()
-    except OSError as exc:
-        raise MpcbenchError(f"--scheduler {address}: cannot connect to {host} port {port} "
-                            f"({exc.strerror or exc or type(exc).__name__})") from None
-
-
-def _check_out(out: Path, label: str) -> None:
-    """The results directory can be created and written: not a file, not under a file, and the
-    directory itself (or its nearest existing parent) writable."""
-    runs = out / "runs"
-    for d in (out, runs):
-        if d.exists() and not d.is_dir():
-            raise MpcbenchError(f"{label} {out}: expected a directory, but {d} is a file")
-    existing = out
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise MpcbenchError(f"{label} {out}: cannot be created, {existing} is a file")
-    for d in (existing, runs):
-        if d.exists() and not os.access(d, os.W_OK | os.X_OK):
-            raise MpcbenchError(f"{label} {out}: {d} is not writable")
 
 
 # ------------------------------------------------------------------- commands
@@ -130,11 +51,11 @@ def cmd_run(args) -> int:
         raise MpcbenchError("--out: expected a directory, got an empty path")
     study = load_study(args.study)
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
-    _check_out(out, "--out" if args.out else "the results directory (see --out)")
+    check_out(out, "--out" if args.out else "the results directory (see --out)")
     if args.resume and not (out / "runs").is_dir():
         raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
     if args.scheduler is not None:
-        _check_scheduler_reachable(args.scheduler)
+        check_scheduler_reachable(args.scheduler)
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
@@ -303,12 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "studies'; default: default)")
     r.add_argument("--out",
                    help="results directory (default: out/<study name> in the current directory)")
-    r.add_argument("--workers", type=_workers, default=os.cpu_count() or 1,
+    r.add_argument("--workers", type=workers, default=os.cpu_count() or 1,
                    help=f"parallel runs, 1 to {MAX_WORKERS} (8 per CPU, at least 64; default: "
                         f"the number of CPUs, {os.cpu_count() or 1} here)")
     r.add_argument("--executor", choices=["local", "dask"], default="local",
                    help="local process pool (default) or a Dask distributed cluster")
-    r.add_argument("--scheduler", type=_scheduler,
+    r.add_argument("--scheduler", type=scheduler_address,
                    help="address of a running Dask scheduler, host:port or tcp://host:port "
                         "(only with --executor dask; default: a local cluster of --workers)")
     r.add_argument("--resume", action="store_true",
@@ -339,11 +260,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SMC gain preset (default tuned)")
     s.add_argument("--reference", choices=["helix", "hover", "step", "lemniscate"], default="helix")
     s.add_argument("--disturbance", choices=["none", "seed"], default="none")
-    s.add_argument("--kappa", type=_positive_float, default=None,
+    s.add_argument("--kappa", type=positive_float, default=None,
                    help="rotor drag-to-thrust ratio of plant and model (m; default 0.016)")
-    s.add_argument("--duration", type=_positive_float, default=60.0,
+    s.add_argument("--duration", type=positive_float, default=60.0,
                    help="simulated seconds (default 60)")
-    s.add_argument("--dt", type=_positive_float, default=1e-3,
+    s.add_argument("--dt", type=positive_float, default=1e-3,
                    help="inner-loop step (s, default 0.001)")
     s.add_argument("--out", help="directory for metrics.csv and figures")
     s.set_defaults(func=cmd_simulate)
@@ -357,13 +278,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("what", choices=["sim", "runner", "meta"],
                    help="which benchmark: sim (real-time factor), runner (throughput with 1 and 2 "
                         "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
-    b.add_argument("--qps", type=_positive_int, default=20,
+    b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.csv/.md")
-    b.add_argument("--duration", type=_positive_float, default=60.0,
+    b.add_argument("--duration", type=positive_float, default=60.0,
                    help="simulated seconds (default 60)")
-    b.add_argument("--dt", type=_positive_float, default=1e-3, help="inner step (s, default 0.001)")
-    b.add_argument("--repeat", type=_positive_int, default=3, help="timed repetitions (default 3)")
+    b.add_argument("--dt", type=positive_float, default=1e-3, help="inner step (s, default 0.001)")
+    b.add_argument("--repeat", type=positive_int, default=3, help="timed repetitions (default 3)")
     b.add_argument("--controller", choices=["smc", "mpc-smc"], default="smc",
                    help="sim: standalone SMC (default) or the tuned MPC-SMC cascade")
     b.add_argument("--backend", default="daqp",
@@ -376,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "closed-loop run on the helix, solve them with each backend "
                                    "cold and warm, and report success rate, solve times, deadline "
                                    "misses, cost gaps and violations (CSV and markdown).")
-    q.add_argument("--steps", type=_positive_int, default=2000,
+    q.add_argument("--steps", type=positive_int, default=2000,
                    help="consecutive MPC steps to record (default 2000)")
     q.add_argument("--preset", choices=["tuned", "seed"], default="seed",
                    help="whose QPs (default seed)")
@@ -392,16 +313,16 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Run the standalone NMPC with IPOPT and with the RTI on the "
                                     "same closed loop (the seed's helix from rest) and tabulate "
                                     "time per step and tracking, with ratios against IPOPT.")
-    nm.add_argument("--duration", type=_positive_float, default=20.0,
+    nm.add_argument("--duration", type=positive_float, default=20.0,
                     help="simulated seconds per run (default 20)")
     nm.add_argument("--transient", type=float, default=5.0,
                     help="start of the RMSE window (s, default 5)")
     nm.add_argument("--disturbance", choices=("none", "seed"), default="none")
-    nm.add_argument("--horizon", type=_positive_int, default=20,
+    nm.add_argument("--horizon", type=positive_int, default=20,
                     help="shooting intervals N (default 20)")
-    nm.add_argument("--step", type=_positive_float, default=0.05,
+    nm.add_argument("--step", type=positive_float, default=0.05,
                     help="interval length h (s, default 0.05)")
-    nm.add_argument("--kappa", type=_positive_float, default=None,
+    nm.add_argument("--kappa", type=positive_float, default=None,
                     help="drag-to-thrust ratio (m) of both the plant and the believed model "
                          "(default: 0.016)")
     nm.add_argument("--compare", action="store_true",
@@ -427,7 +348,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"mpcbench {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,6 @@ from mpcbench.errors import MpcbenchError, StudyError
 from mpcbench.study.schema import (
     BELIEF_KEYS,
     CONTROLLER_KEYS,
-    NAME_RULE,
     NO_BACKEND,
     NO_PRESET,
     SCENARIO_KEYS,
@@ -33,102 +31,23 @@ from mpcbench.study.schema import (
     Scenario,
     Study,
     TableSpec,
-    is_safe_name,
+)
+from mpcbench.study.values import (
+    Ctx,
+    check_keys,
+    distinct,
+    is_number,
+    named_table,
+    number,
+    safe_name,
+    str_list,
+    time_window,
 )
 
 __all__ = ["load_study", "parse_study", "shipped_studies"]
 
 #: a backend name in a study that stands for every installed backend of a kind
 BACKEND_ALIASES = {"exact": Kind.EXACT_QP}
-
-
-class _Ctx:
-    def __init__(self, path: Path):
-        self.path = path
-
-    def fail(self, key: str, expected: str, got: Any = None) -> None:
-        found = "" if got is None else f", got {got!r}"
-        raise StudyError(f"{self.path}: {key}: expected {expected}{found}")
-
-
-def _check_keys(ctx: _Ctx, table: Any, where: str, keys: tuple[set[str], set[str]]) -> None:
-    allowed, required = keys
-    if not isinstance(table, dict):
-        ctx.fail(where, "a table", table)
-    for k in table:
-        if k not in allowed:
-            ctx.fail(f"{where}.{k}" if where else k,
-                     f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
-    for k in sorted(required):
-        if k not in table:
-            raise StudyError(f"{ctx.path}: {where + '.' if where else ''}{k}: missing required key")
-
-
-def _number(ctx, key, v, *, positive=False, nonneg=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        ctx.fail(key, "a finite number", v)
-    if positive and not v > 0:
-        ctx.fail(key, "a positive number", v)
-    if nonneg and v < 0:
-        ctx.fail(key, "a non-negative number", v)
-    return float(v)
-
-
-def _str(ctx, key, v):
-    if not isinstance(v, str) or not v:
-        ctx.fail(key, "a non-empty string", v)
-    return v
-
-
-def _name(ctx, key, v):
-    """A study, scenario or table name: a safe slug (:data:`~mpcbench.study.schema.NAME_RULE`),
-    since names become folder and file names."""
-    if not is_safe_name(v):
-        ctx.fail(key, NAME_RULE, v)
-    return v
-
-
-def _distinct(ctx, key, values, what: str):
-    seen: set = set()
-    for v in values:
-        if v in seen:
-            ctx.fail(key, f"distinct {what} ('{v}' is listed twice)", list(values))
-        seen.add(v)
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _str_list(ctx, key, v, *, allow_empty=False):
-    if not isinstance(v, list) or (not v and not allow_empty) \
-            or not all(isinstance(s, str) and s for s in v):
-        ctx.fail(key, "a non-empty list of strings", v)
-    return tuple(v)
-
-
-def _window(ctx, key, v, duration: float):
-    if not isinstance(v, list) or len(v) != 2:
-        ctx.fail(key, "a list [start, end] of two numbers", v)
-    a, b = (_number(ctx, key, x, nonneg=True) for x in v)
-    if b <= a:
-        ctx.fail(key, "end > start", v)
-    if a >= duration:
-        ctx.fail(key, f"a window starting before the duration ({duration} s)", v)
-    if b > duration:
-        ctx.fail(key, f"a window ending at or before the duration ({duration} s)", v)
-    return (a, b)
-
-
-def _named_table(ctx, key, v, default_name=None):
-    if isinstance(v, str):
-        return {"name": v}
-    if isinstance(v, dict):
-        if "name" not in v:
-            raise StudyError(f"{ctx.path}: {key}.name: missing required key")
-        _str(ctx, f"{key}.name", v["name"])
-        return dict(v)
-    ctx.fail(key, "a name or a table with a 'name' key", v)
 
 
 def _validate_scenario_objects(ctx, key, sc: Scenario):
@@ -154,12 +73,12 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
                              f"(parameters: {', '.join(sorted(known))})")
         if k == "inertia":
             rows = v if isinstance(v, list) and len(v) == 3 else None
-            if rows is None or not (all(_is_number(x) for x in rows) or all(
-                    isinstance(r, list) and len(r) == 3 and all(_is_number(x) for x in r)
+            if rows is None or not (all(is_number(x) for x in rows) or all(
+                    isinstance(r, list) and len(r) == 3 and all(is_number(x) for x in r)
                     for r in rows)):
                 ctx.fail(f"{key}.plant.inertia", "3 numbers (principal moments, kg m^2) or a 3x3 "
                                                  "array of arrays of numbers", v)
-        elif not _is_number(v):
+        elif not is_number(v):
             ctx.fail(f"{key}.plant.{k}", "a number", v)
     try:
         QuadrotorParams(**sc.plant)
@@ -198,10 +117,10 @@ def _validate_backend(ctx, key, name: str, ctype, options: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
 
 
-def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
+def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
     from mpcbench.control.registry import controller_types
 
-    _check_keys(ctx, c, key, CONTROLLER_KEYS)
+    check_keys(ctx, c, key, CONTROLLER_KEYS)
     types = controller_types()
     if not isinstance(c["type"], str) or c["type"] not in types:
         ctx.fail(f"{key}.type", f"one of {', '.join(types)}", c["type"])
@@ -212,11 +131,11 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
                      f"no presets for an {ctype.name} controller (set its backend options)")
         presets: tuple[str, ...] = (NO_PRESET,)
     else:
-        presets = _str_list(ctx, f"{key}.presets", c.get("presets", list(ctype.default_presets)))
+        presets = str_list(ctx, f"{key}.presets", c.get("presets", list(ctype.default_presets)))
         for p in presets:
             if p not in ctype.presets:
                 ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
-        _distinct(ctx, f"{key}.presets", presets, "presets")
+        distinct(ctx, f"{key}.presets", presets, "presets")
     options = c.get("options", {})
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
@@ -243,8 +162,8 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
         if "backends" not in c:
             raise StudyError(f"{ctx.path}: {key}.backends: missing required key "
                              f"(a {ctype.name} controller needs backends)")
-        raw = _str_list(ctx, f"{key}.backends", c["backends"])
-        _distinct(ctx, f"{key}.backends", [_backend_key(b) for b in raw],
+        raw = str_list(ctx, f"{key}.backends", c["backends"])
+        distinct(ctx, f"{key}.backends", [_backend_key(b) for b in raw],
                   "backend names (ignoring case)")
         backends = tuple(_expand_backends([_backend_key(b) for b in raw]))
         if not backends:
@@ -264,20 +183,20 @@ def _controller_group(ctx: _Ctx, key: str, c: Any) -> ControllerGroup:
 def parse_study(text: str, path: str | Path = "<study>") -> Study:
     """Parse and validate a study from TOML text (``path`` is used in messages)."""
     path = Path(path)
-    ctx = _Ctx(path)
+    ctx = Ctx(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: TOML syntax error: {exc}") from None
-    _check_keys(ctx, data, "", TOP_KEYS)
+    check_keys(ctx, data, "", TOP_KEYS)
     st = data["study"]
-    _check_keys(ctx, st, "study", STUDY_KEYS)
-    name = _name(ctx, "study.name", st["name"])
+    check_keys(ctx, st, "study", STUDY_KEYS)
+    name = safe_name(ctx, "study.name", st["name"])
     description = st.get("description", "")
     if not isinstance(description, str):
         ctx.fail("study.description", "a string", description)
-    duration = _number(ctx, "study.duration", st["duration"], positive=True)
-    dt = _number(ctx, "study.dt", st.get("dt", 1e-3), positive=True)
+    duration = number(ctx, "study.duration", st["duration"], positive=True)
+    dt = number(ctx, "study.dt", st.get("dt", 1e-3), positive=True)
     seeds = st.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds \
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
@@ -286,10 +205,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         ctx.fail("study.seeds", "distinct seeds", seeds)
     time_limit = st.get("time_limit")
     if time_limit is not None:
-        time_limit = _number(ctx, "study.time_limit", time_limit, positive=True)
-    window = (_window(ctx, "study.window", st["window"], duration) if "window" in st
+        time_limit = number(ctx, "study.time_limit", time_limit, positive=True)
+    window = (time_window(ctx, "study.window", st["window"], duration) if "window" in st
               else (0.0, duration))
-    settle_tol = _number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
+    settle_tol = number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
 
     ctrls = data["controllers"]
     if not isinstance(ctrls, list) or not ctrls:
@@ -304,20 +223,20 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     scenarios = []
     for i, s in enumerate(scs):
         key = f"scenarios[{i}]"
-        _check_keys(ctx, s, key, SCENARIO_KEYS)
-        sname = _name(ctx, f"{key}.name", s["name"])
-        ref = _named_table(ctx, f"{key}.reference", s["reference"])
-        dist = _named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
+        check_keys(ctx, s, key, SCENARIO_KEYS)
+        sname = safe_name(ctx, f"{key}.name", s["name"])
+        ref = named_table(ctx, f"{key}.reference", s["reference"])
+        dist = named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
         plant = s.get("plant", {})
         if not isinstance(plant, dict):
             ctx.fail(f"{key}.plant", "a table of quadrotor parameters", plant)
         belief = s.get("belief", {})
-        _check_keys(ctx, belief, f"{key}.belief", BELIEF_KEYS)
-        belief = {k: _number(ctx, f"{key}.belief.{k}", v, positive=True) for k, v in belief.items()}
+        check_keys(ctx, belief, f"{key}.belief", BELIEF_KEYS)
+        belief = {k: number(ctx, f"{key}.belief.{k}", v, positive=True) for k, v in belief.items()}
         sw = s.get("switching", "sat")
         if sw not in ("sat", "sign"):
             ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
-        win = _window(ctx, f"{key}.window", s["window"], duration) if "window" in s else None
+        win = time_window(ctx, f"{key}.window", s["window"], duration) if "window" in s else None
         gains = s.get("gains", {})
         if not isinstance(gains, dict):
             ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
@@ -341,21 +260,21 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     tables = []
     for i, t in enumerate(tbs):
         key = f"tables[{i}]"
-        _check_keys(ctx, t, key, TABLE_KEYS)
-        tname = _name(ctx, f"{key}.name", t["name"])
-        metrics = _str_list(ctx, f"{key}.metrics", t["metrics"])
-        _distinct(ctx, f"{key}.metrics", metrics, "metric names")
+        check_keys(ctx, t, key, TABLE_KEYS)
+        tname = safe_name(ctx, f"{key}.name", t["name"])
+        metrics = str_list(ctx, f"{key}.metrics", t["metrics"])
+        distinct(ctx, f"{key}.metrics", metrics, "metric names")
         for m in metrics:
             if m not in known_metrics:
                 ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. "
                          f"{', '.join(list(known_metrics)[:6])})", m)
         tsc = t.get("scenarios")
         if tsc is not None:
-            tsc = _str_list(ctx, f"{key}.scenarios", tsc)
+            tsc = str_list(ctx, f"{key}.scenarios", tsc)
             for s in tsc:
                 if s not in names:
                     ctx.fail(f"{key}.scenarios", f"scenario names among {', '.join(names)}", s)
-            _distinct(ctx, f"{key}.scenarios", tsc, "scenario names")
+            distinct(ctx, f"{key}.scenarios", tsc, "scenario names")
         title = t.get("title", tname)
         if not isinstance(title, str):
             ctx.fail(f"{key}.title", "a string", title)
@@ -377,7 +296,7 @@ def _backend_key(name: str) -> str:
     return name.strip().lower()
 
 
-def _check_periods(ctx: _Ctx, key: str, group: ControllerGroup, dt: float) -> None:
+def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> None:
     """``dt`` must divide the period of every controller of the group, as the simulator requires
     (the same test and tolerance as :func:`mpcbench.simulation.simulate.simulate`)."""
     from mpcbench.control.registry import controller_type

@@ -1,0 +1,7 @@
+"""``python -m mpcbench.cli``: the ``mpcbench`` command."""
+
+import sys
+
+from mpcbench.cli import main
+
+sys.exit(main())

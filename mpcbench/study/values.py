@@ -1,0 +1,103 @@
+"""The value checks a study file is read with: each failure one :class:`~mpcbench.errors.StudyError`
+line naming the file, the key and what was expected (used by :mod:`mpcbench.study.parse`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from mpcbench.errors import StudyError
+from mpcbench.study.schema import NAME_RULE, is_safe_name
+
+__all__ = ["Ctx", "check_keys", "distinct", "is_number", "named_table", "number", "safe_name",
+           "str_list", "string", "time_window"]
+
+
+class Ctx:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, expected: str, got: Any = None) -> None:
+        found = "" if got is None else f", got {got!r}"
+        raise StudyError(f"{self.path}: {key}: expected {expected}{found}")
+
+
+def check_keys(ctx: Ctx, table: Any, where: str, keys: tuple[set[str], set[str]]) -> None:
+    allowed, required = keys
+    if not isinstance(table, dict):
+        ctx.fail(where, "a table", table)
+    for k in table:
+        if k not in allowed:
+            ctx.fail(f"{where}.{k}" if where else k,
+                     f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
+    for k in sorted(required):
+        if k not in table:
+            raise StudyError(f"{ctx.path}: {where + '.' if where else ''}{k}: missing required key")
+
+
+def number(ctx, key, v, *, positive=False, nonneg=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        ctx.fail(key, "a finite number", v)
+    if positive and not v > 0:
+        ctx.fail(key, "a positive number", v)
+    if nonneg and v < 0:
+        ctx.fail(key, "a non-negative number", v)
+    return float(v)
+
+
+def string(ctx, key, v):
+    if not isinstance(v, str) or not v:
+        ctx.fail(key, "a non-empty string", v)
+    return v
+
+
+def safe_name(ctx, key, v):
+    """A study, scenario or table name: a safe slug (:data:`~mpcbench.study.schema.NAME_RULE`),
+    since names become folder and file names."""
+    if not is_safe_name(v):
+        ctx.fail(key, NAME_RULE, v)
+    return v
+
+
+def distinct(ctx, key, values, what: str):
+    seen: set = set()
+    for v in values:
+        if v in seen:
+            ctx.fail(key, f"distinct {what} ('{v}' is listed twice)", list(values))
+        seen.add(v)
+
+
+def is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def str_list(ctx, key, v, *, allow_empty=False):
+    if not isinstance(v, list) or (not v and not allow_empty) \
+            or not all(isinstance(s, str) and s for s in v):
+        ctx.fail(key, "a non-empty list of strings", v)
+    return tuple(v)
+
+
+def time_window(ctx, key, v, duration: float):
+    if not isinstance(v, list) or len(v) != 2:
+        ctx.fail(key, "a list [start, end] of two numbers", v)
+    a, b = (number(ctx, key, x, nonneg=True) for x in v)
+    if b <= a:
+        ctx.fail(key, "end > start", v)
+    if a >= duration:
+        ctx.fail(key, f"a window starting before the duration ({duration} s)", v)
+    if b > duration:
+        ctx.fail(key, f"a window ending at or before the duration ({duration} s)", v)
+    return (a, b)
+
+
+def named_table(ctx, key, v, default_name=None):
+    if isinstance(v, str):
+        return {"name": v}
+    if isinstance(v, dict):
+        if "name" not in v:
+            raise StudyError(f"{ctx.path}: {key}.name: missing required key")
+        string(ctx, f"{key}.name", v["name"])
+        return dict(v)
+    ctx.fail(key, "a name or a table with a 'name' key", v)
