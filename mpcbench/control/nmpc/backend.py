@@ -42,6 +42,12 @@ class NMPCBackend(Backend):
             self._formulation = NMPCFormulation(self.options)
         return self._formulation
 
+    def prepare(self) -> float:
+        """Build the solver for this backend's own formulation now, so that no timed solve pays
+        for it (the NMPC controller calls it when it is constructed); returns the seconds spent
+        (0 when already built)."""
+        return self._ensure(self.formulation)
+
     def _ensure(self, formulation: NMPCFormulation) -> float:
         """Build the solver for ``formulation`` if not yet done; return the seconds spent."""
         if formulation is self._built_for:

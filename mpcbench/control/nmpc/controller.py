@@ -86,6 +86,10 @@ class NMPCController(Controller):
         self.name = name
         self.estimator = DisturbanceEstimator(self.formulation) \
             if self.formulation.options.disturbance_estimation else None
+        #: seconds spent building the backend's solver here, outside every timed step (CasADi
+        #: generates and compiles nothing at run time, but IPOPT's and the RTI's setup take
+        #: tens to hundreds of milliseconds, which a first step would otherwise count)
+        self.build_time = backend.prepare()
         self._clear()
 
     def _clear(self) -> None:
