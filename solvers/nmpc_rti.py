@@ -95,6 +95,8 @@ class NMPCRTI(NMPCBackend):
             dw = np.asarray(sol["x"]).reshape(-1)
             if not st.get("success", False) or not np.all(np.isfinite(dw)):
                 status = Status.ERROR
+                if st.get("success", False):  # the QP solver's word is not why it failed
+                    raw = f"non-finite step from the QP solver (which reported '{raw}')"
                 break
             w = w + dw
             lam_x = np.asarray(sol["lam_x"]).reshape(-1)
