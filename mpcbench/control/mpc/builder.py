@@ -88,10 +88,10 @@ class QPBuilder:
     settings : MPCSettings
     validate : bool
         ``True`` (default): every QP goes through the validating constructor
-        :class:`~mpcbench.QP` (about 25 us for the seed's 30 x 60 QP, more than the
-        rest of the build). ``False``: the first QP after construction or
-        :meth:`reset` does, later ones are assembled directly from the compiled
-        builder's arrays, which are symmetric, shaped and ordered (``lb <= ub``)
+        :class:`~mpcbench.QP` (about 37 us for the seed's 30 x 60 QP, its convexity
+        check included: more than the rest of the build). ``False``: the first QP
+        after construction or :meth:`reset` does, later ones are assembled directly
+        from the compiled builder's arrays, which are symmetric, shaped and ordered (``lb <= ub``)
         by construction and checked finite by the kernel (a non-finite build
         falls back to the validating constructor, which raises
         :class:`~mpcbench.ProblemError`).
