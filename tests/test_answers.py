@@ -39,6 +39,7 @@ I2 = np.eye(2)
 BASE = {"H": I2, "g": [0.0, 0.0], "A": I2, "lb": [0.0, 0.0], "ub": [1.0, 1.0]}
 
 
+@pytest.mark.bad_input
 # ------------------------------------------------------------------ what a QP refuses
 @pytest.mark.parametrize("lb, ub, name", [
     ([np.inf, 0.0], [np.inf, 1.0], r"lb\[0\] = \+inf"),
@@ -51,11 +52,41 @@ def test_a_row_that_can_never_hold_is_refused(lb, ub, name):
         mpcbench.QP(sp.csc_matrix(I2), [0.0, 0.0], sp.csc_matrix(I2), lb, ub)
 
 
+@pytest.mark.bad_input
+@pytest.mark.parametrize("change, needle", [
+    ({"H": np.ones((2, 3))}, r"H must have shape \(2, 2\) \(n = len\(g\) = 2\), got \(2, 3\)"),
+    ({"H": np.ones(2)}, r"H must be a 2-D array"),
+    ({"H": np.array([[1.0, 0.5], [0.0, 1.0]])}, r"H must be symmetric"),
+    ({"H": np.array([[np.nan, 0.0], [0.0, 1.0]])}, r"H must be finite"),
+    ({"H": sp.csc_matrix(np.array([[np.inf, 0.0], [0.0, 1.0]]))}, r"H must be finite"),
+    ({"H": None}, r"H must be an array of real numbers, got None"),
+    ({"g": [0.0, 0.0, 0.0]}, r"H must have shape \(3, 3\) \(n = len\(g\) = 3\), got \(2, 2\)"),
+    ({"g": [np.nan, 0.0]}, r"g must be finite"),
+    ({"g": np.zeros((2, 2))}, r"g must be a vector"),
+    ({"g": None}, r"g must be an array of real numbers, got None"),
+    ({"A": np.ones((2, 3))}, r"A must have 2 columns \(n = len\(g\)\), got shape \(2, 3\)"),
+    ({"A": np.array([[np.nan, 1.0], [0.0, 1.0]])}, r"A must be finite"),
+    ({"lb": [0.0, 0.0, 0.0]}, r"lb must have shape \(2,\)"),
+    ({"ub": [1.0]}, r"ub must have shape \(2,\)"),
+    ({"lb": [2.0, 0.0]}, r"lb must be <= ub, but lb\[0\] = 2 > ub\[0\] = 1"),
+    ({"lb": [np.nan, 0.0]}, r"lb must not contain NaN"),
+    ({"A": None}, r"lb/ub given without A"),
+    ({"offset": math.inf}, r"offset must be finite"),
+    ({"offset": math.nan}, r"offset must be finite"),
+], ids=["H-shape", "H-1d", "H-asymmetric", "H-nan", "H-sparse-inf", "H-none", "g-length", "g-nan",
+        "g-matrix", "g-none", "A-columns", "A-nan", "lb-length", "ub-length", "lb-above-ub",
+        "lb-nan", "bounds-without-A", "offset-inf", "offset-nan"])
+def test_malformed_qp_input_is_refused_naming_the_array(change, needle):
+    with pytest.raises(ProblemError, match=needle):
+        mpcbench.QP(**{**BASE, **change})
+
+
 def test_free_and_one_sided_rows_are_still_accepted():
     qp = mpcbench.QP(I2, [0.0, 0.0], I2, [-np.inf, 0.0], [np.inf, np.inf])
     assert qp.m == 2 and qp.violation(np.array([5.0, 0.0])) == 0.0
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("field, make", [
     ("H", lambda a: {"H": a * (1 + 0j)}),
     ("g", lambda a: {"g": [1j, 0.0]}),
@@ -70,6 +101,7 @@ def test_complex_entries_are_refused_not_cast(field, make):
         mpcbench.QP(**args)
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("field, value", [
     ("g", ["1", "2"]), ("g", "12"), ("H", [["1", "0"], ["0", "1"]]), ("lb", ["0", "0"]),
     ("ub", np.array([b"1", b"1"])), ("A", [["1", "0"], ["0", "1"]]),
@@ -80,6 +112,7 @@ def test_strings_are_refused_not_parsed(field, value):
         mpcbench.QP(**args)
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("field, value", [
     ("H", [[1.0, 0.0], [0.0]]), ("A", [[1.0, 0.0], [1.0]]), ("g", [1.0, [2.0, 3.0]]),
     ("lb", [0.0, [0.0]]), ("g", np.array([1.0, None], dtype=object)),
@@ -90,6 +123,7 @@ def test_ragged_and_object_arrays_are_refused(field, value):
         mpcbench.QP(**args)
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("offset", ["1.0", 1j])
 def test_an_offset_that_is_not_a_real_number_is_refused(offset):
     with pytest.raises(ProblemError, match="offset must be a real number"):
@@ -102,6 +136,7 @@ def test_integer_and_list_input_is_still_converted():
     assert qp.offset == 0.5
 
 
+@pytest.mark.bad_input
 @pytest.mark.parametrize("sparse", [False, True], ids=["dense", "sparse"])
 @pytest.mark.parametrize("eigenvalues", [(1.0, -1.0), (4.0, -1e-3), (1.0, 2.0, -5.0)])
 def test_an_indefinite_H_is_refused(eigenvalues, sparse):
@@ -203,6 +238,7 @@ def _fly(backend, duration=0.3):
     return log, compute_metrics(log)
 
 
+@pytest.mark.fault
 @pytest.mark.parametrize("status", [Status.OPTIMAL, Status.ITERATION_LIMIT, Status.INACCURATE])
 def test_a_usable_status_with_a_violating_point_is_a_failure_and_not_applied(status):
     log, m = _fly(_Wrapped(lambda x: RawSolution(_bump(x, 0.01), status,
@@ -215,6 +251,7 @@ def test_a_usable_status_with_a_violating_point_is_a_failure_and_not_applied(sta
     assert log.failure_messages == [
         f"{steps} x {status.value} with a point violating the QP by more than 0.001"]
 
+@pytest.mark.fault
 
 def test_a_point_far_outside_the_bounds_claimed_optimal_is_not_flown():
     log, m = _fly(_Wrapped(lambda x: RawSolution(x + 1e3, Status.OPTIMAL)), duration=2.0)
@@ -275,6 +312,7 @@ class _Raises(Backend):
         self.calls += 1
         raise RuntimeError(self.message(self.calls))
 
+@pytest.mark.fault
 
 def test_a_backend_that_always_raises_leaves_its_message_and_count():
     log, m = _fly(_Raises(), duration=2.5)

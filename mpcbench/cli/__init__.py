@@ -227,8 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=workers, default=os.cpu_count() or 1,
                    help=f"parallel runs, 1 to {MAX_WORKERS} (8 per CPU, at least 64; default: "
                         f"the number of CPUs, {os.cpu_count() or 1} here)")
-    r.add_argument("--executor", choices=["local", "dask"], default="local",
-                   help="local process pool (default) or a Dask distributed cluster")
+    r.add_argument("--executor", choices=["local", "dask", "inline"], default="local",
+                   help="supervised local worker processes (default), a Dask distributed "
+                        "cluster, or inline: one run after the other in this process, without "
+                        "isolation (for debugging)")
     r.add_argument("--scheduler", type=scheduler_address,
                    help="address of a running Dask scheduler, host:port or tcp://host:port "
                         "(only with --executor dask; default: a local cluster of --workers)")

@@ -62,8 +62,9 @@ def _real(name: str, v) -> np.ndarray:
     (complex, string, object and ragged input is refused, never cast)."""
     if type(v) is np.ndarray and (v.dtype is _F64 or v.dtype == _F64):  # fast path: as given
         return v
-    if isinstance(v, (str, bytes)):
-        raise ProblemError(f"{name} must be an array of real numbers, got a {type(v).__name__}")
+    if v is None or isinstance(v, (str, bytes)):
+        raise ProblemError(f"{name} must be an array of real numbers, got "
+                           f"{'None' if v is None else 'a ' + type(v).__name__}")
     try:
         a = np.asarray(v)
     except (ValueError, TypeError) as exc:
@@ -90,7 +91,11 @@ def _as_matrix(name: str, M, shape: tuple[int, int]):
                                f"{M.shape}")
         data = M
     if M.shape != shape:
-        raise ProblemError(f"{name} must have shape {shape}, got {M.shape}")
+        if name == "A":
+            raise ProblemError(f"A must have {shape[1]} columns (n = len(g)), got shape "
+                               f"{M.shape}")
+        why = f" (n = len(g) = {shape[0]})" if name == "H" else ""
+        raise ProblemError(f"{name} must have shape {shape}{why}, got {M.shape}")
     if not np.all(np.isfinite(data)):
         raise ProblemError(f"{name} must be finite (found NaN or inf)")
     return M
