@@ -33,7 +33,7 @@ baseline a straw man. ``mutation_rate=None`` restores the rate ``1/n``.
 
 Budget: ``population * (iterations + 1)`` fitness evaluations (the initial population,
 then ``population`` children per generation; elites are not re-evaluated).
-Default: 20 * 51 = 1020.
+Default: the common budget of 1120 evaluations (``evaluations``), i.e. 20 x 55.
 """
 
 from __future__ import annotations
@@ -184,10 +184,6 @@ class GABackend(PopulationBackend):
 
     name = "ga"
     Options = GAOptions
-
-    @classmethod
-    def budget_evaluations(cls, options: GAOptions) -> int:
-        return options.population * (options.iterations + 1)
 
     def _run(self, prob: SearchProblem):
         o = self.options

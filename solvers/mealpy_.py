@@ -32,6 +32,9 @@ counter, which starts at 1, is in ``extras["mealpy_nfe"]``. At the same nominal 
 (population x iterations) mealpy's SSA evaluates more than ours: its scout step moves
 every sparrow except the ``SD n`` best (``pop[n2:]``), where Xue & Shen move ``SD n``
 randomly chosen ones, so 20 x 50 costs 20 + 50 (20 + 18) = 1920 evaluations (ours: 1120).
+The budget (``evaluations``, default 1120 as for every metaheuristic) is converted into
+epochs with these counts, so the members get the same number of evaluations as the
+built-in backends (mealpy's SSA: 28 epochs, 1084 evaluations; the others 55 epochs).
 """
 
 from __future__ import annotations
@@ -69,14 +72,25 @@ class MealpyOptions(PopulationOptions):
 
     #: smallest population the mealpy optimiser works with
     min_population: ClassVar[int] = 5
+    #: whether the optimiser is mealpy's SSA, whose scout step re-evaluates every sparrow but the
+    #: ``int(0.1 n)`` best (see the module doc)
+    ssa_scouts: ClassVar[bool] = False
+
+    def evaluations_for(self, iterations: int) -> int:
+        """The objective calls mealpy makes (counted here): the initial population, then
+        ``population`` per epoch, plus ``population - int(0.1 population)`` for mealpy's SSA."""
+        n = self.population
+        per = n + (n - int(0.1 * n) if self.ssa_scouts else 0)
+        return n + iterations * per
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.population < self.min_population:
             raise ValueError(f"option 'population' must be >= {self.min_population} for this "
                              f"mealpy optimiser, got {self.population}")
-        if self.iterations < 1:
-            raise ValueError(f"option 'iterations' must be >= 1 for mealpy, got {self.iterations}")
+        if self.iterations is None or self.iterations < 1:  # resolved by super().__post_init__
+            raise ValueError(f"option 'iterations' must be >= 1 for mealpy, got {self.iterations}"
+                             f" (a budget of {self.evaluations} evaluations)")
 
 
 class MealpyBackend(PopulationBackend):
@@ -88,11 +102,6 @@ class MealpyBackend(PopulationBackend):
     Options = MealpyOptions
     #: (module, class) of the mealpy optimiser
     target: ClassVar[tuple[str, str]] = ("", "")
-
-    @classmethod
-    def budget_evaluations(cls, options: MealpyOptions) -> int:
-        """Nominal budget ``population * (iterations + 1)``; mealpy's own count may differ."""
-        return options.population * (options.iterations + 1)
 
     def _run(self, prob: SearchProblem):
         from mealpy import FloatVar
@@ -154,7 +163,8 @@ class MealpyFamily(BackendFamily):
         if key not in self._classes:
             module, cls_name, min_pop = MEMBERS[key]
             options = type(f"Mealpy{cls_name}Options", (MealpyOptions,), {
-                "min_population": min_pop, "__module__": __name__,
+                "min_population": min_pop, "ssa_scouts": cls_name.endswith("SSA"),
+                "__module__": __name__,
                 "__doc__": f"Options of mealpy:{key} (population >= {min_pop})."})
             self._classes[key] = type(f"Mealpy{cls_name}Backend", (MealpyBackend,), {
                 "name": f"mealpy:{key}", "target": (module, cls_name), "distribution": "mealpy",

@@ -20,7 +20,8 @@ A coordinate clipped to the box has its velocity set to zero (an absorbing wall)
 particles do not keep pushing against a bound.
 
 Budget: ``population * (iterations + 1)`` fitness evaluations (the initial swarm, then
-every particle once per iteration). Default: 20 * 51 = 1020.
+every particle once per iteration). Default: the common budget of 1120 evaluations
+(``evaluations``), i.e. 20 x 55.
 """
 
 from __future__ import annotations
@@ -118,10 +119,6 @@ class PSOBackend(PopulationBackend):
 
     name = "pso"
     Options = PSOOptions
-
-    @classmethod
-    def budget_evaluations(cls, options: PSOOptions) -> int:
-        return options.population * (options.iterations + 1)
 
     def _run(self, prob: SearchProblem):
         o = self.options

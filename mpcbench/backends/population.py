@@ -77,16 +77,34 @@ __all__ = ["PopulationBackend", "PopulationOptions", "SearchProblem", "argmax", 
 PENALTIES = ("quadratic", "l1")
 
 
+#: the default budget of every population-based backend, in objective evaluations: the seed's
+#: SSA (20 sparrows, 50 iterations, 2 scouts per iteration) makes 20 + 50 * (20 + 2) = 1120, and
+#: a generational algorithm with 20 individuals reaches exactly 1120 in 55 generations, so every
+#: built-in metaheuristic gets the same number of evaluations by default
+DEFAULT_EVALUATIONS = 1120
+
+
 @dataclass(frozen=True)
 class PopulationOptions:
-    """Options shared by every population-based backend."""
+    """Options shared by every population-based backend.
+
+    The budget is a number of objective (penalised-fitness) evaluations, ``evaluations``
+    (default :data:`DEFAULT_EVALUATIONS`); the number of iterations is the largest whose
+    evaluations fit into it (:meth:`evaluations_for`). Giving ``iterations`` instead fixes the
+    iterations (the budget is then what they cost); giving both requires them to agree.
+    After construction both fields hold the resolved values.
+    """
 
     seed: int = 0
     """Seed of the backend's ``numpy.random.Generator`` (created once, advanced by every call)."""
     population: int = 20
     """Number of individuals (>= 2). Seed paper: 20."""
-    iterations: int = 50
-    """Number of generations after the initial population (>= 0). Seed paper: 50."""
+    evaluations: int | None = None
+    """Budget in objective evaluations per solve (default 1120, the seed's SSA budget); the
+    iterations are the most that fit. Equal for every metaheuristic by default."""
+    iterations: int | None = None
+    """Iterations (generations) after the initial population (>= 0), instead of a budget in
+    evaluations. Seed paper: 50 (for SSA, 1120 evaluations)."""
     use_warm_start: bool = False
     """Inject ``warm_start`` (clipped to the box) into the initial population."""
     search_radius: float = 10.0
@@ -96,11 +114,19 @@ class PopulationOptions:
     penalty_weight: float = 1e6
     """Penalty weight relative to ``max |H_ij|``: ``mu = penalty_weight * max |H_ij|`` (> 0)."""
 
+    def evaluations_for(self, iterations: int) -> int:
+        """Objective evaluations of one solve with ``iterations`` iterations: the initial
+        population, then ``population`` per iteration (a generational algorithm). Backends
+        whose iterations cost otherwise override this."""
+        return self.population * (iterations + 1)
+
     def __post_init__(self) -> None:
         if self.population < 2:
             raise ValueError(f"option 'population' must be >= 2, got {self.population}")
-        if self.iterations < 0:
+        if self.iterations is not None and self.iterations < 0:
             raise ValueError(f"option 'iterations' must be >= 0, got {self.iterations}")
+        if self.evaluations is not None and self.evaluations < 1:
+            raise ValueError(f"option 'evaluations' must be >= 1, got {self.evaluations}")
         if not (np.isfinite(self.search_radius) and self.search_radius > 0):
             raise ValueError(f"option 'search_radius' must be finite and > 0, got "
                              f"{self.search_radius}")
@@ -109,6 +135,27 @@ class PopulationOptions:
         if not (np.isfinite(self.penalty_weight) and self.penalty_weight > 0):
             raise ValueError(f"option 'penalty_weight' must be finite and > 0, got "
                              f"{self.penalty_weight}")
+        self._resolve_budget()
+
+    def _resolve_budget(self) -> None:
+        """Fill ``iterations`` and ``evaluations`` from whichever was given (see the class doc)."""
+        if self.iterations is None:
+            budget = DEFAULT_EVALUATIONS if self.evaluations is None else self.evaluations
+            if self.evaluations_for(0) > budget:
+                raise ValueError(f"option 'evaluations' = {budget} does not cover the initial "
+                                 f"population ({self.evaluations_for(0)} evaluations)")
+            k = 0
+            while self.evaluations_for(k + 1) <= budget:
+                k += 1
+            object.__setattr__(self, "iterations", k)
+            object.__setattr__(self, "evaluations", budget)
+            return
+        spent = self.evaluations_for(self.iterations)
+        if self.evaluations is None:
+            object.__setattr__(self, "evaluations", spent)
+        elif not spent <= self.evaluations < self.evaluations_for(self.iterations + 1):
+            raise ValueError(f"options 'iterations' = {self.iterations} ({spent} evaluations) and "
+                             f"'evaluations' = {self.evaluations} disagree: give one of them")
 
 
 class SearchProblem(NamedTuple):
@@ -319,14 +366,16 @@ class PopulationBackend(Backend):
         super().__init__(**options)
         self.reset()
 
+
     def reset(self) -> None:
         """Re-create the random generator from the ``seed`` option."""
         self.rng = np.random.default_rng(self.options.seed)
 
     @classmethod
-    @abc.abstractmethod
     def budget_evaluations(cls, options) -> int:
-        """Fitness evaluations of one solve with ``options`` (see the module docstring)."""
+        """Fitness evaluations of one solve with ``options``: ``options.evaluations_for`` of
+        its (resolved) iterations, at most ``options.evaluations``."""
+        return options.evaluations_for(options.iterations)
 
     @abc.abstractmethod
     def _run(self, prob: SearchProblem) -> tuple[np.ndarray, float, int]:
