@@ -32,6 +32,15 @@ One iteration, with the population sorted by fitness (rank ``i = 1..n``, best fi
    only if that is better ("if the new location is better than before, update it",
    Algorithm 1 of Xue & Shen), so the best sparrow is never lost.
 
+That is the default ``variant = "phased"``: the greedy acceptance of step 4 is applied after
+*each* phase, so the scroungers and scouts of an iteration already see the producers'
+improvements, and ``X_worst`` is taken after the producers move. ``variant = "reference"``
+runs Xue & Shen's own code instead (:func:`ssa_reference_kernel`): every phase moves a
+sparrow from the position it held at the start of the iteration, ``X_worst`` is taken
+then, a scout's move replaces the sparrow's candidate of the same iteration, and one greedy
+selection ends the iteration. Both make the same evaluations (``docs/deviations.md`` has
+the measured difference).
+
 Where the seed's notation is ambiguous (alpha, ``A+ L``, ``X_P``, the scout branches,
 the scrounger condition ``p > n/2``), the reading above follows Xue & Shen 2020. The
 producer rule ``X exp(-i/(alpha g_max))`` shrinks positions towards the origin: SSA is
@@ -40,7 +49,9 @@ optimum is far from it.
 
 Budget: ``population * (iterations + 1) + iterations * n_scouts`` fitness evaluations
 (the initial population, then every sparrow once per iteration in steps 1-2 and the
-scouts once more in step 3, as in Xue & Shen's algorithm). Default: 20 * 51 + 50 * 2 = 1120.
+scouts once more in step 3, as in Xue & Shen's algorithm): the seed's 20 x 50 is
+20 * 51 + 50 * 2 = 1120, the default budget of every metaheuristic (``evaluations``), so
+that by default SSA runs the seed's 50 iterations and GA and PSO 55 generations.
 Constraints, search box, penalty, randomness: see :mod:`mpcbench.backends.population`.
 """
 
@@ -63,9 +74,10 @@ from mpcbench.backends.population import (
     sample_without_replacement,
 )
 
-__all__ = ["SSABackend", "ssa_kernel"]
+__all__ = ["VARIANTS", "SSABackend", "ssa_kernel", "ssa_reference_kernel"]
 
 _EPS = 1e-50
+VARIANTS = ("phased", "reference")
 
 
 @dataclass(frozen=True)
@@ -79,16 +91,28 @@ class SSAOptions(PopulationOptions):
     """SD: fraction of scouts in [0, 1] (Xue & Shen: 0.1); at least one if > 0."""
     safety_threshold: float = 0.8
     """ST in [0.5, 1] (Xue & Shen: 0.8): producers search widely when R2 >= ST."""
+    variant: str = "phased"
+    """``"phased"`` (default): greedy acceptance after each phase, so scroungers and scouts see
+    the positions already improved in the same iteration; ``"reference"``: Xue & Shen's own
+    code, every phase moves from the previous iteration's positions and one greedy selection
+    ends the iteration (see the module doc and ``docs/deviations.md``)."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
         if not 0.0 < self.producers < 1.0:
             raise ValueError(f"option 'producers' must be in (0, 1), got {self.producers}")
         if not 0.0 <= self.scouts <= 1.0:
             raise ValueError(f"option 'scouts' must be in [0, 1], got {self.scouts}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"option 'variant' must be one of {VARIANTS}, got {self.variant!r}")
         if not 0.5 <= self.safety_threshold <= 1.0:
             raise ValueError(f"option 'safety_threshold' must be in [0.5, 1], got "
                              f"{self.safety_threshold}")
+        super().__post_init__()  # after the fractions that evaluations_for uses are checked
+
+    def evaluations_for(self, iterations: int) -> int:
+        """The initial population, then every sparrow once and the scouts once more per
+        iteration: ``population * (iterations + 1) + iterations * n_scouts``."""
+        return self.population * (iterations + 1) + iterations * _counts(self)[1]
 
 
 def _counts(options: SSAOptions) -> tuple[int, int]:
@@ -198,20 +222,112 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     return X[b].copy(), F[b], nfe
 
 
+@numba.njit(cache=True)
+def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
+                         n_pop, n_iter, n_prod, n_scout, st):
+    """SSA as Xue & Shen's code runs it; returns (best x, best fitness, evaluations).
+
+    Every phase moves a sparrow from its position at the start of the iteration (``X``, the
+    best it has held); ``X_worst`` is taken at the start of the iteration; ``X_P`` is the best
+    of the producers' new positions; a scout's new position replaces whatever the sparrow was
+    given in the same iteration (its earlier candidate was evaluated and is dropped); one
+    greedy selection per sparrow ends the iteration."""
+    d = lo.shape[0]
+    X = init_population(rng, lo, hi, n_pop, x0, has_x0)
+    F = np.empty(n_pop)
+    evaluate(X, H, g, AgT, lg, ug, mu, l1, F)
+    nfe = n_pop
+    b0 = argmin(F)
+    best_x = X[b0].copy()
+    best_f = F[b0]
+    Xn = np.empty((n_pop, d))
+    Fn = np.empty(n_pop)
+    Xc = np.empty((n_scout, d))
+    Fc = np.empty(n_scout)
+    XP = np.empty(d)
+    Xw = np.empty(d)
+    for _ in range(n_iter):
+        order = np.argsort(F, kind="mergesort")
+        X = X[order]
+        F = F[order]
+        w = argmax(F)
+        Xw[:] = X[w]
+        fw = F[w]
+        # 1. producers, from the previous positions
+        r2 = rng.random()
+        for i in range(n_prod):
+            if r2 < st:
+                alpha = 1.0 - rng.random()  # (0, 1]
+                fac = np.exp(-(i + 1) / (alpha * n_iter))
+                for j in range(d):
+                    Xn[i, j] = X[i, j] * fac
+            else:
+                q = rng.normal()
+                for j in range(d):
+                    Xn[i, j] = X[i, j] + q
+            clip_row(Xn[i], lo, hi)
+        evaluate(Xn[:n_prod], H, g, AgT, lg, ug, mu, l1, Fn[:n_prod])
+        nfe += n_prod
+        XP[:] = Xn[argmin(Fn[:n_prod])]
+        # 2. scroungers, from the previous positions
+        for i in range(n_prod, n_pop):
+            rank = i + 1
+            if rank > n_pop / 2.0:
+                q = rng.normal()
+                for j in range(d):
+                    Xn[i, j] = q * np.exp((Xw[j] - X[i, j]) / (rank * rank))
+            else:
+                sacc = 0.0
+                for j in range(d):
+                    a = 1.0 if rng.random() < 0.5 else -1.0
+                    sacc += abs(X[i, j] - XP[j]) * a
+                sacc /= d
+                for j in range(d):
+                    Xn[i, j] = XP[j] + sacc
+            clip_row(Xn[i], lo, hi)
+        evaluate(Xn[n_prod:], H, g, AgT, lg, ug, mu, l1, Fn[n_prod:])
+        nfe += n_pop - n_prod
+        # 3. scouts, from the previous positions, against the best so far
+        if n_scout > 0:
+            chosen = sample_without_replacement(rng, n_pop, n_scout)
+            for k in range(n_scout):
+                i = chosen[k]
+                if F[i] > best_f:
+                    for j in range(d):
+                        Xc[k, j] = best_x[j] + rng.normal() * abs(X[i, j] - best_x[j])
+                else:
+                    kk = rng.uniform(-1.0, 1.0)
+                    den = (F[i] - fw) + _EPS
+                    for j in range(d):
+                        Xc[k, j] = X[i, j] + kk * abs(X[i, j] - Xw[j]) / den
+                clip_row(Xc[k], lo, hi)
+            evaluate(Xc, H, g, AgT, lg, ug, mu, l1, Fc)
+            nfe += n_scout
+            for k in range(n_scout):
+                i = chosen[k]
+                Xn[i, :] = Xc[k, :]
+                Fn[i] = Fc[k]
+        # one greedy selection per sparrow
+        for i in range(n_pop):
+            if Fn[i] < F[i]:
+                F[i] = Fn[i]
+                X[i, :] = Xn[i, :]
+            if F[i] < best_f:
+                best_f = F[i]
+                best_x[:] = X[i]
+    return best_x, best_f, nfe
+
+
 class SSABackend(PopulationBackend):
     """Sparrow Search Algorithm (Xue & Shen 2020) as the seed paper uses it; see the module doc."""
 
     name = "ssa"
     Options = SSAOptions
 
-    @classmethod
-    def budget_evaluations(cls, options: SSAOptions) -> int:
-        _, n_scout = _counts(options)
-        return options.population * (options.iterations + 1) + options.iterations * n_scout
-
     def _run(self, prob: SearchProblem):
         o = self.options
         n_prod, n_scout = _counts(o)
-        return ssa_kernel(self.rng, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1,
+        kernel = ssa_kernel if o.variant == "phased" else ssa_reference_kernel
+        return kernel(self.rng, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1,
                           prob.lo, prob.hi, prob.x0, prob.has_x0, o.population, o.iterations,
                           n_prod, n_scout, o.safety_threshold)

@@ -12,6 +12,7 @@ import pytest
 
 from mpcbench import QP, Kind, OptionError, Status, get_solver
 from mpcbench.backends.population import (
+    DEFAULT_EVALUATIONS,
     PopulationBackend,
     PopulationOptions,
     penalised_fitness,
@@ -213,13 +214,44 @@ def test_every_metaheuristic_reports_its_work(name, mpc_problems):
         and res.cost == qp.cost(res.x)
 
 
-def test_default_budget_is_the_seed_budget():
-    for cls in (SSABackend, GABackend, PSOBackend):
-        o = cls().options
-        assert (o.population, o.iterations, o.use_warm_start, o.seed) == (20, 50, False, 0)
+def test_default_budget_is_the_seed_budget_in_evaluations_for_all():
+    """The default budget is the seed's SSA budget (20 x 50, 1120 evaluations), the same number
+    of counted evaluations for every built-in metaheuristic (GA and PSO: 55 generations)."""
     o = SSABackend().options
+    assert (o.population, o.iterations, o.evaluations) == (20, 50, 1120)
     assert (o.producers, o.scouts, o.safety_threshold) == (0.2, 0.1, 0.8)
-    assert SSABackend.budget_evaluations(o) == 20 * 51 + 50 * 2
+    assert SSABackend.budget_evaluations(o) == 20 * 51 + 50 * 2 == DEFAULT_EVALUATIONS
+    for cls in (GABackend, PSOBackend):
+        o = cls().options
+        assert (o.population, o.iterations, o.use_warm_start, o.seed) == (20, 55, False, 0)
+    qp = synthetic_mpc_qps(1, seed=4)[0]
+    counted = {name: get_solver(name).solve(qp).evaluations for name in OURS}
+    assert set(counted.values()) == {DEFAULT_EVALUATIONS}, counted
+
+
+@pytest.mark.parametrize("name", OURS)
+@pytest.mark.parametrize("budget", [20, 21, 41, 500, 1119, 1120])
+def test_a_budget_in_evaluations_is_never_exceeded(name, budget):
+    """``evaluations`` is a cap on counted evaluations: the most iterations that fit, and one
+    more iteration would exceed it."""
+    qp = synthetic_mpc_qps(1, seed=5)[0]
+    backend = get_solver(name, evaluations=budget)
+    o = backend.options
+    res = backend.solve(qp)
+    assert res.evaluations == o.evaluations_for(o.iterations) <= budget < \
+        o.evaluations_for(o.iterations + 1)
+    assert res.iterations == o.iterations and o.evaluations == budget
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("options,fragment", [
+    ({"evaluations": 19}, "does not cover the initial population"),
+    ({"evaluations": 0}, "'evaluations' must be >= 1"),
+    ({"iterations": 50, "evaluations": 1000}, "disagree"),
+])
+def test_budget_options_refused(options, fragment):
+    with pytest.raises(OptionError, match=fragment):
+        get_solver("ga", **options)
 
 
 # ----------------------------------------------------------------------------- constraints
@@ -420,11 +452,14 @@ def test_synthetic_mpc_qps_and_bench(mpc_problems):
                      | np.isclose(qp.A @ xs, qp.ub, atol=1e-7))
               for qp, xs in zip(qps, x_stars, strict=True)]
     assert max(active) >= 10
-    df = bench_metaheuristics(qps[:3], names=("ssa", "pso"), iterations=5)
+    df = bench_metaheuristics(qps[:3], names=("ssa", "pso", "hold"), evaluations=130)
     assert isinstance(df, pd.DataFrame)
-    assert list(df.index) == ["ssa", "pso"]
-    assert df.loc["ssa", "time_vs_ssa"] == 1.0
-    assert df.loc["ssa", "evaluations"] == 20 * 6 + 5 * 2
+    assert list(df.index) == [("ssa", "as-posed"), ("pso", "as-posed"), ("hold", "as-posed")]
+    assert df.loc[("ssa", "as-posed"), "time_vs_ssa"] == 1.0
+    assert df.loc[("ssa", "as-posed"), "evaluations"] == 20 * 6 + 5 * 2
+    assert df.loc[("pso", "as-posed"), "evaluations"] == 20 * 6
+    assert df.loc[("hold", "as-posed"), "evaluations"] == 0
+    assert (df.loc[("hold", "as-posed"), ["median_hold_gap", "p95_hold_gap"]] == 1.0).all()
     assert (df["median_gap"] >= -1e-6).all() and (df["max_violation"] < 1e-3).all()
 
 

@@ -45,6 +45,7 @@ class Kind(str, enum.Enum):
     EXACT_QP = "exact QP"                # solves a QP to optimality (within its tolerances)
     METAHEURISTIC = "metaheuristic"      # a stochastic search on a QP, judged by its cost gap
     NLP = "nonlinear program"            # solves the NMPC's nonlinear program (an NMPCProblem)
+    BASELINE = "baseline"                # a fixed answer, no search: the floor to beat
     OTHER = "other"
 
 

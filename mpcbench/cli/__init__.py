@@ -11,8 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from mpcbench.cli.arguments import (
     MAX_WORKERS,
     check_out,
@@ -113,36 +111,15 @@ def cmd_bench(args) -> int:
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat,
                         controller=args.controller, backend=args.backend))
     elif args.what == "meta":
-        from mpcbench.backends.registry import available_solvers
-        from mpcbench.bench.meta import bench_metaheuristics
-        from mpcbench.bench.qp import record_qps
+        from mpcbench.bench.meta import meta_report
 
-        seq = record_qps(2000, "seed")
-        idx = np.linspace(0, len(seq.qps) - 1, args.qps).astype(int)
-        qps = [seq.qps[i] for i in idx]
-        names = ["ssa", "ga", "pso"] + [n for n in ("mealpy:originalssa", "mealpy:originalpso",
-                                                    "mealpy:basega")
-                                        if n in available_solvers()]
-        df = bench_metaheuristics(qps, names, population=20, iterations=50, seed=0)
-        text = (f"# Metaheuristics on {len(qps)} of the seed's MPC QPs (30 variables, 60 rows), "
-                f"sampled evenly from 2000 consecutive steps on the helix; population 20, "
-                f"50 iterations, seed 0\n\n"
-                + df.to_markdown(floatfmt=".3g") + "\n")
-        ssa = df.loc["ssa"]
-        lines = [f"ssa median {ssa['median_ms']:.3f} ms per solve (target <= 1 ms)"]
-        for n in ("ga", "pso"):
-            lines.append(f"{n}: {df.loc[n, 'time_vs_ssa']:.2f}x ssa's time (target <= 2x)")
-        if "mealpy:originalssa" in df.index:
-            m = df.loc["mealpy:originalssa"]
-            lines.append(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time (target >= 100x);"
-                         f" mean cost gap ssa {ssa['mean_gap']:.3g} vs mealpy {m['mean_gap']:.3g} "
-                         f"(target: ssa no worse)")
-        text += "\n" + "\n".join(lines) + "\n"
+        text, frames = meta_report(n_qps=args.qps)
         print(text)
         if args.out:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
-            df.to_csv(out / "bench_meta.csv")
+            for preset, df in frames.items():
+                df.to_csv(out / f"bench_meta_{preset}.csv")
             (out / "bench_meta.md").write_text(text)
     elif args.what == "runner":
         from mpcbench.bench.sim import bench_runner
@@ -282,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
     b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
-    b.add_argument("--out", help="meta: directory for bench_meta.csv/.md")
+    b.add_argument("--out", help="meta: directory for bench_meta.md and bench_meta_<preset>.csv")
     b.add_argument("--duration", type=positive_float, default=60.0,
                    help="simulated seconds (default 60)")
     b.add_argument("--dt", type=positive_float, default=1e-3, help="inner step (s, default 0.001)")

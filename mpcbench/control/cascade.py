@@ -60,79 +60,18 @@ from mpcbench.backends.base import Backend, Kind
 from mpcbench.backends.registry import get_solver
 from mpcbench.control.base import Command, Controller
 from mpcbench.control.mpc.builder import QPBuilder
+from mpcbench.control.mpc.operating import _pose_error, _ReferenceCache, operating_point
 from mpcbench.control.mpc.settings import MPCSettings
 from mpcbench.core.qp import QP, VIOLATION_TOL
 from mpcbench.core.scoring import score
+from mpcbench.core.transform import COORDINATES, Coordinates
 from mpcbench.errors import ParameterError
-from mpcbench.model.kinematics import body_rates, flat_attitude, nb_rotation, nb_wrap_angle
+from mpcbench.model.kinematics import nb_rotation
 from mpcbench.model.params import QuadrotorParams
-from mpcbench.model.references import Reference, RefSample
+from mpcbench.model.references import Reference
 from mpcbench.model.smc import SMC, SMCGains
 
 __all__ = ["MPCSMC", "PRESETS", "CascadePreset", "make_mpc_smc", "mpc_qp", "operating_point"]
-
-
-def operating_point(sample: tuple, gravity: float, attitude: tuple[float, float] | None,
-                    Td: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """``(X_ref, V_ref, a_ref, delta_d, vartheta_d, psi_d')`` of one step (module doc, item 1).
-
-    ``sample`` is ``(pos, vel, acc, jerk, yaw, yaw_rate)`` of the reference; ``attitude`` the
-    roll/pitch reference, or None for the flat attitude; ``Td`` (3, 3) receives
-    ``T(delta_d)``.
-    """
-    pos, vel, acc, jerk, psi, dpsi = sample
-    phi_f, theta_f, dphi, dtheta = flat_attitude(acc, jerk, psi, dpsi, gravity)
-    phi_d, theta_d = (phi_f, theta_f) if attitude is None else attitude
-    delta_d = np.array([phi_d, theta_d, psi])
-    nb_rotation(phi_d, theta_d, psi, Td)
-    vd = np.empty(6)
-    vd[:3] = Td.T @ vel
-    vd[3:] = body_rates(math.cos(phi_d), math.sin(phi_d), math.cos(theta_d), math.sin(theta_d),
-                        dphi, dtheta, dpsi)
-    return pos, vel, acc, delta_d, vd, dpsi
-
-
-def _pose_error(state: np.ndarray, pos: np.ndarray, delta_d: np.ndarray) -> np.ndarray:
-    """``eta_e = [X - X_ref; wrap(delta - delta_d)]``."""
-    eta_e = np.empty(6)
-    eta_e[:3] = state[:3] - pos
-    for i in range(3):
-        eta_e[3 + i] = nb_wrap_angle(state[3 + i] - delta_d[i])
-    return eta_e
-
-
-class _ReferenceCache:
-    """Samples of a reference on the controller's time grid, evaluated in chunks.
-
-    ``Reference.evaluate`` is vectorised; calling it once per step for one time
-    costs more than the QP build. Times off the grid ``k * period`` are
-    evaluated directly.
-    """
-
-    def __init__(self, period: float, chunk: int = 1000) -> None:
-        self.period = period
-        self.chunk = chunk
-        self.reference: Reference | None = None
-        self.k0 = 0
-        self.sample: RefSample | None = None
-
-    def reset(self, reference: Reference) -> None:
-        self.reference = reference
-        self.sample = None
-
-    def __call__(self, t: float, reference: Reference):
-        """(pos, vel, acc, jerk, yaw, yaw_rate) at ``t``."""
-        k = round(t / self.period)
-        if reference is not self.reference or abs(k * self.period - t) > 1e-9 * max(1.0, abs(t)):
-            r = reference.evaluate(t)
-            return r.pos[0], r.vel[0], r.acc[0], r.jerk[0], float(r.yaw[0]), float(r.yaw_rate[0])
-        if self.sample is None or not (self.k0 <= k < self.k0 + self.chunk):
-            self.k0 = k
-            self.sample = reference.evaluate((k + np.arange(self.chunk)) * self.period)
-        i = k - self.k0
-        r = self.sample
-        return r.pos[i], r.vel[i], r.acc[i], r.jerk[i], float(r.yaw[i]), float(r.yaw_rate[i])
 
 
 @dataclass(frozen=True)
@@ -185,6 +124,12 @@ class MPCSMC(Controller):
         Pass the previous solution shifted by one move (zeros appended) to
         ``backend.solve`` (default). ``False``: no point is passed; stateful
         backends still reuse their own state (e.g. DAQP's previous active set).
+    coordinates : str
+        ``"as-posed"`` (default), ``"shifted"`` or ``"rotated"``: the coordinates in which
+        every QP is handed to a search backend (:mod:`mpcbench.core.transform`, transform
+        seed 0, built from the first QP of a run). The answer is mapped back before it is
+        checked, applied and scored, so an exact backend flies the same trajectory (to
+        rounding); a ``baseline`` backend (``hold``) always gets the QP as posed.
     validate_qp : bool
         ``True``: every QP goes through :class:`~mpcbench.QP`'s validating
         constructor; ``False`` (default): only the first of a run does, later ones
@@ -198,8 +143,8 @@ class MPCSMC(Controller):
     def __init__(self, backend: Backend | str = "daqp", settings: MPCSettings | None = None, *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  backend_options: dict[str, Any] | None = None, score_against: str | None = None,
-                 warm_start: bool = True, validate_qp: bool = False,
-                 name: str | None = None) -> None:
+                 warm_start: bool = True, coordinates: str = "as-posed",
+                 validate_qp: bool = False, name: str | None = None) -> None:
         if isinstance(backend, str):
             backend = get_solver(backend, **(backend_options or {}))
         elif backend_options:
@@ -225,6 +170,10 @@ class MPCSMC(Controller):
             self.reference_backend = ref
         self.score_against = score_against
         self.warm_start = bool(warm_start)
+        if coordinates not in COORDINATES:
+            raise ParameterError(f"coordinates must be one of {', '.join(COORDINATES)}, got "
+                                 f"{coordinates!r}")
+        self.coordinates = coordinates if backend.kind is not Kind.BASELINE else "as-posed"
         self.name = name or f"mpc-smc:{backend.name}"
         self._T = np.empty((3, 3))
         self._Td = np.empty((3, 3))
@@ -236,6 +185,7 @@ class MPCSMC(Controller):
         self.u_prev = np.zeros(6)
         self._x_prev: np.ndarray | None = None
         self._first = True
+        self._coords: Coordinates | None = None
 
     def reset(self, reference: Reference, state0: np.ndarray) -> None:
         super().reset(reference, state0)
@@ -264,11 +214,21 @@ class MPCSMC(Controller):
         warm = None
         if self.warm_start and self._x_prev is not None:
             warm = np.concatenate([self._x_prev[6:], np.zeros(6)])
-        result = self.backend.solve(qp, warm_start=warm)
+        if self.coordinates == "as-posed":
+            result = self.backend.solve(qp, warm_start=warm)
+            violation = result.violation if result.ok else math.inf  # the QP's own
+            x_new = result.x
+        else:  # the same QP in other coordinates; the answer judged in the original ones
+            if self._coords is None:
+                self._coords = Coordinates.make(self.coordinates, qp, seed=0)
+            c = self._coords
+            result = self.backend.solve(c.pose(qp),
+                                        warm_start=None if warm is None else c.to_y(warm))
+            x_new = c.to_x(result.x) if result.ok else None
+            violation = qp.violation(x_new) if result.ok else math.inf
         info: dict[str, float] = {"build_time": self.builder.last_build_time}
-        violation = result.violation if result.ok else math.inf  # the QP's own, every backend
         if violation <= VIOLATION_TOL:  # a usable status and a point that satisfies the QP
-            x = result.x
+            x = x_new
             du = x[:6]
             self._x_prev = x
             info.update(fallback=0.0, violation=violation)
@@ -281,9 +241,10 @@ class MPCSMC(Controller):
             ref = self.reference_backend.solve(qp)
             if ref.ok:
                 sc = score(qp, x, ref.x, 6)
-                info.update(cost_gap=sc.cost_gap, first_move_error=sc.first_move_error)
+                info.update(cost_gap=sc.cost_gap, hold_gap=sc.hold_gap,
+                            first_move_error=sc.first_move_error)
             else:
-                info.update(cost_gap=math.nan, first_move_error=math.nan)
+                info.update(cost_gap=math.nan, hold_gap=math.nan, first_move_error=math.nan)
             info["evaluations"] = float(result.evaluations)
             info["reference_failed"] = 0.0 if ref.ok else 1.0
         self.u_prev = self.u_prev + du
@@ -303,7 +264,7 @@ class MPCSMC(Controller):
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "period": self.period, "backend": self.backend.name,
                 "score_against": self.score_against,
-                "warm_start": self.warm_start,
+                "warm_start": self.warm_start, "coordinates": self.coordinates,
                 **{f"mpc_{k}": v for k, v in self.settings.describe().items()},
                 **self.inner.describe()}
 
@@ -311,7 +272,8 @@ class MPCSMC(Controller):
 def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  switching: str | None = None, score_against: str | None = None,
-                 warm_start: bool = True, **backend_options) -> MPCSMC:
+                 warm_start: bool = True, coordinates: str = "as-posed",
+                 **backend_options) -> MPCSMC:
     """The MPC-SMC cascade of a named preset (``"seed"`` or ``"tuned"``) with a backend.
 
     Parameters
@@ -326,7 +288,7 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
         Replaces the preset's SMC gains.
     switching : str, optional
         ``"sat"`` or ``"sign"``: the switching function of the (preset's or given) gains.
-    score_against, warm_start
+    score_against, warm_start, coordinates
         See :class:`MPCSMC`.
     **backend_options
         Options of the backend when it is given by name.
@@ -343,7 +305,8 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
     label = backend if isinstance(backend, str) else backend.name
     return MPCSMC(backend, p.mpc, believed=believed, gains=g,
                   backend_options=backend_options or None, score_against=score_against,
-                  warm_start=warm_start, name=f"mpc-smc[{preset}]:{label}")
+                  warm_start=warm_start, coordinates=coordinates,
+                  name=f"mpc-smc[{preset}]:{label}")
 
 
 def mpc_qp(state, reference: Reference, t: float = 0.0, *, preset: str = "tuned",

@@ -34,7 +34,8 @@ EXACT_REFERENCES = ("daqp", "proxqp", "clarabel", "osqp")
 class StepInfo:
     """A number a controller logs at every step (``Command.info[name]``).
 
-    It becomes the metrics ``<name>_mean``, ``<name>_p95`` and ``<name>_max`` over the whole run.
+    It becomes the metrics ``<name>_mean``, ``<name>_median``, ``<name>_p95`` and ``<name>_max``
+    over the whole run.
     """
 
     name: str
@@ -63,6 +64,9 @@ class BuildRequest:
     """The preset's SMC gains with the scenario's overrides (None for a type without presets)."""
     believed: QuadrotorParams
     """The parameters the controller believes in."""
+    coordinates: str = "as-posed"
+    """The coordinates the controller's QPs are handed to a search backend in (the scenario's
+    ``coordinates``; only for types that take QP backends)."""
 
 
 @dataclass(frozen=True)
@@ -106,12 +110,16 @@ _CASCADE_INFO = (
     _FALLBACK,
     StepInfo("cost_gap", "",
              "relative cost gap (J - J*) / max(abs(J*), 1e-12) to the exact optimum of the QP",
-             aggregate="all"),
+             aggregate="completed"),
+    StepInfo("hold_gap", "",
+             "cost gap on the scale of holding the previous command, (J - J*) / (J(0) - J*): "
+             "1 = no better than hold", aggregate="completed"),
     StepInfo("violation", "",
              "largest constraint violation of the backend's point, the QP's own (row units), "
              "every backend", aggregate="all"),
     StepInfo("first_move_error", "",
-             "largest deviation of the applied first move from the exact one", aggregate="all"),
+             "largest deviation of the applied first move from the exact one",
+             aggregate="completed"),
     StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)",
              aggregate="all"),
     StepInfo("reference_failed", "", "1 when the exact reference solver failed on the step's QP"),
@@ -157,7 +165,8 @@ def _build_cascade(req: BuildRequest) -> Controller:
 
     score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
     return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed,
-                        gains=req.gains, score_against=score, **req.options)
+                        gains=req.gains, score_against=score, coordinates=req.coordinates,
+                        **req.options)
 
 
 def _build_nmpc(req: BuildRequest) -> Controller:
@@ -198,7 +207,8 @@ def _builtin_types() -> list[ControllerType]:
                        "the seed's cascade: velocity-loop MPC (a QP backend) over the SMC",
                        _build_cascade, presets={name: p.gains for name, p in PRESETS.items()},
                        default_presets=("tuned",),
-                       backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC}),
+                       backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC,
+                                                Kind.BASELINE}),
                        step_info=_CASCADE_INFO, period=_cascade_period),
         ControllerType("nmpc",
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",

@@ -8,6 +8,13 @@ Metaheuristics return no duals, so they are judged by what a controller feels:
     squares, so ``J >= 0`` and the gap is the relative excess cost. A point that
     violates constraints can have a *negative* gap: read it together with
     ``violation``.
+``hold_gap``
+    ``(J(x) - J(x*)) / max(J(0) - J(x*), tiny * max(1, |J(x*)|))``: the cost gap on the scale of
+    what optimising buys over the point ``x = 0``, which in the MPC's increment form holds the
+    previous command (the ``hold`` backend). 0 is optimal, 1 no better than holding, above 1
+    worse. Unlike ``cost_gap`` it does not blow up on steps whose optimal cost is tiny (steady
+    tracking, where ``J(x*)`` is near 0 and any excess is a huge multiple of it); on a step where
+    holding is optimal to within the floor, any excess shows as a large number.
 ``violation``
     ``qp.violation(x)``: the largest violation of ``lb <= A x <= ub`` (in row units).
 ``first_move_error``
@@ -42,6 +49,8 @@ class Score:
     """``J(x*)``."""
     cost_gap: float
     """``(J(x) - J(x*)) / max(|J(x*)|, tiny)``."""
+    hold_gap: float
+    """``(J(x) - J(x*)) / max(J(0) - J(x*), tiny * max(1, |J(x*)|))``."""
     violation: float
     """``qp.violation(x)``."""
     first_move_error: float
@@ -73,11 +82,14 @@ def score(qp: QP, x, x_star, n_first: int, *, tiny: float = TINY) -> Score:
     x_star = np.asarray(x_star, dtype=np.float64).reshape(-1)
     j_star = qp.cost(x_star)
     if x is None:
-        return Score(float("nan"), j_star, float("inf"), float("inf"), float("inf"))
+        return Score(float("nan"), j_star, float("inf"), float("inf"), float("inf"),
+                     float("inf"))
     x = np.asarray(x, dtype=np.float64).reshape(-1)
     if x.shape != (qp.n,) or not np.all(np.isfinite(x)):
-        return Score(float("nan"), j_star, float("inf"), float("inf"), float("inf"))
+        return Score(float("nan"), j_star, float("inf"), float("inf"), float("inf"),
+                     float("inf"))
     j = qp.cost(x)
     gap = (j - j_star) / max(abs(j_star), tiny)
+    hold = (j - j_star) / max(qp.offset - j_star, tiny * max(1.0, abs(j_star)))  # J(0) = offset
     fme = float(np.max(np.abs(x[:n_first] - x_star[:n_first]))) if n_first > 0 else 0.0
-    return Score(j, j_star, float(gap), qp.violation(x), fme)
+    return Score(j, j_star, float(gap), float(hold), qp.violation(x), fme)

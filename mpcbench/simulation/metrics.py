@@ -7,9 +7,9 @@ one table that defines them.
 result; ``all`` runs: optimiser work and how long a run lasted), whether it is a timing
 (machine-dependent: excluded when results are compared for reproducibility), and a one-line
 description. The per-step numbers a controller logs (``Command.info``) enter the table as
-``<name>_mean``, ``<name>_p95`` and ``<name>_max`` over the whole run, declared by its
-controller type (:class:`mpcbench.control.registry.StepInfo`). ``docs/metrics.md`` is held
-to this table by a test.
+``<name>_mean``, ``<name>_median``, ``<name>_p95`` and ``<name>_max`` over the whole run,
+declared by its controller type (:class:`mpcbench.control.registry.StepInfo`).
+``docs/metrics.md`` is held to this table by a test.
 
 Windows are closed intervals of simulation time; metrics over a window the run never
 reached are NaN. Definitions beyond one line are in ``docs/metrics.md``.
@@ -36,7 +36,7 @@ SCOPES = ("window", "run")
 #: which runs of a group a study summary averages a metric over
 AGGREGATES = ("completed", "all")
 #: the statistics of a per-step number that become metrics
-INFO_STATISTICS = ("mean", "p95", "max")
+INFO_STATISTICS = ("mean", "median", "p95", "max")
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,8 @@ def _table() -> dict[str, Metric]:
 
 def metric_table() -> dict[str, Metric]:
     """Every metric by name: :data:`BASE_METRICS`, then the per-step numbers of every
-    registered controller type as ``<name>_mean``, ``<name>_p95`` and ``<name>_max``."""
+    registered controller type as ``<name>_mean``, ``<name>_median``, ``<name>_p95`` and
+    ``<name>_max``."""
     return _table()
 
 
@@ -197,6 +198,7 @@ def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
         a = arr[np.isfinite(arr)]
         if a.size:
             out[f"{name}_mean"] = float(a.mean())
+            out[f"{name}_median"] = float(np.median(a))
             out[f"{name}_p95"] = float(np.percentile(a, 95))
             out[f"{name}_max"] = float(a.max())
     return out

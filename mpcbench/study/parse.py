@@ -244,7 +244,19 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
             ctx.fail(f"{key}.gains.switching",
                      f"the switching function in {key}.switching, not in gains")
         _validate_gains(ctx, f"{key}.gains", gains)
-        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains))
+        from mpcbench.control.registry import controller_type
+        from mpcbench.core.transform import COORDINATES
+
+        coords = s.get("coordinates", "as-posed")
+        if coords not in COORDINATES:
+            ctx.fail(f"{key}.coordinates", f"one of {', '.join(map(repr, COORDINATES))}", coords)
+        if coords != "as-posed":
+            for i_g, grp in enumerate(groups):
+                if Kind.EXACT_QP not in controller_type(grp.type).backend_kinds:
+                    ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
+                             f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
+                             coords)
+        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords)
         _validate_scenario_objects(ctx, key, sc)
         scenarios.append(sc)
     names = [s.name for s in scenarios]

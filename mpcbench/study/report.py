@@ -164,6 +164,20 @@ def _markdown_table(summary: pd.DataFrame, metrics, scenarios, baseline: str | N
     return "\n".join(lines)
 
 
+def _aggregate_note(metrics) -> str:
+    """Which of a table's metrics are means over completed runs only, which over every run."""
+    table = metric_table()
+    done = [m for m in metrics if m not in table or table[m].aggregate == "completed"]
+    every = [m for m in metrics if m in table and table[m].aggregate == "all"]
+    parts = []
+    if done:
+        parts.append(f"over completed runs only (a run that diverged is not compared on the "
+                     f"steps it flew): {', '.join(done)}")
+    if every:
+        parts.append(f"over every run: {', '.join(every)}")
+    return "Means " + "; ".join(parts) + "."
+
+
 def write_report(out: Path, study: Study | None = None, figures: bool = True) -> pd.DataFrame:
     """Write summary.csv, summary.md and figures for the runs stored in ``out``."""
     out = Path(out)
@@ -187,7 +201,8 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
               f"several seeds. Metrics are defined in docs/metrics.md; times in seconds.", ""]
     for t in study.tables:
         parts += [f"## {t.title}", "",
-                  _markdown_table(summary, t.metrics, t.scenarios, t.baseline), ""]
+                  _markdown_table(summary, t.metrics, t.scenarios, t.baseline), "",
+                  _aggregate_note(t.metrics), ""]
         if t.baseline is not None:
             parts += [f"rmse_norm = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2); vs_{t.baseline}: its "
                       f"change against the same controller in scenario '{t.baseline}'.", ""]

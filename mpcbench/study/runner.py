@@ -83,7 +83,8 @@ def build_controller(spec: RunSpec, believed):
     if spec.stochastic and "seed" not in options:
         options["seed"] = spec.seed
     gains = ctype.gains(spec.preset, spec.scenario.switching, spec.scenario.gains)
-    return ctype.build(BuildRequest(spec.preset, spec.backend, options, gains, believed))
+    return ctype.build(BuildRequest(spec.preset, spec.backend, options, gains, believed,
+                                    spec.scenario.coordinates))
 
 
 def spec_dict(spec: RunSpec) -> dict[str, Any]:

@@ -28,7 +28,7 @@ STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "
                "settle_tol"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
-                  "gains"}, {"name", "reference"})
+                  "gains", "coordinates"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
 #: the preset and backend columns of a controller type without presets or backends
@@ -77,6 +77,7 @@ class Scenario:
     switching: str
     window: tuple[float, float] | None
     gains: dict = field(default_factory=dict)
+    coordinates: str = "as-posed"
 
 
 @dataclass(frozen=True)
