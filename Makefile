@@ -29,7 +29,7 @@ test: $(STAMP)
 
 bench: benchmarks
 
-# Regenerate every committed table, figure and trace under results/ (about 4 minutes on 2 cores).
+# Regenerate every committed table, figure and trace under results/ (about 7 minutes on 2 cores).
 studies: $(STAMP)
 	for s in default optimisers disturbance robustness switching presets smoke; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
