@@ -50,7 +50,9 @@ from mpcbench.backends.population import (
     argmin,
     evaluate,
     init_population,
+    past_deadline,
     randint,
+    start_clock,
 )
 
 __all__ = ["GABackend", "ga_kernel"]
@@ -94,8 +96,8 @@ class GAOptions(PopulationOptions):
 
 @numba.njit(cache=True)
 def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
-              n_pop, n_iter, k_tour, pc, eta_c, pm, eta_m, n_elite):
-    """The whole GA run; returns (best x, best fitness, evaluations)."""
+              n_pop, n_iter, k_tour, pc, eta_c, pm, eta_m, n_elite, deadline):
+    """The whole GA run; returns (best x, best fitness, evaluations, iterations made)."""
     d = lo.shape[0]
     X = init_population(rng, lo, hi, n_pop, x0, has_x0)
     F = np.empty(n_pop)
@@ -107,7 +109,13 @@ def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     ec = 1.0 / (eta_c + 1.0)
     em = 1.0 / (eta_m + 1.0)
     log_q = np.log(1.0 - pm) if 0.0 < pm < 1.0 else -1.0
+    t_last = start_clock(deadline)
+    done = 0
     for _ in range(n_iter):
+        stop, t_last = past_deadline(deadline, t_last)
+        if stop:
+            break
+        done += 1
         # tournament selection
         for i in range(n_pop):
             best = randint(rng, n_pop)
@@ -175,7 +183,7 @@ def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         X, C = C, X
         F, FC = FC, F
     b = argmin(F)
-    return X[b].copy(), F[b], nfe
+    return X[b].copy(), F[b], nfe, done
 
 
 class GABackend(PopulationBackend):
@@ -191,4 +199,5 @@ class GABackend(PopulationBackend):
         pm = (1.0 / max(n, 1)) if o.mutation_rate is None else o.mutation_rate
         return ga_kernel(self.rng, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1,
                          prob.lo, prob.hi, prob.x0, prob.has_x0, o.population, o.iterations,
-                         o.tournament_size, o.crossover_rate, o.eta_c, pm, o.eta_m, o.elites)
+                         o.tournament_size, o.crossover_rate, o.eta_c, pm, o.eta_m, o.elites,
+                         self.deadline)

@@ -88,6 +88,9 @@ class MealpyOptions(PopulationOptions):
         if self.population < self.min_population:
             raise ValueError(f"option 'population' must be >= {self.min_population} for this "
                              f"mealpy optimiser, got {self.population}")
+        if self.time_limit > 0:
+            raise ValueError("option 'time_limit' is not supported by the mealpy adapter (mealpy "
+                             "runs its epochs to the end)")
         if self.iterations is None or self.iterations < 1:  # resolved by super().__post_init__
             raise ValueError(f"option 'iterations' must be >= 1 for mealpy, got {self.iterations}"
                              f" (a budget of {self.evaluations} evaluations)")

@@ -38,6 +38,8 @@ from mpcbench.backends.population import (
     argmin,
     evaluate,
     init_population,
+    past_deadline,
+    start_clock,
 )
 
 __all__ = ["PSOBackend", "pso_kernel"]
@@ -72,8 +74,8 @@ class PSOOptions(PopulationOptions):
 
 @numba.njit(cache=True)
 def pso_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
-               n_pop, n_iter, w, c1, c2, vfrac):
-    """The whole PSO run; returns (best x, best fitness, evaluations)."""
+               n_pop, n_iter, w, c1, c2, vfrac, deadline):
+    """The whole PSO run; returns (best x, best fitness, evaluations, iterations made)."""
     d = lo.shape[0]
     X = init_population(rng, lo, hi, n_pop, x0, has_x0)
     F = np.empty(n_pop)
@@ -85,7 +87,13 @@ def pso_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     gb = argmin(PF)
     G = P[gb].copy()
     vmax = vfrac * (hi - lo)
+    t_last = start_clock(deadline)
+    done = 0
     for _ in range(n_iter):
+        stop, t_last = past_deadline(deadline, t_last)
+        if stop:
+            break
+        done += 1
         for i in range(n_pop):
             for j in range(d):
                 v = (w * V[i, j] + c1 * rng.random() * (P[i, j] - X[i, j])
@@ -111,7 +119,7 @@ def pso_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
                 P[i, :] = X[i]
         gb = argmin(PF)
         G[:] = P[gb]
-    return G, PF[gb], nfe
+    return G, PF[gb], nfe, done
 
 
 class PSOBackend(PopulationBackend):
@@ -124,4 +132,4 @@ class PSOBackend(PopulationBackend):
         o = self.options
         return pso_kernel(self.rng, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1,
                           prob.lo, prob.hi, prob.x0, prob.has_x0, o.population, o.iterations,
-                          o.inertia, o.c1, o.c2, o.vmax_fraction)
+                          o.inertia, o.c1, o.c2, o.vmax_fraction, self.deadline)

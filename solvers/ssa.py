@@ -71,7 +71,9 @@ from mpcbench.backends.population import (
     clip_row,
     evaluate,
     init_population,
+    past_deadline,
     sample_without_replacement,
+    start_clock,
 )
 
 __all__ = ["VARIANTS", "SSABackend", "ssa_kernel", "ssa_reference_kernel"]
@@ -134,8 +136,8 @@ def _greedy(X, F, idx, Xn, Fn):
 
 @numba.njit(cache=True)
 def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
-               n_pop, n_iter, n_prod, n_scout, st):
-    """The whole SSA run; returns (best x, best fitness, evaluations)."""
+               n_pop, n_iter, n_prod, n_scout, st, deadline):
+    """The whole SSA run; returns (best x, best fitness, evaluations, iterations made)."""
     d = lo.shape[0]
     X = init_population(rng, lo, hi, n_pop, x0, has_x0)
     F = np.empty(n_pop)
@@ -153,7 +155,13 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     XP = np.empty(d)
     Xw = np.empty(d)
     Xb = np.empty(d)
+    t_last = start_clock(deadline)
+    done = 0
     for _ in range(n_iter):
+        stop, t_last = past_deadline(deadline, t_last)
+        if stop:
+            break
+        done += 1
         order = np.argsort(F, kind="mergesort")
         X = X[order]
         F = F[order]
@@ -219,13 +227,13 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
             nfe += n_scout
             _greedy(X, F, chosen, Xc, Fc)
     b = argmin(F)
-    return X[b].copy(), F[b], nfe
+    return X[b].copy(), F[b], nfe, done
 
 
 @numba.njit(cache=True)
 def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
-                         n_pop, n_iter, n_prod, n_scout, st):
-    """SSA as Xue & Shen's code runs it; returns (best x, best fitness, evaluations).
+                         n_pop, n_iter, n_prod, n_scout, st, deadline):
+    """SSA as Xue & Shen's code runs it; returns (best x, best fitness, evaluations, iterations).
 
     Every phase moves a sparrow from its position at the start of the iteration (``X``, the
     best it has held); ``X_worst`` is taken at the start of the iteration; ``X_P`` is the best
@@ -246,7 +254,13 @@ def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     Fc = np.empty(n_scout)
     XP = np.empty(d)
     Xw = np.empty(d)
+    t_last = start_clock(deadline)
+    done = 0
     for _ in range(n_iter):
+        stop, t_last = past_deadline(deadline, t_last)
+        if stop:
+            break
+        done += 1
         order = np.argsort(F, kind="mergesort")
         X = X[order]
         F = F[order]
@@ -315,7 +329,7 @@ def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
             if F[i] < best_f:
                 best_f = F[i]
                 best_x[:] = X[i]
-    return best_x, best_f, nfe
+    return best_x, best_f, nfe, done
 
 
 class SSABackend(PopulationBackend):
@@ -330,4 +344,4 @@ class SSABackend(PopulationBackend):
         kernel = ssa_kernel if o.variant == "phased" else ssa_reference_kernel
         return kernel(self.rng, prob.H, prob.g, prob.AgT, prob.lg, prob.ug, prob.mu, prob.l1,
                           prob.lo, prob.hi, prob.x0, prob.has_x0, o.population, o.iterations,
-                          n_prod, n_scout, o.safety_threshold)
+                          n_prod, n_scout, o.safety_threshold, self.deadline)

@@ -70,9 +70,10 @@ import numpy as np
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.core.qp import QP
 
-__all__ = ["PopulationBackend", "PopulationOptions", "SearchProblem", "argmax", "argmin",
-           "clip_row", "evaluate", "init_population", "penalised_fitness", "prepare", "randint",
-           "sample_without_replacement"]
+__all__ = ["DEFAULT_EVALUATIONS", "PopulationBackend", "PopulationOptions", "SearchProblem",
+           "argmax", "argmin", "clip_row", "clock", "evaluate", "init_population",
+           "past_deadline", "penalised_fitness", "prepare", "randint",
+           "sample_without_replacement", "start_clock"]
 
 PENALTIES = ("quadratic", "l1")
 
@@ -113,6 +114,11 @@ class PopulationOptions:
     """Penalty on general rows: ``"quadratic"`` (sum of squared violations) or ``"l1"`` (exact)."""
     penalty_weight: float = 1e6
     """Penalty weight relative to ``max |H_ij|``: ``mu = penalty_weight * max |H_ij|`` (> 0)."""
+    time_limit: float = 0.0
+    """Seconds per solve, counted from the start of the call (0 = none): the deadline mode. The
+    search stops before an iteration that, as long as the one before it, would not leave a
+    reserve (one more such iteration, at least 50 us) for returning by the limit, and returns
+    its best point with status ``TIME_LIMIT``."""
 
     def evaluations_for(self, iterations: int) -> int:
         """Objective evaluations of one solve with ``iterations`` iterations: the initial
@@ -135,6 +141,9 @@ class PopulationOptions:
         if not (np.isfinite(self.penalty_weight) and self.penalty_weight > 0):
             raise ValueError(f"option 'penalty_weight' must be finite and > 0, got "
                              f"{self.penalty_weight}")
+        if not (np.isfinite(self.time_limit) and self.time_limit >= 0):
+            raise ValueError(f"option 'time_limit' must be finite and >= 0, got "
+                             f"{self.time_limit}")
         self._resolve_budget()
 
     def _resolve_budget(self) -> None:
@@ -308,6 +317,38 @@ def sample_without_replacement(rng, n, k):
 
 
 @numba.njit(cache=True)
+def clock():
+    """``time.perf_counter()`` from compiled code (an object-mode call, about 1 us)."""
+    with numba.objmode(t="float64"):
+        t = time.perf_counter()
+    return t
+
+
+@numba.njit(cache=True)
+def start_clock(deadline):
+    """The time an iteration starts from, for :func:`past_deadline` (no clock read without a
+    deadline, ``deadline <= 0``)."""
+    return clock() if deadline > 0.0 else 0.0
+
+
+#: time kept in hand at a deadline for the rest of the solve call after the search (seconds)
+DEADLINE_RESERVE = 5e-5
+
+
+@numba.njit(cache=True)
+def past_deadline(deadline, t_last):
+    """``(stop, now)`` at the top of an iteration: with a deadline (``perf_counter`` seconds,
+    > 0), stop unless an iteration as long as the last one (since ``t_last``) still ends before
+    it with a reserve for the return (the larger of that iteration and 50 us) left; without one,
+    never stop (and no clock read)."""
+    if deadline <= 0.0:
+        return False, 0.0
+    now = clock()
+    it = now - t_last
+    return now + it + max(it, DEADLINE_RESERVE) > deadline, now
+
+
+@numba.njit(cache=True)
 def argmin(F):
     best = 0
     for i in range(1, F.shape[0]):
@@ -377,18 +418,28 @@ class PopulationBackend(Backend):
         its (resolved) iterations, at most ``options.evaluations``."""
         return options.evaluations_for(options.iterations)
 
+    #: the deadline of the current solve (``perf_counter`` seconds; 0 = none), set before
+    #: :meth:`_run` from the option ``time_limit``
+    deadline: float = 0.0
+
     @abc.abstractmethod
-    def _run(self, prob: SearchProblem) -> tuple[np.ndarray, float, int]:
-        """Search ``prob``; return the best point, its penalised fitness and the evaluations."""
+    def _run(self, prob: SearchProblem) -> tuple:
+        """Search ``prob``; return the best point, its penalised fitness and the evaluations, and
+        optionally the iterations made (when :attr:`deadline` stopped the search early)."""
 
     def _solve(self, qp: QP, warm_start: np.ndarray | None) -> RawSolution:
         t0 = time.perf_counter()
+        limit = self.options.time_limit
+        self.deadline = t0 + limit if limit > 0 else 0.0
         prob = prepare(qp, self.options, warm_start)
         t1 = time.perf_counter()
-        x, fit, nfe = self._run(prob)
+        out = self._run(prob)
         t2 = time.perf_counter()
+        x, fit, nfe = out[0], out[1], out[2]
+        iterations = int(out[3]) if len(out) > 3 else self.options.iterations
+        status = Status.TIME_LIMIT if iterations < self.options.iterations \
+            else Status.ITERATION_LIMIT
         extras = {"fitness": float(fit) + qp.offset, "box_rows": prob.n_box_rows,
                   "penalised_rows": prob.n_general_rows, "warm_started": prob.has_x0}
-        return RawSolution(x, Status.ITERATION_LIMIT, iterations=self.options.iterations,
-                           setup_time=t1 - t0, solve_time=t2 - t1, evaluations=int(nfe),
-                           extras=extras)
+        return RawSolution(x, status, iterations=iterations, setup_time=t1 - t0,
+                           solve_time=t2 - t1, evaluations=int(nfe), extras=extras)

@@ -95,6 +95,16 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_frontier(args) -> int:
+    from mpcbench.study.frontier import write_frontier
+
+    out = Path(args.dir)
+    if not (out / "study.toml").exists() or not (out / "runs").is_dir():
+        raise StudyError(f"{out}: not a study results directory (expected study.toml and runs/)")
+    print(write_frontier(out, figures=not args.no_figures))
+    return 0
+
+
 def cmd_simulate(args) -> int:
     from mpcbench.study.single import single_run
 
@@ -230,6 +240,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("dir", help="a results directory written by 'mpcbench run'")
     rp.add_argument("--no-figures", action="store_true", help="tables only")
     rp.set_defaults(func=cmd_report)
+
+    fr = sub.add_parser("frontier", help="the accuracy-time frontier of a budget sweep",
+                        description="From the runs of a study that sweeps effort knobs (e.g. "
+                                    "'budgets'): frontier.csv, frontier.md (the smallest budget "
+                                    "that flies every seed) and figures/frontier_<preset>.png.")
+    fr.add_argument("dir", help="a results directory written by 'mpcbench run'")
+    fr.add_argument("--no-figures", action="store_true", help="tables only")
+    fr.set_defaults(func=cmd_frontier)
 
     s = sub.add_parser("simulate",
                        help="one closed-loop run, metrics printed (and written with --out)",

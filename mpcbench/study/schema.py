@@ -19,14 +19,14 @@ from mpcbench.errors import StudyError
 
 __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEND", "NO_PRESET",
            "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup",
-           "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id"]
+           "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id", "sweep_label"]
 
 #: the keys of each section of a study file (required ones in the second set)
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
             {"study", "controllers", "scenarios", "tables"})
 STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window",
                "settle_tol"}, {"name", "duration"})
-CONTROLLER_KEYS = ({"type", "presets", "backends", "options"}, {"type"})
+CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
                   "gains", "coordinates"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
@@ -86,6 +86,28 @@ class ControllerGroup:
     presets: tuple[str, ...]
     backends: tuple[str, ...]
     options: dict
+    sweep: dict = field(default_factory=dict)
+    """Option name -> the values to run every backend of the entry with (their product)."""
+
+    def points(self) -> list[dict[str, Any]]:
+        """The sweep's points (the product of its values, in file order); ``[{}]`` without one."""
+        points: list[dict[str, Any]] = [{}]
+        for name, values in self.sweep.items():
+            points = [{**p, name: v} for p in points for v in values]
+        return points
+
+
+def sweep_label(backend: str, point: dict[str, Any]) -> str:
+    """The backend column of a sweep point's runs: ``ssa[evaluations=110,population=10]``."""
+    if not point:
+        return backend
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    return f"{backend}[{','.join(f'{k}={fmt(v)}' for k, v in point.items())}]"
 
 
 @dataclass(frozen=True)
@@ -114,10 +136,14 @@ class RunSpec:
     settle_tol: float
     time_limit: float | None
     stochastic: bool
+    label: str = ""
+    """The backend column of tables and run ids: the backend's name, with the options of a sweep
+    point (:func:`sweep_label`); empty means the name."""
 
     def key(self) -> dict[str, Any]:
         return {"run_id": self.run_id, "controller": self.controller, "preset": self.preset,
-                "backend": self.backend, "scenario": self.scenario.name, "seed": self.seed}
+                "backend": self.label or self.backend, "scenario": self.scenario.name,
+                "seed": self.seed}
 
 
 @dataclass
@@ -145,23 +171,27 @@ class Study:
         for group in self.controllers:
             backends = group.backends or (NO_BACKEND,)
             for preset in group.presets:
-                for backend in backends:
+                for backend, point in ((b, p) for b in backends for p in group.points()):
                     stochastic = backend != NO_BACKEND and solver_class(backend).stochastic
+                    label = sweep_label(backend, point)
+                    options = {**group.options.get(backend, {}), **point}
                     for sc in self.scenarios:
                         for seed in (self.seeds if stochastic else (0,)):
-                            parts = [group.type, preset, backend, sc.name] \
+                            parts = [group.type, preset, label, sc.name] \
                                 + ([f"s{seed}"] if stochastic else [])
                             try:
                                 rid = run_id(parts)
                             except StudyError as exc:
                                 raise StudyError(f"{self.path}: {exc}") from None
-                            out.append(RunSpec(rid, group.type, preset, backend,
-                                               dict(group.options.get(backend, {})), sc, int(seed),
-                                               self.duration, self.dt, sc.window or self.window,
-                                               self.settle_tol, self.time_limit, stochastic))
+                            out.append(RunSpec(rid, group.type, preset, backend, dict(options),
+                                               sc, int(seed), self.duration, self.dt,
+                                               sc.window or self.window, self.settle_tol,
+                                               self.time_limit, stochastic,
+                                               label if point else ""))
         ids = [r.run_id for r in out]
         if len(set(ids)) != len(ids):
             dup = next(i for i in ids if ids.count(i) > 1)
             raise StudyError(f"{self.path}: the grid has two runs named '{dup}' (repeated backend "
-                             f"or preset?)")
+                             f"or preset? entries that differ only in options need a sweep, whose "
+                             f"point names the run)")
         return out

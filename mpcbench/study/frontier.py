@@ -1,0 +1,229 @@
+"""The accuracy-time frontier of a budget sweep: how much optimiser effort buys how much tracking.
+
+:func:`write_frontier` reads the runs a study stored (a study whose ``[[controllers]]`` sweep an
+effort knob, such as the shipped ``budgets``) and writes, beside its ``summary.md``:
+
+``frontier.csv``
+    One row per (structure, scenario, backend configuration): runs, completed, the mean over
+    completed runs of ``rmse_norm`` (the norm of the three RMSEs) and of the median
+    ``cost_gap`` and ``hold_gap``, the median over runs of the per-run median and p95 step time
+    (the optimiser call), and the configuration (backend, evaluations, population, warm start,
+    time limit, the exact solvers' tolerance or iteration cap).
+``frontier.md``
+    That table, and per structure and scenario the smallest budget (objective evaluations) at
+    which each metaheuristic flies every seed, cold and warm-started, with its p95 step time
+    against the sampling period Ts, or the statement that none of the budgets tried does.
+``figures/frontier_<preset>.png``
+    Per structure, closed-loop RMSE and median cost gap against the median step time (p95 as
+    the bar's end), one colour per backend, Ts marked.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mpcbench.study.storage import load_store
+
+__all__ = ["frontier_table", "smallest_budgets", "write_frontier"]
+
+#: the options that name an effort knob, in the order a configuration is described by
+KNOBS = ("evaluations", "population", "use_warm_start", "time_limit", "eps_abs", "eps_rel",
+         "max_iter", "tol_gap_abs", "tol_gap_rel", "tol_feas", "iter_limit")
+METAHEURISTICS = ("ssa", "ga", "pso")
+
+
+def _period(preset: str) -> float:
+    from mpcbench.control.cascade import PRESETS
+
+    return float(PRESETS[preset].mpc.sample_time) if preset in PRESETS else math.nan
+
+
+def _runs(out: Path) -> pd.DataFrame:
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.errors import MpcbenchError
+
+    rows, _ = load_store(out)
+    recs: list[dict[str, Any]] = []
+    for r in rows.values():
+        spec = r.get("spec") or {}
+        opts = dict(spec.get("options") or {})
+        try:  # the options as the backend resolved them (defaults, the budget's iterations)
+            resolved = solver_class(spec["backend"]).parse_options(dict(opts))
+            for k in ("evaluations", "population", "use_warm_start"):  # the budget as run
+                if hasattr(resolved, k):
+                    opts[k] = getattr(resolved, k)
+        except (KeyError, MpcbenchError):
+            pass
+        rm = [r.get(f"rmse_{a}") for a in "xyz"]
+        nums = [float(v) for v in rm if isinstance(v, (int, float))]
+        rec = {"preset": r["preset"], "scenario": r["scenario"], "label": r["backend"],
+               "backend": spec.get("backend", r["backend"]), "seed": r["seed"],
+               "completed": r["status"] == "completed",
+               "rmse_norm": math.sqrt(sum(v * v for v in nums)) if len(nums) == 3 else math.nan,
+               "cost_gap_median": r.get("cost_gap_median"),
+               "hold_gap_median": r.get("hold_gap_median"),
+               "solve_time_median": r.get("solve_time_median"),
+               "solve_time_p95": r.get("solve_time_p95"),
+               "evaluations_mean": r.get("evaluations_mean")}
+        for k in KNOBS:
+            rec[k] = opts.get(k)
+        recs.append(rec)
+    return pd.DataFrame(recs)
+
+
+def frontier_table(out: Path) -> pd.DataFrame:
+    """The ``frontier.csv`` table of the runs stored under ``out`` (see the module doc)."""
+    runs = _runs(Path(out))
+    if runs.empty:
+        return runs
+    keys = ["preset", "scenario", "label"]
+    rows = []
+    for key, g in runs.groupby(keys, sort=True):
+        ok = g[g["completed"]]
+        row: dict[str, Any] = dict(zip(keys, key, strict=True))
+        row["backend"] = g["backend"].iloc[0]
+        row["runs"] = len(g)
+        row["completed"] = len(ok)
+        for m in ("rmse_norm", "cost_gap_median", "hold_gap_median"):
+            v = pd.to_numeric(ok[m], errors="coerce").dropna()
+            row[m] = float(v.mean()) if len(v) else math.nan
+        for m in ("solve_time_median", "solve_time_p95", "evaluations_mean"):
+            v = pd.to_numeric(g[m], errors="coerce").dropna()
+            row[m] = float(v.median()) if len(v) else math.nan
+        for k in KNOBS:
+            vals = g[k].dropna()
+            row[k] = vals.iloc[0] if len(vals) else None
+        row["Ts"] = _period(str(key[0]))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def smallest_budgets(table: pd.DataFrame) -> pd.DataFrame:
+    """Per structure, scenario, metaheuristic and warm start: the smallest evaluation budget of
+    the sweep (no time limit) at which every seed completes, and its p95 step time against Ts."""
+    rows = []
+    meta = table[table["backend"].isin(METAHEURISTICS) & table["time_limit"].isna()
+                 & table["evaluations"].notna()]
+    for (preset, scenario, backend, warm), g in meta.groupby(
+            ["preset", "scenario", "backend", meta["use_warm_start"].fillna(False)], sort=True):
+        g = g.sort_values(["evaluations", "population"])
+        full = g[g["completed"] == g["runs"]]
+        tried = f"{int(g['evaluations'].min())}-{int(g['evaluations'].max())}"
+        row = {"preset": preset, "scenario": scenario, "backend": backend,
+               "warm_start": bool(warm), "budgets_tried": tried}
+        if len(full):
+            best = full.iloc[0]
+            p95 = float(best["solve_time_p95"])
+            row.update(smallest=int(best["evaluations"]), population=best["population"],
+                       rmse_norm=float(best["rmse_norm"]), step_p95_ms=1e3 * p95,
+                       under_Ts=bool(p95 <= best["Ts"]))
+        else:
+            row.update(smallest=None, population=None, rmse_norm=math.nan,
+                       step_p95_ms=math.nan, under_Ts=False)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _describe(r) -> str:
+    parts = [f"{k}={r[k]:g}" if isinstance(r[k], float) else f"{k}={r[k]}"
+             for k in KNOBS if r.get(k) is not None and not (isinstance(r[k], float)
+                                                             and math.isnan(r[k]))]
+    return ", ".join(parts)
+
+
+def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
+    from mpcbench.study.figures import pyplot, save
+
+    plt = pyplot()
+    df = table[table["preset"] == preset]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    backends = sorted(df["backend"].unique())
+    colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(backends)}
+    markers = dict(zip(sorted(df["scenario"].unique()), "osD^v", strict=False))
+    for ax, metric, name in ((axes[0], "rmse_norm", "closed-loop RMSE norm (m), completed runs"),
+                             (axes[1], "cost_gap_median", "median cost gap")):
+        for _, r in df.iterrows():
+            y = r[metric]
+            if not np.isfinite(y) or y <= 0 or not np.isfinite(r["solve_time_median"]):
+                continue
+            x, x95 = 1e3 * r["solve_time_median"], 1e3 * r["solve_time_p95"]
+            ax.plot([x, x95], [y, y], "-", color=colours[r["backend"]], lw=0.8, alpha=0.6)
+            ax.plot(x, y, markers[r["scenario"]], color=colours[r["backend"]], ms=5,
+                    mfc="none" if r.get("use_warm_start") else colours[r["backend"]])
+        ts = df["Ts"].iloc[0] if len(df) else math.nan
+        if np.isfinite(ts):
+            ax.axvline(1e3 * ts, color="k", ls="--", lw=1)
+            ax.text(1e3 * ts, ax.get_ylim()[1] if ax.get_ylim()[1] > 0 else 1, " Ts",
+                    va="top", fontsize=8)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("step time (ms): median, line to p95")
+        ax.set_ylabel(name)
+        ax.grid(True, which="both", alpha=0.3)
+    handles = [plt.Line2D([], [], color=colours[b], marker="o", ls="", label=b) for b in backends]
+    handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=s)
+                for s, m in markers.items()]
+    handles.append(plt.Line2D([], [], color="grey", marker="o", mfc="none", ls="",
+                              label="warm-started"))
+    axes[1].legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    fig.suptitle(f"accuracy against step time, {preset}")
+    return save(fig, path)
+
+
+def write_frontier(out: Path, figures: bool = True) -> str:
+    """Write ``frontier.csv``, ``frontier.md`` and the figures for the study stored in ``out``;
+    return the markdown."""
+    out = Path(out)
+    table = frontier_table(out)
+    if table.empty:
+        text = "# Accuracy-time frontier\n\nNo runs stored.\n"
+        (out / "frontier.md").write_text(text)
+        return text
+    table.to_csv(out / "frontier.csv", index=False)
+    small = smallest_budgets(table)
+    lines = ["# Accuracy-time frontier", "",
+             "Per structure and scenario, every backend configuration of the sweep: rmse_norm and "
+             "the median cost gap are means over completed runs; step times (the optimiser call) "
+             "are medians over runs of each run's median and p95. Ts is the MPC's sampling "
+             "period. Written by `mpcbench frontier` from the stored runs.", ""]
+    if len(small):
+        lines += ["## Smallest budget that flies every seed", "",
+                  "| structure | scenario | backend | warm start | budgets tried | smallest | "
+                  "population | rmse_norm | p95 step (ms) | under Ts |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for _, r in small.iterrows():
+            if r["smallest"] is None or (isinstance(r["smallest"], float)
+                                         and math.isnan(r["smallest"])):
+                cells = [r["preset"], r["scenario"], r["backend"], "yes" if r["warm_start"] else
+                         "no", r["budgets_tried"], "none of them", "-", "-", "-", "-"]
+            else:
+                cells = [r["preset"], r["scenario"], r["backend"],
+                         "yes" if r["warm_start"] else "no", r["budgets_tried"],
+                         str(int(r["smallest"])), str(int(r["population"])),
+                         f"{r['rmse_norm']:.4g}", f"{r['step_p95_ms']:.3g}",
+                         "yes" if r["under_Ts"] else "no"]
+            lines.append("| " + " | ".join(map(str, cells)) + " |")
+        lines.append("")
+    lines += ["## Every configuration", "",
+              "| structure | scenario | backend | configuration | completed | rmse_norm | "
+              "cost_gap (median) | hold_gap (median) | step median (ms) | step p95 (ms) | "
+              "evaluations |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for _, r in table.iterrows():
+        lines.append("| " + " | ".join([
+            r["preset"], r["scenario"], r["backend"], _describe(r) or "defaults",
+            f"{r['completed']}/{r['runs']}", f"{r['rmse_norm']:.4g}",
+            f"{r['cost_gap_median']:.3g}", f"{r['hold_gap_median']:.3g}",
+            f"{1e3 * r['solve_time_median']:.3g}", f"{1e3 * r['solve_time_p95']:.3g}",
+            f"{r['evaluations_mean']:.0f}" if np.isfinite(r["evaluations_mean"]) else "-"])
+            + " |")
+    text = "\n".join(lines).replace("| nan |", "| - |") + "\n"
+    (out / "frontier.md").write_text(text)
+    if figures:
+        for preset in sorted(table["preset"].unique()):
+            _figure(table, preset, out / "figures" / f"frontier_{preset}.png")
+    return text
