@@ -31,9 +31,10 @@ bench: benchmarks
 
 # Regenerate every committed table, figure and trace under results/ (about 7 minutes on 2 cores).
 studies: $(STAMP)
-	for s in default optimisers disturbance robustness switching presets smoke; do \
+	for s in default optimisers disturbance robustness switching presets smoke budgets; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
 	done
+	$(BIN)/mpcbench frontier results/budgets > /dev/null
 
 # The performance benchmarks quoted in the README (ratios against their reference, one run each);
 # everything printed is kept in results/bench/benchmarks.txt.

@@ -172,3 +172,125 @@ def test_ssa_unknown_variant_refused():
 
     with pytest.raises(OptionError, match="variant"):
         get_solver("ssa", variant="original")
+
+
+# ----------------------------------------------------------------------------- the deadline mode
+@pytest.mark.parametrize("name", ["ssa", "ga", "pso"])
+def test_the_deadline_mode_stops_within_the_limit(name):
+    from mpcbench.control.cascade import mpc_qp
+
+    qp = mpc_qp(np.zeros(12), Helix(), preset="tuned")
+    limit = 0.004
+    backend = get_solver(name, evaluations=10_000_000, time_limit=limit)
+    backend.solve(qp)  # compilation
+    results = [backend.solve(qp) for _ in range(5)]
+    for r in results:
+        assert r.status is Status.TIME_LIMIT and r.ok
+        assert 0 < r.iterations < backend.options.iterations
+        assert r.evaluations == backend.options.evaluations_for(r.iterations)
+    # stops before the limit but not long before it: a generous margin for a shared machine
+    walls = sorted(r.wall_time for r in results)
+    assert walls[len(walls) // 2] < limit + 1e-3 and walls[0] > 0.5 * limit
+    # without a limit the budget ends the search, as before
+    assert get_solver(name).solve(qp).status is Status.ITERATION_LIMIT
+
+
+@pytest.mark.bad_input
+def test_time_limit_refused_where_it_cannot_hold():
+    from mpcbench import OptionError
+
+    with pytest.raises(OptionError, match="time_limit"):
+        get_solver("ssa", time_limit=-1.0)
+    if "mealpy:originalssa" in __import__("mpcbench").available_solvers():
+        with pytest.raises(OptionError, match="not supported by the mealpy adapter"):
+            get_solver("mealpy:originalssa", time_limit=0.01)
+
+
+# ----------------------------------------------------------------------------- sweeps
+_SWEEP_STUDY = """
+[study]
+name = "sw"
+duration = 1.0
+seeds = [0, 1]
+[[controllers]]
+type = "mpc-smc"
+presets = ["tuned-attitude"]
+backends = ["ssa", "daqp"]
+{extra}
+[[scenarios]]
+name = "s"
+reference = "helix"
+[[tables]]
+name = "t"
+metrics = ["rmse_x"]
+"""
+
+
+def test_a_sweep_runs_each_backend_per_point_and_names_the_runs(tmp_path):
+    p = tmp_path / "sw.toml"
+    p.write_text(_SWEEP_STUDY.format(
+        extra="sweep = { time_limit = [0.0, 0.005], use_nothing = [1] }"))
+    with pytest.raises(StudyError, match=r"controllers\[0\]\.sweep "
+                                         r"\(ssa\[time_limit=0,use_nothing=1\]\)"
+                                         r".*no option 'use_nothing'"):
+        load_study(p)
+    p.write_text(_SWEEP_STUDY.format(extra="sweep = { time_limit = [0.0, 0.005] }")
+                 .replace('"ssa", "daqp"', '"ssa", "osqp"'))
+    runs = load_study(p).runs()
+    labels = [r.key()["backend"] for r in runs]
+    assert labels == ["ssa[time_limit=0]"] * 2 + ["ssa[time_limit=0.005]"] * 2 \
+        + ["osqp[time_limit=0]", "osqp[time_limit=0.005]"]
+    assert runs[2].run_id == "mpc-smc.tuned-attitude.ssa_time_limit_0.005_.s.s0"
+    assert runs[2].backend == "ssa" and runs[2].options == {"time_limit": 0.005}
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("sweep,fragment", [
+    ("sweep = { evaluations = [] }", "a non-empty array"),
+    ("sweep = { evaluations = [110, 110] }", "distinct values"),
+    ("sweep = [1, 2]", "a table of option name"),
+    ("sweep = { evaluations = [[1]] }", "a non-empty array of numbers"),
+    ("sweep = { evaluations = [5] }", "does not cover the initial population"),
+])
+def test_bad_sweeps_are_one_line_errors(tmp_path, sweep, fragment):
+    p = tmp_path / "sw.toml"
+    p.write_text(_SWEEP_STUDY.format(extra=sweep).replace('"ssa", "daqp"', '"ssa"'))
+    with pytest.raises(StudyError, match=fragment) as exc:
+        load_study(p)
+    assert "\n" not in str(exc.value)
+
+
+def test_entries_differing_only_in_options_are_told_to_sweep(tmp_path):
+    p = tmp_path / "sw.toml"
+    text = _SWEEP_STUDY.format(extra="").replace('"ssa", "daqp"', '"ssa"')
+    text = text.replace("[[scenarios]]", '[[controllers]]\ntype = "mpc-smc"\npresets = '
+                        '["tuned-attitude"]\nbackends = ["ssa"]\noptions = { ssa = { population = '
+                        '10 } }\n\n[[scenarios]]', 1)
+    p.write_text(text)
+    with pytest.raises(StudyError, match="need a sweep"):
+        load_study(p)
+
+
+# ----------------------------------------------------------------------------- the frontier
+def test_frontier_finds_the_smallest_budget_that_flies_every_seed(tmp_path):
+    from mpcbench.study.frontier import frontier_table, smallest_budgets, write_frontier
+    from mpcbench.study.runner import run_study
+
+    p = tmp_path / "fr.toml"
+    p.write_text(_SWEEP_STUDY.format(extra="sweep = { evaluations = [40, 1120] }")
+                 .replace('"ssa", "daqp"', '"ssa"')
+                 .replace("duration = 1.0", "duration = 0.5\ntraces = false"))
+    out = tmp_path / "out"
+    run_study(load_study(p), out, workers=1, progress=False)
+    assert len(list((out / "runs").glob("*.json"))) == 4
+    assert not list((out / "runs").glob("*.npz"))  # traces = false: records only
+    table = frontier_table(out)
+    assert set(table["label"]) == {"ssa[evaluations=40]", "ssa[evaluations=1120]"}
+    assert set(table["evaluations"]) == {40, 1120} and set(table["population"]) == {20}
+    small = smallest_budgets(table)
+    assert len(small) == 1 and small.iloc[0]["smallest"] == 40  # 0.5 s: everything flies
+    assert small.iloc[0]["under_Ts"]
+    text = write_frontier(out, figures=True)
+    assert "Smallest budget that flies every seed" in text
+    assert (out / "frontier.csv").exists() and (out / "figures" / "frontier_tuned-attitude.png"
+                                               ).exists()

@@ -129,6 +129,15 @@ def smallest_budgets(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _num(v, fmt: str = ".3g", scale: float = 1.0) -> str:
+    """A table cell: ``-`` for a missing number."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return "-"
+    return format(scale * f, fmt) if math.isfinite(f) else "-"
+
+
 def _describe(r) -> str:
     parts = [f"{k}={r[k]:g}" if isinstance(r[k], float) else f"{k}={r[k]}"
              for k in KNOBS if r.get(k) is not None and not (isinstance(r[k], float)
@@ -166,9 +175,9 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
         ax.set_ylabel(name)
         ax.grid(True, which="both", alpha=0.3)
     handles = [plt.Line2D([], [], color=colours[b], marker="o", ls="", label=b) for b in backends]
-    handles += [plt.Line2D([], [], color="grey", marker=m, ls="", label=s)
+    handles += [plt.Line2D([], [], color="black", marker=m, ls="", label=s)
                 for s, m in markers.items()]
-    handles.append(plt.Line2D([], [], color="grey", marker="o", mfc="none", ls="",
+    handles.append(plt.Line2D([], [], color="black", marker="o", mfc="none", ls="",
                               label="warm-started"))
     axes[1].legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(f"accuracy against step time, {preset}")
@@ -205,7 +214,7 @@ def write_frontier(out: Path, figures: bool = True) -> str:
                 cells = [r["preset"], r["scenario"], r["backend"],
                          "yes" if r["warm_start"] else "no", r["budgets_tried"],
                          str(int(r["smallest"])), str(int(r["population"])),
-                         f"{r['rmse_norm']:.4g}", f"{r['step_p95_ms']:.3g}",
+                         _num(r["rmse_norm"], ".4g"), _num(r["step_p95_ms"]),
                          "yes" if r["under_Ts"] else "no"]
             lines.append("| " + " | ".join(map(str, cells)) + " |")
         lines.append("")
@@ -216,12 +225,11 @@ def write_frontier(out: Path, figures: bool = True) -> str:
     for _, r in table.iterrows():
         lines.append("| " + " | ".join([
             r["preset"], r["scenario"], r["backend"], _describe(r) or "defaults",
-            f"{r['completed']}/{r['runs']}", f"{r['rmse_norm']:.4g}",
-            f"{r['cost_gap_median']:.3g}", f"{r['hold_gap_median']:.3g}",
-            f"{1e3 * r['solve_time_median']:.3g}", f"{1e3 * r['solve_time_p95']:.3g}",
-            f"{r['evaluations_mean']:.0f}" if np.isfinite(r["evaluations_mean"]) else "-"])
-            + " |")
-    text = "\n".join(lines).replace("| nan |", "| - |") + "\n"
+            f"{r['completed']}/{r['runs']}", _num(r["rmse_norm"], ".4g"),
+            _num(r["cost_gap_median"]), _num(r["hold_gap_median"]),
+            _num(r["solve_time_median"], scale=1e3), _num(r["solve_time_p95"], scale=1e3),
+            _num(r["evaluations_mean"], ".0f")]) + " |")
+    text = "\n".join(lines) + "\n"
     (out / "frontier.md").write_text(text)
     if figures:
         for preset in sorted(table["preset"].unique()):

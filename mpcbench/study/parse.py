@@ -246,6 +246,9 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     window = (time_window(ctx, "study.window", st["window"], duration) if "window" in st
               else (0.0, duration))
     settle_tol = number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
+    traces = st.get("traces", True)
+    if not isinstance(traces, bool):
+        ctx.fail("study.traces", "true or false", traces)
 
     ctrls = data["controllers"]
     if not isinstance(ctrls, list) or not ctrls:
@@ -334,7 +337,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
 
     study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
                   settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
-                  text)
+                  text, traces)
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study

@@ -298,7 +298,9 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
         loaded = [(r, load_trace(out, r["run_id"])) for _, r in first.iterrows()]
         traces = [(r, tr) for r, tr in loaded if tr is not None and tr["t"].size > 1]
         traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
-        if not traces:
+        if not traces:  # no trace stored (traces = false): no figure, and none left from before
+            for kind in ("trajectory", "position_error", "solve_time", "cost_gap"):
+                (fig_dir / f"{kind}_{scenario}.png").unlink(missing_ok=True)
             continue
         named = {f"{_label(r)} [{r['preset']}]"
                  + ("" if r["status"] == "completed" else f" ({r['status']})"):

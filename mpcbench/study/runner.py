@@ -292,6 +292,8 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
 
         def handle(result):
             nonlocal failures
+            if not study.traces:  # records only (the study's choice)
+                result = {**result, "trace": {}}
             store_result(out, result, rows)
             if result["row"].get("status") != "completed":
                 failures += 1

@@ -25,7 +25,7 @@ __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEN
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
             {"study", "controllers", "scenarios", "tables"})
 STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window",
-               "settle_tol"}, {"name", "duration"})
+               "settle_tol", "traces"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
                   "gains", "coordinates"}, {"name", "reference"})
@@ -162,6 +162,9 @@ class Study:
     tables: list[TableSpec]
     sha256: str
     text: str = field(repr=False, default="")
+    traces: bool = True
+    """Whether each run's trace (``runs/<id>.npz``, for the figures) is stored; a large sweep
+    keeps only its records. Not part of a run's identity."""
 
     def runs(self) -> list[RunSpec]:
         """Expand the grid (stochastic backends once per seed, the others once)."""
