@@ -173,7 +173,11 @@ def test_a_scenario_name_with_a_slash_is_refused_before_running(tmp_path):
 
 
 def test_shipped_studies_keep_their_run_ids():
-    """Validation only: every shipped study expands to the run ids of its committed results."""
+    """Validation only: every shipped study expands to the run ids of its committed results, each
+    defined as the committed record says (the same spec fingerprint: the results are what this
+    code would run)."""
+    from mpcbench.study.runner import spec_hash
+
     for f in sorted((ROOT / "studies").glob("*.toml")):
         try:
             study = load_study(f)
@@ -181,7 +185,9 @@ def test_shipped_studies_keep_their_run_ids():
             pytest.skip(str(exc))
         csv = ROOT / "results" / study.name / "runs.csv"
         if csv.exists():
-            assert {r.run_id for r in study.runs()} == set(pd.read_csv(csv)["run_id"]), f.name
+            stored = pd.read_csv(csv).set_index("run_id")["spec_hash"].to_dict()
+            assert {r.run_id for r in study.runs()} == set(stored), f.name
+            assert {r.run_id: spec_hash(r) for r in study.runs()} == stored, f.name
 
 
 # ---------------------------------------------------------------------- item 10: gains

@@ -88,8 +88,13 @@ def build_controller(spec: RunSpec, believed):
 
 
 def spec_dict(spec: RunSpec) -> dict[str, Any]:
-    """Everything that defines a run, as plain JSON data (what its record stores)."""
-    return json.loads(json.dumps(dataclasses.asdict(spec), sort_keys=True, default=list))
+    """Everything that defines a run, as plain JSON data (what its record stores). The label of a
+    run outside a sweep (empty: its backend's name) is left out, as runs were defined before
+    sweeps existed, so that their fingerprints stay what they were."""
+    d = dataclasses.asdict(spec)
+    if not d.get("label"):
+        d.pop("label", None)
+    return json.loads(json.dumps(d, sort_keys=True, default=list))
 
 
 def spec_hash(spec: RunSpec) -> str:
