@@ -42,6 +42,7 @@ from mpcbench.study.values import (
     number,
     safe_name,
     str_list,
+    sweep_table,
     time_window,
 )
 
@@ -180,41 +181,12 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
                      f"options only for the listed backends ({', '.join(backends) or 'none'})")
     group = ControllerGroup(ctype.name, presets, backends,
                             {k: dict(v) for k, v in options.items()},
-                            _sweep(ctx, key, c.get("sweep"), ctype))
+                            sweep_table(ctx, key, c.get("sweep"), ctype))
     for b in backends:
         for point in group.points() if group.sweep else ():
             _validate_backend(ctx, f"{key}.sweep ({sweep_label(b, point)})", b, ctype,
                               {**options.get(b, {}), **point})
     return group
-
-
-#: the most runs-per-backend points a sweep may define
-SWEEP_MAX_POINTS = 1000
-
-
-def _sweep(ctx: Ctx, key: str, sweep: Any, ctype) -> dict[str, tuple]:
-    """A ``[[controllers]] sweep``: option name -> a non-empty list of distinct scalar values."""
-    if sweep is None:
-        return {}
-    if not ctype.backend_kinds:
-        ctx.fail(f"{key}.sweep", f"no sweep for an {ctype.name} controller (it has no backends)",
-                 sweep)
-    if not isinstance(sweep, dict) or not sweep:
-        ctx.fail(f"{key}.sweep", "a table of option name -> array of values", sweep)
-    out: dict[str, tuple] = {}
-    n = 1
-    for name, values in sweep.items():
-        if not isinstance(values, list) or not values or not all(
-                isinstance(v, (bool, int, float, str)) for v in values):
-            ctx.fail(f"{key}.sweep.{name}", "a non-empty array of numbers, booleans or strings",
-                     values)
-        distinct(ctx, f"{key}.sweep.{name}", values, "values")
-        out[name] = tuple(values)
-        n *= len(values)
-    if n > SWEEP_MAX_POINTS:
-        ctx.fail(f"{key}.sweep", f"at most {SWEEP_MAX_POINTS} points (the product of the value "
-                                 f"counts)", n)
-    return out
 
 
 def parse_study(text: str, path: str | Path = "<study>") -> Study:

@@ -11,7 +11,7 @@ from mpcbench.errors import StudyError
 from mpcbench.study.schema import NAME_RULE, is_safe_name
 
 __all__ = ["Ctx", "check_keys", "distinct", "is_number", "named_table", "number", "safe_name",
-           "str_list", "string", "time_window"]
+           "str_list", "string", "sweep_table", "time_window"]
 
 
 class Ctx:
@@ -101,3 +101,32 @@ def named_table(ctx, key, v, default_name=None):
         string(ctx, f"{key}.name", v["name"])
         return dict(v)
     ctx.fail(key, "a name or a table with a 'name' key", v)
+
+
+#: the most runs-per-backend points a sweep may define
+SWEEP_MAX_POINTS = 1000
+
+
+def sweep_table(ctx: Ctx, key: str, sweep: Any, ctype) -> dict[str, tuple]:
+    """A ``[[controllers]] sweep``: option name -> a non-empty list of distinct scalar values."""
+    if sweep is None:
+        return {}
+    if not ctype.backend_kinds:
+        ctx.fail(f"{key}.sweep", f"no sweep for an {ctype.name} controller (it has no backends)",
+                 sweep)
+    if not isinstance(sweep, dict) or not sweep:
+        ctx.fail(f"{key}.sweep", "a table of option name -> array of values", sweep)
+    out: dict[str, tuple] = {}
+    n = 1
+    for name, values in sweep.items():
+        if not isinstance(values, list) or not values or not all(
+                isinstance(v, (bool, int, float, str)) for v in values):
+            ctx.fail(f"{key}.sweep.{name}", "a non-empty array of numbers, booleans or strings",
+                     values)
+        distinct(ctx, f"{key}.sweep.{name}", values, "values")
+        out[name] = tuple(values)
+        n *= len(values)
+    if n > SWEEP_MAX_POINTS:
+        ctx.fail(f"{key}.sweep", f"at most {SWEEP_MAX_POINTS} points (the product of the value "
+                                 f"counts)", n)
+    return out
