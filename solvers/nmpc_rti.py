@@ -2,10 +2,12 @@
 
 One Gauss-Newton SQP step per controller step. The QP of the linearisation (Hessian
 ``2 J_r' J_r``, gradient ``2 J_r' r``, constraint Jacobian and residuals) is one CasADi
-Function built once; the QP is solved by one persistent CasADi ``conic`` (``qrqp``, a
-sparse active-set method, by default; ``osqp`` optional). Its first call without a warm
-start (the start of a run) iterates the same SQP to convergence. The multipliers of each
-QP are returned in ``extras`` for the controller's dual warm start.
+Function built once, compiled to C and cached by default (``codegen``,
+:mod:`mpcbench.control.nmpc.codegen`: about 5 times faster than CasADi's SX virtual machine at
+N = 20, which it falls back to without a C compiler); the QP is solved by one persistent
+CasADi ``conic`` (``qrqp``, a sparse active-set method, by default; ``osqp`` optional). Its
+first call without a warm start (the start of a run) iterates the same SQP to convergence.
+The multipliers of each QP are returned in ``extras`` for the controller's dual warm start.
 """
 
 from __future__ import annotations
@@ -33,6 +35,10 @@ class NMPCRTIOptions(NMPCOptions):
     """SQP iterations of a call without a warm start (the start of a run)."""
     init_tol: float = 1e-6
     """Stop those iterations when the step's infinity norm is below this."""
+    codegen: bool = True
+    """Evaluate the linearisation with generated C code, compiled once and cached (the first
+    build of a formulation on a machine compiles: tens of seconds at N = 20); False, or no C
+    compiler, or ``MPCBENCH_NMPC_CODEGEN=0``: CasADi's SX virtual machine (the same numbers)."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -51,8 +57,10 @@ class NMPCRTI(NMPCBackend):
     def _build(self, formulation):
         import casadi as ca
 
+        from mpcbench.control.nmpc.codegen import compiled
+
         lin = formulation.gauss_newton_qp()
-        self._lin = lin
+        self._lin, self.engine = compiled(lin) if self.options.codegen else (lin, "sx-vm: off")
         H, A = lin.sparsity_out(0), lin.sparsity_out(2)
         opts: dict[str, Any]
         if self.options.qpsol == "qrqp":
@@ -109,4 +117,5 @@ class NMPCRTI(NMPCBackend):
         return RawSolution(w if status is not Status.ERROR else None, status, it, setup, t1 - t0,
                            extras={"raw_status": raw, "step_norm": step, "qp_iterations": qp_iters,
                                    "linearise_time": t_lin, "qp_time": t_qp, "cold": cold,
+                                   "engine": self.engine,
                                    "lam_x": lam_x, "lam_g": lam_g})

@@ -86,7 +86,9 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     dt : float
         Simulator step (s).
     compare : bool
-        Also run every method with ``disturbance_estimation=False`` (rows ``<method>-no-est``).
+        Also run every method with ``disturbance_estimation=False`` (rows ``<method>-no-est``),
+        and the RTI with its linearisation in CasADi's SX virtual machine instead of generated C
+        (row ``rti-vm``).
     **options
         NMPC options shared by both methods (``horizon``, ``step``, weights...).
 
@@ -103,6 +105,8 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     runs: list[tuple[str, str, dict[str, Any]]] = [(m, m, {}) for m in methods]
     if compare:
         runs += [(f"{m}-no-est", m, {"disturbance_estimation": False}) for m in methods]
+        if "rti" in methods:  # the linearisation in CasADi's SX virtual machine, side by side
+            runs.append(("rti-vm", "rti", {"codegen": False}))
     for label, method, extra in runs:
         ctrl = make_nmpc(method, believed=believed, **{**options, **extra})
         step_times: list[float] = []

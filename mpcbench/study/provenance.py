@@ -61,4 +61,12 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
                      for i in solver_info(installed_only=True)},
         "study_file": str(study.path), "study_sha256": study.sha256, "seeds": list(study.seeds),
         "executor": executor, "workers": workers, "started": datetime.now(UTC).isoformat(),
+        "nmpc_codegen": _codegen_status(),
     }
+
+
+def _codegen_status() -> dict[str, Any]:
+    """How ``nmpc-rti`` evaluates its linearisation here (generated C or the SX VM)."""
+    from mpcbench.control.nmpc.codegen import status
+
+    return status()
