@@ -60,6 +60,7 @@ class NMPCRTI(NMPCBackend):
         from mpcbench.control.nmpc.codegen import compiled
 
         lin = formulation.gauss_newton_qp()
+        self.engine: str
         self._lin, self.engine = compiled(lin) if self.options.codegen else (lin, "sx-vm: off")
         H, A = lin.sparsity_out(0), lin.sparsity_out(2)
         opts: dict[str, Any]

@@ -88,7 +88,8 @@ def compiled(fn, *, force: bool = False):
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     gen.add(fn)
     source = gen.dump()
-    key = hashlib.sha256("\0".join([source, ca.__version__, cc, *FLAGS]).encode()).hexdigest()
+    version = str(getattr(ca, "__version__", ""))
+    key = hashlib.sha256("\0".join([source, version, cc, *FLAGS]).encode()).hexdigest()
     folder = cache_dir() / "casadi"
     lib = folder / f"{name}-{key[:16]}.so"
     if not lib.exists():
