@@ -159,6 +159,8 @@ def cmd_bench_qp(args) -> int:
         names = [n.strip() for n in args.backends.split(",") if n.strip()]
         for n in names:
             solver_class(n).check_installed()
+    if args.problems:
+        return _bench_problem_set(args, names)
     seq = record_qps(args.steps, args.preset)
     table, over, steps = bench_qp(seq, names)
     text = format_report(seq, table, over, steps)
@@ -174,6 +176,23 @@ def cmd_bench_qp(args) -> int:
     if args.export:
         paths = export_qpsolvers(seq, args.export)
         print(f"exported {len(paths)} qpsolvers Problem files to {args.export}/")
+    return 0
+
+
+def _bench_problem_set(args, names) -> int:
+    from mpcbench.bench.problems import bench_problem_set, format_problem_report, load_problem_set
+
+    problems = load_problem_set(args.problems)  # every file checked before anything runs
+    summary, per = bench_problem_set(problems, names)
+    text = format_problem_report(args.problems, summary, len(problems))
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        summary.to_csv(out / "problems_summary.csv", index=False)
+        per.to_csv(out / "problems.csv", index=False)
+        (out / "problems.md").write_text(text)
+        print(f"wrote {out}/problems.csv, problems_summary.csv, problems.md")
     return 0
 
 
@@ -303,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
     q.add_argument("--export",
                    help="directory to write the sequence as qpsolvers Problem .npz files")
+    q.add_argument("--problems",
+                   help="instead: a directory of QPs in the qpsolvers Problem .npz format (your "
+                        "test set); every exact backend, three accuracy settings")
     q.set_defaults(func=cmd_bench_qp)
 
     nm = sub.add_parser("bench-nmpc", help="the NMPC with IPOPT against the real-time iteration on "

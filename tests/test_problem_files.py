@@ -1,0 +1,111 @@
+"""External test sets: qpsolvers Problem files read without running code, and the benchmark."""
+
+from __future__ import annotations
+
+import io
+import pickle
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpcbench.core.problems import synthetic_mpc_qps
+from mpcbench.core.qpfile import load_qp_file
+from mpcbench.errors import ProblemError
+
+
+def _npy(array=None, *, payload: bytes | None = None) -> bytes:
+    buf = io.BytesIO()
+    if payload is None:
+        np.lib.format.write_array(buf, np.asarray(array), allow_pickle=True)
+    else:  # a hand-made object member: header, then the given pickle
+        np.lib.format.write_array_header_1_0(buf, {"descr": "|O", "fortran_order": False,
+                                                   "shape": ()})
+        buf.write(payload)
+    return buf.getvalue()
+
+
+def _npz(path: Path, members: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w") as z:
+        for k, v in members.items():
+            z.writestr(f"{k}.npy", v)
+    return path
+
+
+class _CreatesAFile:
+    def __init__(self, target: str) -> None:
+        self.target = target
+
+    def __reduce__(self):
+        return (open, (self.target, "w"))
+
+
+def test_a_qpsolvers_problem_file_round_trips(tmp_path):
+    from mpcbench.core.conversions import to_qpsolvers_problem
+
+    rng = np.random.default_rng(0)
+    for k, qp in enumerate(synthetic_mpc_qps(3, seed=2)):
+        p = tmp_path / f"p{k}.npz"
+        to_qpsolvers_problem(qp).save(str(p))  # A, b, lb, ub absent: object arrays of None
+        back = load_qp_file(p)
+        for _ in range(3):
+            x = rng.normal(size=qp.n)
+            assert back.cost(x) == pytest.approx(qp.cost(x) - qp.offset, rel=1e-12, abs=1e-9)
+            assert back.violation(x) == pytest.approx(qp.violation(x), abs=1e-12)
+
+
+@pytest.mark.bad_input
+def test_a_pickled_payload_is_refused_and_never_runs(tmp_path):
+    target = tmp_path / "created-by-unpickling"
+    payload = pickle.dumps(_CreatesAFile(str(target)))
+    # the payload is dangerous: unpickling it creates the file
+    proof = tmp_path / "proof"
+    pickle.loads(pickle.dumps(_CreatesAFile(str(proof)))).close()
+    assert proof.exists()
+    d = tmp_path / "set"
+    d.mkdir()
+    _npz(d / "evil.npz", {"P": _npy(np.eye(2)), "q": _npy(np.zeros(2)), "G": _npy(payload=payload)})
+    with pytest.raises(ProblemError, match=r"evil\.npz: member 'G': a pickled object naming "
+                                           r"(builtins|io)\.open, not None"):
+        load_qp_file(d / "evil.npz")
+    assert not target.exists()
+    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "bench-qp", "--problems", str(d)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "evil.npz" in r.stderr
+    assert not target.exists() and r.stdout == ""
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("members,fragment", [
+    ({"P": np.eye(2), "q": np.zeros(2), "G": np.array("text", dtype=object)},
+     "holding something other than None"),
+    ({"P": np.eye(2), "q": np.zeros(2), "extra": np.zeros(1)}, "expected only P, q"),
+    ({"q": np.zeros(2)}, "expected the members P and q"),
+    ({"P": np.eye(3), "q": np.zeros(2)}, "H must"),
+])
+def test_malformed_problem_files_are_one_line_errors(tmp_path, members, fragment):
+    p = _npz(tmp_path / "bad.npz", {k: _npy(v) for k, v in members.items()})
+    with pytest.raises(ProblemError, match=fragment) as exc:
+        load_qp_file(p)
+    assert str(exc.value).startswith(str(p)) and "\n" not in str(exc.value)
+
+
+def test_bench_on_a_problem_directory(tmp_path):
+    from mpcbench.bench.problems import SETTINGS, bench_problem_set, load_problem_set
+    from mpcbench.core.conversions import to_qpsolvers_problem
+
+    for k, qp in enumerate(synthetic_mpc_qps(4, seed=3)):
+        to_qpsolvers_problem(qp).save(str(tmp_path / f"mpc_{k}.npz"))
+    problems = load_problem_set(tmp_path)
+    summary, per = bench_problem_set(problems, ["daqp", "osqp"])
+    assert len(per) == 4 * 2 * len(SETTINGS)
+    assert set(summary["setting"]) == set(SETTINGS)
+    daqp = summary[summary["backend"] == "daqp"].set_index("setting")
+    assert (daqp["success_rate"] == 1.0).all()
+    # no point within the setting's residual tolerance beats the best such point
+    feasible = per[per["violation"] <= per["setting"].map(lambda s: SETTINGS[s][0])]
+    assert len(feasible) and (feasible["cost_error"] >= -1e-12).all()
