@@ -135,6 +135,25 @@ def _greedy(X, F, idx, Xn, Fn):
 
 
 @numba.njit(cache=True)
+def _producers(rng, X, out, n_prod, n_iter, st, lo, hi):
+    """Step 1, the same in both variants: rows ``out[:n_prod]`` from the producers
+    ``X[:n_prod]`` (one alarm value ``R2`` per iteration)."""
+    d = X.shape[1]
+    r2 = rng.random()
+    for i in range(n_prod):
+        if r2 < st:
+            alpha = 1.0 - rng.random()  # (0, 1]
+            fac = np.exp(-(i + 1) / (alpha * n_iter))
+            for j in range(d):
+                out[i, j] = X[i, j] * fac
+        else:
+            q = rng.normal()
+            for j in range(d):
+                out[i, j] = X[i, j] + q
+        clip_row(out[i], lo, hi)
+
+
+@numba.njit(cache=True)
 def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
                n_pop, n_iter, n_prod, n_scout, st, deadline):
     """The whole SSA run; returns (best x, best fitness, evaluations, iterations made)."""
@@ -166,18 +185,7 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         X = X[order]
         F = F[order]
         # 1. producers
-        r2 = rng.random()
-        for i in range(n_prod):
-            if r2 < st:
-                alpha = 1.0 - rng.random()  # (0, 1]
-                fac = np.exp(-(i + 1) / (alpha * n_iter))
-                for j in range(d):
-                    Xp[i, j] = X[i, j] * fac
-            else:
-                q = rng.normal()
-                for j in range(d):
-                    Xp[i, j] = X[i, j] + q
-            clip_row(Xp[i], lo, hi)
+        _producers(rng, X, Xp, n_prod, n_iter, st, lo, hi)
         evaluate(Xp, H, g, AgT, lg, ug, mu, l1, Fp)
         nfe += n_prod
         _greedy(X, F, prod_idx, Xp, Fp)
@@ -268,18 +276,7 @@ def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         Xw[:] = X[w]
         fw = F[w]
         # 1. producers, from the previous positions
-        r2 = rng.random()
-        for i in range(n_prod):
-            if r2 < st:
-                alpha = 1.0 - rng.random()  # (0, 1]
-                fac = np.exp(-(i + 1) / (alpha * n_iter))
-                for j in range(d):
-                    Xn[i, j] = X[i, j] * fac
-            else:
-                q = rng.normal()
-                for j in range(d):
-                    Xn[i, j] = X[i, j] + q
-            clip_row(Xn[i], lo, hi)
+        _producers(rng, X, Xn, n_prod, n_iter, st, lo, hi)
         evaluate(Xn[:n_prod], H, g, AgT, lg, ug, mu, l1, Fn[:n_prod])
         nfe += n_prod
         XP[:] = Xn[argmin(Fn[:n_prod])]
