@@ -37,10 +37,19 @@ KNOBS = ("evaluations", "population", "use_warm_start", "time_limit", "eps_abs",
 METAHEURISTICS = ("ssa", "ga", "pso")
 
 
-def _period(preset: str) -> float:
-    from mpcbench.control.cascade import PRESETS
+def _period(r: dict[str, Any], spec: dict[str, Any]) -> float:
+    """The run's controller period, as its controller type gives it (NaN if it cannot)."""
+    from mpcbench.control.registry import controller_type
+    from mpcbench.errors import MpcbenchError
 
-    return float(PRESETS[preset].mpc.sample_time) if preset in PRESETS else math.nan
+    try:
+        ctype = controller_type(r["controller"])
+        if ctype.period is None:
+            return math.nan
+        return float(ctype.period(r["preset"], spec.get("backend", r["backend"]),
+                                  dict(spec.get("options") or {})))
+    except (KeyError, MpcbenchError):
+        return math.nan
 
 
 def _runs(out: Path) -> pd.DataFrame:
@@ -69,7 +78,7 @@ def _runs(out: Path) -> pd.DataFrame:
                "hold_gap_median": r.get("hold_gap_median"),
                "solve_time_median": r.get("solve_time_median"),
                "solve_time_p95": r.get("solve_time_p95"),
-               "evaluations_mean": r.get("evaluations_mean")}
+               "evaluations_mean": r.get("evaluations_mean"), "Ts": _period(r, spec)}
         for k in KNOBS:
             rec[k] = opts.get(k)
         recs.append(rec)
@@ -98,7 +107,7 @@ def frontier_table(out: Path) -> pd.DataFrame:
         for k in KNOBS:
             vals = g[k].dropna()
             row[k] = vals.iloc[0] if len(vals) else None
-        row["Ts"] = _period(str(key[0]))
+        row["Ts"] = float(g["Ts"].iloc[0])
         rows.append(row)
     return pd.DataFrame(rows)
 
