@@ -156,6 +156,21 @@ class PopulationOptions:
                              f"{self.time_limit}")
         self._resolve_budget()
 
+    def _most_iterations(self, budget: int) -> int:
+        """The largest ``k`` with ``evaluations_for(k) <= budget`` (``evaluations_for(0)`` fits),
+        by doubling and bisection: ``evaluations_for`` grows with ``k``, and a deadline-mode
+        budget of 1e7 evaluations would take half a million calls one by one."""
+        lo, hi = 0, 1
+        while hi <= budget and self.evaluations_for(hi) <= budget:
+            lo, hi = hi, 2 * hi
+        while hi - lo > 1:  # evaluations_for(lo) fits, hi does not (or exceeds the budget)
+            mid = (lo + hi) // 2
+            if self.evaluations_for(mid) <= budget:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
     def _resolve_budget(self) -> None:
         """Fill ``iterations`` and ``evaluations`` from whichever was given (see the class doc)."""
         if self.iterations is None:
@@ -163,10 +178,7 @@ class PopulationOptions:
             if self.evaluations_for(0) > budget:
                 raise ValueError(f"option 'evaluations' = {budget} does not cover the initial "
                                  f"population ({self.evaluations_for(0)} evaluations)")
-            k = 0
-            while self.evaluations_for(k + 1) <= budget:
-                k += 1
-            object.__setattr__(self, "iterations", k)
+            object.__setattr__(self, "iterations", self._most_iterations(budget))
             object.__setattr__(self, "evaluations", budget)
             return
         spent = self.evaluations_for(self.iterations)
