@@ -130,6 +130,11 @@ class MPCSMC(Controller):
         seed 0, built from the first QP of a run). The answer is mapped back before it is
         checked, applied and scored, so an exact backend flies the same trajectory (to
         rounding); a ``baseline`` backend (``hold``) always gets the QP as posed.
+    formulation : str
+        ``"condensed"`` (default: the seed's QP in the increments) or ``"sparse"`` (states and
+        increments, the dynamics as equality rows; :mod:`mpcbench.control.mpc.ocp`). The sparse
+        form needs an exact QP backend and the coordinates as posed: a search backend samples
+        increments, which only the condensed form parametrises.
     validate_qp : bool
         ``True``: every QP goes through :class:`~mpcbench.QP`'s validating
         constructor; ``False`` (default): only the first of a run does, later ones
@@ -144,7 +149,8 @@ class MPCSMC(Controller):
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  backend_options: dict[str, Any] | None = None, score_against: str | None = None,
                  warm_start: bool = True, coordinates: str = "as-posed",
-                 validate_qp: bool = False, name: str | None = None) -> None:
+                 formulation: str = "condensed", validate_qp: bool = False,
+                 name: str | None = None) -> None:
         if isinstance(backend, str):
             backend = get_solver(backend, **(backend_options or {}))
         elif backend_options:
@@ -160,7 +166,15 @@ class MPCSMC(Controller):
         self.believed = believed or QuadrotorParams()
         self.inner = SMC(self.believed, gains or SMCGains.tuned())
         self.period = self.settings.sample_time
-        self.builder = QPBuilder(self.settings, validate=validate_qp)
+        self.builder = QPBuilder(self.settings, validate=validate_qp, formulation=formulation)
+        self.formulation = formulation
+        if formulation != "condensed" and backend.kind is not Kind.EXACT_QP:
+            raise ParameterError(f"formulation '{formulation}' needs an exact QP backend; "
+                                 f"'{backend.name}' is a {backend.kind.value} backend, which "
+                                 f"stays on the condensed form (it searches the increments)")
+        if formulation != "condensed" and coordinates != "as-posed":
+            raise ParameterError(f"coordinates '{coordinates}' need the condensed formulation, "
+                                 f"got formulation '{formulation}'")
         self.reference_backend: Backend | None = None
         if score_against is not None:
             ref = get_solver(score_against)
@@ -213,7 +227,7 @@ class MPCSMC(Controller):
         qp = self.builder.build(eta_e, self.u_prev, eta_d, vd)
         warm = None
         if self.warm_start and self._x_prev is not None:
-            warm = np.concatenate([self._x_prev[6:], np.zeros(6)])
+            warm = self.builder.shift(self._x_prev)
         if self.coordinates == "as-posed":
             result = self.backend.solve(qp, warm_start=warm)
             violation = result.violation if result.ok else math.inf  # the QP's own
@@ -265,6 +279,7 @@ class MPCSMC(Controller):
         return {"name": self.name, "period": self.period, "backend": self.backend.name,
                 "score_against": self.score_against,
                 "warm_start": self.warm_start, "coordinates": self.coordinates,
+                "formulation": self.formulation,
                 **{f"mpc_{k}": v for k, v in self.settings.describe().items()},
                 **self.inner.describe()}
 
@@ -273,6 +288,7 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
                  believed: QuadrotorParams | None = None, gains: SMCGains | None = None,
                  switching: str | None = None, score_against: str | None = None,
                  warm_start: bool = True, coordinates: str = "as-posed",
+                 formulation: str = "condensed", settings: MPCSettings | None = None,
                  **backend_options) -> MPCSMC:
     """The MPC-SMC cascade of a named preset (``"seed"`` or ``"tuned"``) with a backend.
 
@@ -288,8 +304,10 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
         Replaces the preset's SMC gains.
     switching : str, optional
         ``"sat"`` or ``"sign"``: the switching function of the (preset's or given) gains.
-    score_against, warm_start, coordinates
+    score_against, warm_start, coordinates, formulation
         See :class:`MPCSMC`.
+    settings : MPCSettings, optional
+        Replaces the preset's MPC settings (e.g. another horizon).
     **backend_options
         Options of the backend when it is given by name.
     """
@@ -303,9 +321,9 @@ def make_mpc_smc(preset: str = "tuned", backend: Backend | str = "daqp", *,
     if switching is not None:
         g = dataclasses.replace(g, switching=switching)
     label = backend if isinstance(backend, str) else backend.name
-    return MPCSMC(backend, p.mpc, believed=believed, gains=g,
+    return MPCSMC(backend, settings or p.mpc, believed=believed, gains=g,
                   backend_options=backend_options or None, score_against=score_against,
-                  warm_start=warm_start, coordinates=coordinates,
+                  warm_start=warm_start, coordinates=coordinates, formulation=formulation,
                   name=f"mpc-smc[{preset}]:{label}")
 
 

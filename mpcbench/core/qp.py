@@ -267,6 +267,19 @@ class QP:
         return ("csc", self.n, self.m, Hu.indptr.tobytes(), Hu.indices.tobytes(),
                 A.indptr.tobytes(), A.indices.tobytes())
 
+    @cached_property
+    def stages(self) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
+        """The stage structure of an optimal-control QP, or None (a plain QP).
+
+        ``(nx, nu)``: the variables are ordered ``[x_0, u_0, x_1, u_1, ..., x_N]`` with
+        ``nx[k]`` states (``N + 1`` entries) and ``nu[k]`` inputs (``N`` entries) per stage, and
+        every row is either one of stage ``k``'s ``nx[k+1]`` dynamics rows
+        ``A_k x_k + B_k u_k - x_{k+1}`` (in stage order) or touches one variable (a bound). Set
+        by the MPC's sparse formulation (:mod:`mpcbench.control.mpc.sparse`) for
+        structure-exploiting backends; every other backend ignores it.
+        """
+        return None
+
     # ---------------------------------------------------------------- scoring
     def cost(self, x) -> float:
         """Objective ``1/2 x' H x + g' x + offset`` at ``x`` (NaN if ``x`` is not finite)."""

@@ -11,7 +11,8 @@ import numpy as np
 from mpcbench.control.mpc.builder import discretise, kinematics_jacobians
 from mpcbench.control.mpc.settings import MPCSettings
 
-__all__ = ["augmented_model", "closed_loop_poles", "prediction_matrices", "unconstrained_gain"]
+__all__ = ["augmented_model", "closed_loop_poles", "condense", "prediction_matrices",
+           "unconstrained_gain"]
 
 
 def augmented_model(A, B) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -60,3 +61,24 @@ def closed_loop_poles(settings: MPCSettings, eta_d=None, vartheta_d=None) -> np.
     At, Bt, _ = augmented_model(A, B)
     z = np.linalg.eigvals(At - Bt @ K)
     return np.log(z.astype(complex)) / settings.sample_time
+
+
+def condense(ocp) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(H, g, A, lb, ub, offset)`` of ``ocp`` (a :class:`~mpcbench.control.mpc.ocp.LinearOCP`)
+    condensed with explicit prediction matrices: the textbook construction the compiled builder
+    must reproduce (``tests/test_formulations.py``)."""
+    Np, Nc = ocp.Np, ocp.Nc
+    Psi, Theta = prediction_matrices(ocp.A, ocp.B, Np, Nc)
+    Qbar = np.kron(np.eye(Np), np.diag(ocp.q))
+    Rbar = np.kron(np.eye(Nc), np.diag(ocp.r))
+    free = Psi @ ocp.xi0
+    H = 2.0 * (Theta.T @ Qbar @ Theta + Rbar)
+    g = 2.0 * Theta.T @ Qbar @ free
+    offset = float(free @ Qbar @ free)
+    cum = np.kron(np.tril(np.ones((Nc, Nc))), np.eye(6))
+    A = np.vstack([cum, np.eye(6 * Nc)])
+    prev = np.tile(ocp.xi0[6:], Nc)
+    db = np.tile(ocp.du_bound, Nc)
+    lb = np.concatenate([ocp.vel_lo - prev, -db])
+    ub = np.concatenate([ocp.vel_hi - prev, db])
+    return H, g, A, lb, ub, offset

@@ -1,9 +1,12 @@
-"""The seed's velocity-loop MPC, posed as one dense QP per step: :class:`QPBuilder`.
+"""The seed's velocity-loop MPC, posed once per step and handed over as a QP: :class:`QPBuilder`.
 
-``QPBuilder(settings).build(eta_e, u_prev, eta_d, vartheta_d)`` returns the QP in the
-increments ``dU`` (``6 N_c`` variables, ``12 N_c`` rows) whose ``cost`` is the seed's J
-exactly. The maths (linearisation of ``eta' = J(eta) vartheta``, exact ZOH, the augmented
-model, the prediction and the cost) is written out in :mod:`mpcbench.control.mpc.kernels`,
+``QPBuilder(settings).pose(eta_e, u_prev, eta_d, vartheta_d)`` is the step's optimal-control
+problem (:class:`~mpcbench.control.mpc.ocp.LinearOCP`); ``build(...)`` returns it as a QP in the
+builder's formulation: ``"condensed"`` (default, the seed's QP in the increments ``dU``, ``6 N_c``
+variables, ``12 N_c`` rows) or ``"sparse"`` (states and increments, the dynamics as equality rows,
+:mod:`mpcbench.control.mpc.sparse`); in both, ``cost`` is the seed's J exactly. The maths
+(linearisation of ``eta' = J(eta) vartheta``, exact ZOH, the augmented model, the prediction
+and the cost) is written out in :mod:`mpcbench.control.mpc.kernels`,
 which also holds the compiled code; :mod:`mpcbench.control.mpc.analysis` forms the
 prediction matrices explicitly. A controller that wants the QP of a given state and
 reference without flying (the README's example) calls :func:`mpcbench.mpc_qp`.
@@ -15,7 +18,8 @@ import time
 
 import numpy as np
 
-from mpcbench.control.mpc.kernels import nb_build, nb_jacobian, nb_zoh
+from mpcbench.control.mpc.kernels import nb_build, nb_jacobian, nb_velocity_rows, nb_zoh
+from mpcbench.control.mpc.ocp import FORMULATIONS, LinearOCP
 from mpcbench.control.mpc.settings import MPCSettings
 from mpcbench.core.qp import QP
 from mpcbench.errors import ParameterError
@@ -96,19 +100,28 @@ class QPBuilder:
         falls back to the validating constructor, which raises
         :class:`~mpcbench.ProblemError`).
 
+    formulation : str
+        ``"condensed"`` (default) or ``"sparse"`` (:mod:`mpcbench.control.mpc.ocp`).
+
     Attributes
     ----------
     A_inq : (12 N_c, 6 N_c) ndarray
-        Constraint matrix, shared by every QP built (velocity rows, then increment rows).
+        Constraint matrix of the condensed QP, shared by every one built (velocity rows, then
+        increment rows).
     A, B : (6, 6) ndarray
         The discrete model of the last :meth:`build`.
     last_build_time : float
         Seconds spent in the last :meth:`build` (model, H, g, bounds and QP constructor).
     """
 
-    def __init__(self, settings: MPCSettings | None = None, *, validate: bool = True) -> None:
+    def __init__(self, settings: MPCSettings | None = None, *, validate: bool = True,
+                 formulation: str = "condensed") -> None:
         s = settings or MPCSettings.seed()
         self.settings = s
+        if formulation not in FORMULATIONS:
+            raise ParameterError(f"formulation must be one of {', '.join(map(repr, FORMULATIONS))}"
+                                 f", got {formulation!r}")
+        self.formulation = formulation
         self.validate = bool(validate)
         self._checked = False
         Np, Nc = s.prediction_horizon, s.control_horizon
@@ -130,6 +143,12 @@ class QPBuilder:
         self._QS = np.empty((6 * Np, 6))
         self._QE = np.empty(6 * Np)
         self.last_build_time = float("nan")
+        self._sparse = None
+        if formulation == "sparse":
+            from mpcbench.control.mpc.sparse import SparseFormulation
+
+            self._sparse = SparseFormulation(Np, Nc, self._q, self._r)
+        self.last_ocp: LinearOCP | None = None
 
     def reset(self) -> None:
         """Validate the next QP built (with ``validate=False``)."""
@@ -155,8 +174,26 @@ class QPBuilder:
         self.A, self.B = A, B
         return A, B
 
+    def pose(self, eta_e, u_prev, eta_d, vartheta_d) -> LinearOCP:
+        """The step's optimal-control problem (arguments as :meth:`build`), also kept as
+        :attr:`last_ocp`."""
+        eta_e = np.asarray(eta_e, dtype=np.float64)
+        u_prev = np.asarray(u_prev, dtype=np.float64)
+        vd = np.asarray(vartheta_d, dtype=np.float64)
+        A, B = self.linearise(eta_d, vd)
+        lo = np.empty(self.n)
+        hi = np.empty(self.n)
+        nb_velocity_rows(u_prev, vd, self._vb, self._db, self._bound_cmd, self.Nc, lo, hi)
+        prev = np.tile(u_prev, self.Nc)  # bounds of sum dU -> bounds of vartheta_e = u_prev + sum
+        lo += prev
+        hi += prev
+        ocp = LinearOCP(A, B, np.concatenate([eta_e, u_prev]), self._q, self._r, self.Np,
+                        self.Nc, lo, hi, self._db)
+        self.last_ocp = ocp
+        return ocp
+
     def build(self, eta_e, u_prev, eta_d, vartheta_d) -> QP:
-        """The QP in ``dU`` (6 N_c) at the current step.
+        """The QP of the current step in the builder's formulation.
 
         Parameters
         ----------
@@ -170,6 +207,12 @@ class QPBuilder:
             Desired body velocity and body rates (m/s, rad/s).
         """
         t0 = time.perf_counter()
+        if self._sparse is not None:
+            ocp = self.pose(eta_e, u_prev, eta_d, vartheta_d)
+            qp = self._sparse.build(ocp, validate=self.validate or not self._checked)
+            self._checked = True
+            self.last_build_time = time.perf_counter() - t0
+            return qp
         eta_e = np.asarray(eta_e, dtype=np.float64)
         u_prev = np.asarray(u_prev, dtype=np.float64)
         vd = np.asarray(vartheta_d, dtype=np.float64)
@@ -188,6 +231,12 @@ class QPBuilder:
             qp = _trusted_qp(H, g, self.A_inq, lb, ub, offset)
         self.last_build_time = time.perf_counter() - t0
         return qp
+
+    def shift(self, x: np.ndarray) -> np.ndarray:
+        """A solution of the last QP moved one move on (the last move zero): the next warm start."""
+        if self._sparse is not None:
+            return self._sparse.shift(x)
+        return np.concatenate([x[6:], np.zeros(6)])
 
     def prediction_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """``(Psi, Theta)`` of the last linearisation (explicit, for checks)."""

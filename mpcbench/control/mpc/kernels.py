@@ -80,7 +80,7 @@ import numpy as np
 
 from mpcbench.model.kinematics import nb_euler_rate_entries, nb_rotation_entries
 
-__all__ = ["nb_build", "nb_jacobian", "nb_zoh"]
+__all__ = ["nb_build", "nb_jacobian", "nb_velocity_rows", "nb_zoh"]
 
 _jit = nb.njit(cache=True, nogil=True)
 
@@ -199,6 +199,29 @@ def nb_zoh(Ac, Bc, ts, Ad, Bd):
         Ad[:, :] = tmp
 
 
+@_jit
+def nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lo, hi):
+    """Bounds ``lo[6 j + a] <= sum_{l<=j} dU_l[a] <= hi[6 j + a]`` (``j < Nc``) of the velocity
+    rows: ``+-vbound - u_prev`` (``- vd`` for bounds on the command), relaxed to the fastest
+    admissible return ``-+(j + 1) dbound`` when the previous command lies outside them. Written
+    into the first ``6 Nc`` entries of ``lo`` and ``hi``; both formulations use it."""
+    for j in range(Nc):
+        for a in range(6):
+            low = -vbound[a] - u_prev[a]
+            high = vbound[a] - u_prev[a]
+            if bound_cmd:
+                low -= vd[a]
+                high -= vd[a]
+            # feasibility: admit the fastest return of a previous command outside the bounds
+            reach = (j + 1) * dbound[a]
+            if high < -reach:
+                high = -reach
+            if low > reach:
+                low = reach
+            lo[6 * j + a] = low
+            hi[6 * j + a] = high
+
+
 #: below this many terms per Toeplitz sum the compiled loops beat a BLAS call
 _BLAS_MIN_TERMS = 8
 
@@ -299,21 +322,9 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
                     s += S[k, b] * QE[6 * j + k]
                 g[6 * j + b] = 2.0 * s
     # bounds: velocity rows (cumulative sums), then increment rows
+    nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lb, ub)
     for j in range(Nc):
         for a in range(6):
-            lo = -vbound[a] - u_prev[a]
-            hi = vbound[a] - u_prev[a]
-            if bound_cmd:
-                lo -= vd[a]
-                hi -= vd[a]
-            # feasibility: admit the fastest return of a previous command outside the bounds
-            reach = (j + 1) * dbound[a]
-            if hi < -reach:
-                hi = -reach
-            if lo > reach:
-                lo = reach
-            lb[6 * j + a] = lo
-            ub[6 * j + a] = hi
             lb[n_var + 6 * j + a] = -dbound[a]
             ub[n_var + 6 * j + a] = dbound[a]
     # finiteness (the trusted fast path of QPBuilder relies on it)

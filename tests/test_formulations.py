@@ -1,0 +1,178 @@
+"""The MPC posed once as an OCP, handed over condensed or sparse (issue 12, item 1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from mpcbench import get_solver
+from mpcbench.control.cascade import make_mpc_smc
+from mpcbench.control.mpc.analysis import condense
+from mpcbench.control.mpc.builder import QPBuilder
+from mpcbench.control.mpc.settings import MPCSettings
+from mpcbench.errors import ParameterError
+from mpcbench.model.references import make_reference
+from mpcbench.simulation.simulate import simulate
+
+HORIZONS = [(5, 5), (3, 1), (20, 5), (12, 12), (100, 5)]
+
+
+def _exact():
+    return get_solver("osqp", eps_abs=1e-12, eps_rel=1e-12, max_iter=100_000)
+
+
+def _step(rng, scale=1.0):
+    eta_e = rng.normal(size=6) * 0.3 * scale
+    u_prev = rng.normal(size=6) * 0.5 * scale
+    eta_d = np.r_[rng.normal(size=3), rng.normal(size=3) * 0.2]
+    vd = rng.normal(size=6) * 0.5
+    return eta_e, u_prev, eta_d, vd
+
+
+def _settings(Np, Nc, preset):
+    base = MPCSettings.tuned if preset == "tuned" else MPCSettings.seed
+    return base(prediction_horizon=Np, control_horizon=Nc)
+
+
+@pytest.mark.parametrize("preset", ["seed", "tuned"])
+@pytest.mark.parametrize("Np,Nc", HORIZONS)
+def test_condensed_form_is_the_textbook_condensing_of_the_ocp(Np, Nc, preset):
+    rng = np.random.default_rng(Np * 31 + Nc)
+    b = QPBuilder(_settings(Np, Nc, preset))
+    for _ in range(3):
+        args = _step(rng, scale=3.0)  # large enough that some velocity bounds relax
+        qp = b.build(*args)
+        H, g, A, lb, ub, offset = condense(b.pose(*args))
+        scale = max(1.0, np.abs(H).max())
+        assert np.abs(qp.H - H).max() <= 1e-12 * scale
+        assert np.abs(qp.g - g).max() <= 1e-12 * max(1.0, np.abs(g).max())
+        assert np.array_equal(qp.A, A)
+        assert np.allclose(qp.lb, lb, rtol=0, atol=1e-12)
+        assert np.allclose(qp.ub, ub, rtol=0, atol=1e-12)
+        assert qp.offset == pytest.approx(offset, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("Np,Nc", HORIZONS)
+def test_sparse_and_condensed_give_the_same_first_move_and_cost(Np, Nc):
+    rng = np.random.default_rng(7 * Np + Nc)
+    s = _settings(Np, Nc, "tuned")
+    bc, bs = QPBuilder(s), QPBuilder(s, formulation="sparse")
+    for _ in range(4):
+        args = _step(rng, scale=2.0)
+        qc, qs = bc.build(*args), bs.build(*args)
+        assert qs.is_sparse and qs.n == 6 * Nc + 12 * Np and qs.m == 12 * Np + 12 * Nc
+        # OSQP at tight tolerances with polishing: exact to rounding on both forms (DAQP, an
+        # active-set method for strictly convex QPs, loses digits on the sparse form's
+        # semidefinite H: up to 3.5e-7 in the first move here)
+        rc, rs = _exact().solve(qc), _exact().solve(qs)
+        assert rc.ok and rs.ok
+        assert np.abs(rc.x[:6] - rs.x[:6]).max() <= 1e-8
+        assert qs.cost(rs.x) == pytest.approx(qc.cost(rc.x), rel=1e-9, abs=1e-12)
+        # the cost is J itself in both (no constant in the sparse form)
+        ocp = bs.last_ocp
+        assert qs.offset == 0.0
+        assert ocp.cost(rc.x) == pytest.approx(qc.cost(rc.x), rel=1e-10, abs=1e-12)
+
+
+def test_the_sparse_qp_states_follow_the_dynamics_and_its_cost_is_j():
+    rng = np.random.default_rng(3)
+    s = _settings(8, 3, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    args = _step(rng)
+    qs = b.build(*args)
+    ocp = b.last_ocp
+    moves = rng.normal(size=18) * 0.1
+    # the feasible point of these moves: states by the OCP's own rollout
+    z = np.empty(qs.n)
+    xs = ocp.rollout(moves)
+    f = b._sparse
+    for k in range(3):
+        z[f._off_u[k]:f._off_u[k] + 6] = moves[6 * k:6 * k + 6]
+    for k in range(1, 9):
+        z[f._off_x[k]:f._off_x[k] + 12] = xs[k - 1]
+    eq = qs.lb == qs.ub
+    assert np.abs(qs.A @ z - qs.lb)[eq].max() <= 1e-12
+    assert qs.cost(z) == pytest.approx(ocp.cost(moves), rel=1e-12)
+    qc = QPBuilder(s).build(*args)
+    assert qc.cost(moves) == pytest.approx(ocp.cost(moves), rel=1e-12)
+    assert qs.violation(z) == pytest.approx(qc.violation(moves), abs=1e-12)
+
+
+@pytest.mark.parametrize("Np,Nc", [(6, 2), (6, 6)])
+def test_the_stage_structure_describes_the_sparse_qp(Np, Nc):
+    qs = QPBuilder(_settings(Np, Nc, "tuned"), formulation="sparse").build(
+        *_step(np.random.default_rng(0)))
+    nx, nu = qs.stages
+    assert len(nx) == Np + 1 and len(nu) == Np and nx[0] == 0
+    assert sum(nx) + sum(nu) == qs.n
+    A = sp.csr_matrix(qs.A)
+    multi = np.flatnonzero(np.diff(A.indptr) > 1)
+    assert multi.size == sum(nx[1:])  # the dynamics rows; every other row is a bound
+    # stage k's dynamics rows touch only x_k, u_k and x_{k+1}, in stage order
+    start = np.cumsum([0] + [a + b for a, b in zip(nx[:-1], nu, strict=True)])
+    for k in range(Np):
+        rows = multi[12 * k:12 * k + 12]
+        cols = np.unique(A[rows].indices)
+        assert cols.min() >= start[k] and cols.max() < start[k + 1] + nx[k + 1]
+    assert QPBuilder(_settings(Np, Nc, "tuned")).build(*_step(np.random.default_rng(0))).stages \
+        is None
+
+
+def test_sparse_build_is_linear_in_the_horizon():
+    nnz = {}
+    for Np in (50, 100, 150):
+        qs = QPBuilder(_settings(Np, 5, "tuned"), formulation="sparse").build(
+            *_step(np.random.default_rng(1)))
+        nnz[Np] = qs.A.nnz + qs.H.nnz
+    assert nnz[150] - nnz[100] == nnz[100] - nnz[50]  # a constant number per stage
+
+
+def test_the_trusted_sparse_path_gives_the_validated_qp():
+    s = _settings(10, 4, "tuned")
+    rng = np.random.default_rng(5)
+    fast = QPBuilder(s, formulation="sparse", validate=False)
+    slow = QPBuilder(s, formulation="sparse", validate=True)
+    for _ in range(3):
+        args = _step(rng)
+        a, b = fast.build(*args), slow.build(*args)
+        assert (a.A != b.A).nnz == 0 and np.array_equal(a.lb, b.lb) and np.array_equal(a.ub, b.ub)
+        assert a.structure_key == b.structure_key
+        assert a.stages == b.stages
+
+
+def test_shift_moves_the_sparse_solution_one_stage():
+    s = _settings(6, 3, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    qs = b.build(*_step(np.random.default_rng(2)))
+    z = _exact().solve(qs).x
+    w = b.shift(z)
+    f = b._sparse
+    assert np.array_equal(w[f._off_u[0]:f._off_u[0] + 6], z[f._off_u[1]:f._off_u[1] + 6])
+    assert np.array_equal(w[f._off_u[2]:f._off_u[2] + 6], np.zeros(6))
+    assert np.array_equal(w[f._off_x[1]:f._off_x[1] + 12], z[f._off_x[2]:f._off_x[2] + 12])
+    assert np.array_equal(w[f._off_x[6]:], z[f._off_x[6]:])
+    bc = QPBuilder(s)
+    x = np.arange(18.0)
+    assert np.array_equal(bc.shift(x), np.r_[x[6:], np.zeros(6)])
+
+
+def test_sparse_closed_loop_flies_the_condensed_trajectory():
+    ref = make_reference("helix")
+    logs = {f: simulate(make_mpc_smc("tuned", "osqp", formulation=f,
+                                     settings=_settings(20, 5, "tuned"), eps_abs=1e-12,
+                                     eps_rel=1e-12, max_iter=100_000), ref, dt=0.001,
+                        duration=0.6)
+            for f in ("condensed", "sparse")}
+    a, b = logs["condensed"], logs["sparse"]
+    assert np.abs(a.state - b.state).max() <= 1e-6
+
+
+@pytest.mark.bad_input
+def test_formulation_is_checked():
+    with pytest.raises(ParameterError, match="formulation must be one of"):
+        QPBuilder(formulation="dense")
+    with pytest.raises(ParameterError, match="needs an exact QP backend"):
+        make_mpc_smc("tuned", "ssa", formulation="sparse")
+    with pytest.raises(ParameterError, match="need the condensed formulation"):
+        make_mpc_smc("tuned", "daqp", formulation="sparse", coordinates="shifted")
