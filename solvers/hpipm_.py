@@ -1,0 +1,204 @@
+"""Backend for `HPIPM <https://github.com/giaf/hpipm>`__, through CasADi's ``conic("hpipm")``.
+
+HPIPM is the structure-exploiting interior-point QP solver behind acados: it solves the
+optimal-control QP stage by stage with a Riccati recursion, so its cost grows linearly with
+the horizon. It ships inside the casadi wheel as a conic plugin (``casadi.has_conic("hpipm")``).
+
+**The OCP structure.** A QP that carries :attr:`mpcbench.QP.stages` (the MPC's sparse
+formulation, ``formulation = "sparse"``) is passed as HPIPM's OCP QP: variables
+``[x_0 u_0 x_1 u_1 ... x_N]``, its dynamics rows (``A_k x_k + B_k u_k - x_{k+1}``, equality
+rows, in stage order) as HPIPM's dynamics, and every row that touches one variable as a bound
+on that variable. Any other QP is passed as a one-stage OCP (``N = 1``, no state, every
+variable an input, every row a general constraint of stage 0): HPIPM then works as a dense
+interior-point solver, which it is not made for, but every QP can be scored.
+
+**Cost of the call.** Each solve is one CasADi function call from Python (the data as
+``casadi.DM``): ``extras["solver_time"]`` is HPIPM's own wall time as CasADi measures it
+(``t_wall_solver``), ``solve_time - solver_time`` the CasADi and conversion overhead;
+``mpcbench bench-qp`` reports both.
+
+**State and warm start.** The CasADi function is built once per structure (its construction,
+which sizes HPIPM's workspace, is the setup time); later calls pass the new data. HPIPM's
+interior-point iteration does not use a starting point here (``warm_starts = False``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from mpcbench.backends.base import Backend, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
+
+_MODES = ("speed_abs", "speed", "balance", "robust")
+
+
+@dataclass(frozen=True)
+class HPIPMOptions:
+    """HPIPM settings (through CasADi's ``hpipm`` options)."""
+
+    mode: str = "balance"
+    """HPIPM's preset: ``"speed_abs"``, ``"speed"``, ``"balance"`` or ``"robust"``."""
+    res_g_max: float = 1e-8
+    """Tolerance on the stationarity residual."""
+    res_b_max: float = 1e-8
+    """Tolerance on the equality (dynamics) residual."""
+    res_d_max: float = 1e-8
+    """Tolerance on the inequality residual."""
+    res_m_max: float = 1e-8
+    """Tolerance on complementarity."""
+    iter_max: int = 100
+    """Interior-point iteration budget."""
+    inf: float = 1e4
+    """The value an infinite bound is passed as. CasADi's interface makes every variable a boxed
+    one, infinite sides replaced by +-``inf`` (CasADi's default 1e8); at 1e8 HPIPM's
+    complementarity stalls on the MPC's sparse QPs (100 iterations at N_p = 100 instead of 8).
+    A point within half of it of a replaced bound is refused (``Status.ERROR``)."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in _MODES:
+            raise ValueError(f"option 'mode' must be one of {', '.join(_MODES)}, got "
+                             f"{self.mode!r}")
+        check_ranges(self, non_negative=("res_g_max", "res_b_max", "res_d_max", "res_m_max"),
+                     at_least_one=("iter_max",), positive=("inf",))
+
+
+def _casadi_sparsity(M: sp.csc_matrix):
+    import casadi as ca
+
+    return ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
+
+
+class HPIPMBackend(Backend):
+    name = "hpipm"
+    kind = Kind.EXACT_QP
+    warm_starts = False
+    requires = ("casadi",)
+    distribution = "casadi"
+    extra = None
+    Options = HPIPMOptions
+
+    _solver: Any
+    _key: tuple | None
+
+    def __init__(self, **options) -> None:
+        super().__init__(**options)
+        self.reset()
+
+    def reset(self) -> None:
+        self._solver = None
+        self._key = None
+        self._H = None
+        self._Hdm = None
+
+    def _setup(self, qp) -> None:
+        """Split the rows, build the CasADi function (the setup), keep the gather maps."""
+        import casadi as ca
+
+        n, m = qp.n, qp.m
+        if qp.is_sparse:
+            A = sp.csr_matrix(qp.A_csc)
+            A.sort_indices()
+            count = np.diff(A.indptr)
+            single = np.flatnonzero(count == 1)
+            general = np.flatnonzero(count > 1)
+            self._bcol = A.indices[A.indptr[single]]
+            self._bval = A.data[A.indptr[single]]
+            # the general rows' entries, tagged by their place in A_csc.data: a gather map
+            C = qp.A_csc
+            tag = sp.csc_matrix((np.arange(1.0, C.nnz + 1), C.indices, C.indptr), shape=C.shape)
+            tag = tag.tocsr()[general].tocsc()
+            tag.sort_indices()
+            self._amap = tag.data.astype(np.int64) - 1
+            self._Asp = _casadi_sparsity(tag)
+            Hc = sp.csc_matrix(qp.H_csc)
+            Hc.sort_indices()
+            self._Hsp = _casadi_sparsity(Hc)
+        else:  # a dense QP's zeros may move from one QP to the next (same structure key)
+            single, general = np.zeros(0, dtype=np.int64), np.arange(m)
+            self._bcol, self._bval = single, np.zeros(0)
+            self._amap = None
+            self._Asp, self._Hsp = ca.Sparsity.dense(m, n), ca.Sparsity.dense(n, n)
+        self._single, self._general = single, general
+        if qp.stages is not None:
+            nx, nu = (list(v) for v in qp.stages)
+            N = len(nu)
+            if general.size != sum(nx[1:]) or not np.array_equal(qp.lb[general], qp.ub[general]):
+                raise ValueError(f"the QP's stage structure does not match its rows: "
+                                 f"{general.size} rows touch more than one variable, "
+                                 f"{sum(nx[1:])} dynamics rows expected (all equalities)")
+            ng = [0] * (N + 1)
+            nu = [*nu, 0]
+        else:
+            N, nx, nu, ng = 1, [0, 0], [n, 0], [int(general.size), 0]
+        o = self.options
+        opts = {"N": N, "nx": nx, "nu": nu, "ng": ng, "print_problem": False,
+                "error_on_fail": False, "inf": o.inf,
+                "hpipm": {"mode": o.mode, "res_g_max": o.res_g_max, "res_b_max": o.res_b_max,
+                          "res_d_max": o.res_d_max, "res_m_max": o.res_m_max,
+                          "iter_max": o.iter_max}}
+        self._solver = ca.conic("hpipm", "hpipm", {"h": self._Hsp, "a": self._Asp}, opts)
+
+    def _data(self, qp):
+        """``(H, A)`` as ``casadi.DM`` in the setup's sparsity (H reused while it is the same
+        object)."""
+        import casadi as ca
+
+        if qp.H is not self._H:
+            if qp.is_sparse:
+                Hc = sp.csc_matrix(qp.H_csc)
+                Hc.sort_indices()
+                self._Hdm = ca.DM(self._Hsp, Hc.data)
+            else:
+                self._Hdm = ca.DM(qp.H_dense)
+            self._H = qp.H
+        if self._amap is not None:
+            return self._Hdm, ca.DM(self._Asp, qp.A_csc.data[self._amap])
+        return self._Hdm, ca.DM(qp.A_dense)
+
+    def _bounds(self, qp) -> tuple[np.ndarray, np.ndarray]:
+        lbx = np.full(qp.n, -np.inf)
+        ubx = np.full(qp.n, np.inf)
+        lo = qp.lb[self._single] / self._bval
+        hi = qp.ub[self._single] / self._bval
+        neg = self._bval < 0
+        lo[neg], hi[neg] = hi[neg], lo[neg]
+        np.maximum.at(lbx, self._bcol, lo)
+        np.minimum.at(ubx, self._bcol, hi)
+        return lbx, ubx
+
+    def _solve(self, qp, warm_start):
+        t0 = time.perf_counter()
+        if self._solver is None or qp.structure_key != self._key:
+            self.reset()  # a failing setup must not leave half of the new state
+            self._setup(qp)
+            self._key = qp.structure_key
+        Hdm, Adm = self._data(qp)
+        lbx, ubx = self._bounds(qp)
+        g = self._general
+        t1 = time.perf_counter()
+        out = self._solver(h=Hdm, g=qp.g, a=Adm, lba=qp.lb[g], uba=qp.ub[g], lbx=lbx,
+                           ubx=ubx)
+        stats = self._solver.stats()
+        t2 = time.perf_counter()
+        raw = stats.get("return_status", "")
+        iters = int(stats.get("iter_count", 0) or 0)
+        if stats.get("success"):
+            status = Status.OPTIMAL
+        elif raw == 1 or str(raw).lower().startswith("max"):
+            status = Status.ITERATION_LIMIT
+        else:
+            status = Status.ERROR
+        x = np.array(out["x"]).reshape(-1) if status.has_solution else None
+        extras = {}
+        if x is not None and np.any(np.abs(x) >= 0.5 * self.options.inf):
+            x, status = None, Status.ERROR
+            extras["error"] = (f"a variable reached half of the value infinite bounds are passed "
+                               f"as (inf = {self.options.inf:g})")
+        return RawSolution(x, status, iters, t1 - t0, t2 - t1,
+                           extras={**extras, "raw_status": str(raw),
+                                   "solver_time": float(stats.get("t_wall_solver", np.nan))})
