@@ -87,11 +87,21 @@ class ControllerType:
     """Kinds of backend it takes; empty: the type takes no backends (it has no optimiser)."""
     step_info: tuple[StepInfo, ...] = ()
     """The per-step numbers its controllers log."""
+    settings: Mapping[str, str] = field(default_factory=dict)
+    """Options of the controller itself, not of its backend (name -> one line), given in a study's
+    ``[[controllers]] settings`` or swept; every other option goes to the backend."""
+    check_settings: Callable[[str, str, Mapping[str, Any]], None] | None = None
+    """``check_settings(preset, backend, settings)`` raises ``ParameterError`` on a bad value."""
     period: Callable[[str, str, Mapping[str, Any]], float] | None = None
     """``period(preset, backend, options)``: the outer-loop period (s) of the controller a run
     with this preset, backend and backend options builds, without building it (a study's ``dt``
     must divide it; checked when the study is read). None: known only once built (checked when
     each run starts)."""
+
+    def split_options(self, options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+        """``(settings, backend options)`` of a run's options."""
+        own = {k: v for k, v in options.items() if k in self.settings}
+        return own, {k: v for k, v in options.items() if k not in self.settings}
 
     def gains(self, preset: str, switching: str, overrides: Mapping[str, Any]) -> SMCGains | None:
         """The SMC gains of ``preset`` with the scenario's switching function and gain overrides."""
@@ -159,14 +169,53 @@ def _exact_reference() -> str:
                          f"{', '.join(EXACT_REFERENCES)})")
 
 
+#: the cascade's own settings (``[[controllers]] settings`` of an ``mpc-smc`` entry)
+_CASCADE_SETTINGS = {
+    "formulation": "how the MPC's OCP reaches the backend: 'condensed' (default) or 'sparse'",
+    "prediction_horizon": "N_p, replacing the preset's (steps of the MPC's sample time)",
+    "control_horizon": "N_c, replacing the preset's; 'full' means N_c = N_p",
+}
+
+
+def _cascade_settings(preset: str, settings: Mapping[str, Any]):
+    """``(formulation, MPCSettings)`` of a cascade run (``ParameterError`` on a bad value)."""
+    from mpcbench.control.cascade import PRESETS
+    from mpcbench.control.mpc.ocp import FORMULATIONS
+
+    formulation = settings.get("formulation", "condensed")
+    if formulation not in FORMULATIONS:
+        raise ParameterError(f"formulation must be one of {', '.join(map(repr, FORMULATIONS))}, "
+                             f"got {formulation!r}")
+    mpc = PRESETS[preset].mpc
+    changes = {k: settings[k] for k in ("prediction_horizon", "control_horizon") if k in settings}
+    if changes.get("control_horizon") == "full":
+        changes["control_horizon"] = changes.get("prediction_horizon", mpc.prediction_horizon)
+    return formulation, (mpc.replace(**changes) if changes else mpc)
+
+
+def _check_cascade(preset: str, backend: str, settings: Mapping[str, Any]) -> None:
+    from mpcbench.backends.registry import solver_class
+
+    formulation, _ = _cascade_settings(preset, settings)
+    kind = solver_class(backend).kind
+    if formulation != "condensed" and kind is not Kind.EXACT_QP:
+        raise ParameterError(f"formulation '{formulation}' needs an exact QP backend; "
+                             f"'{backend}' is a {kind.value} backend, which stays on the "
+                             f"condensed form (it searches the increments)")
+
+
 def _build_cascade(req: BuildRequest) -> Controller:
     from mpcbench.backends.registry import solver_class
     from mpcbench.control.cascade import make_mpc_smc
 
+    own = {k: v for k, v in req.options.items() if k in _CASCADE_SETTINGS}
+    backend_options = {k: v for k, v in req.options.items() if k not in _CASCADE_SETTINGS}
+    formulation, mpc = _cascade_settings(req.preset, own)
     score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
     return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed,
                         gains=req.gains, score_against=score, coordinates=req.coordinates,
-                        **req.options)
+                        formulation=formulation, settings=None if not own else mpc,
+                        **backend_options)
 
 
 def _build_nmpc(req: BuildRequest) -> Controller:
@@ -209,7 +258,8 @@ def _builtin_types() -> list[ControllerType]:
                        default_presets=("tuned",),
                        backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC,
                                                 Kind.BASELINE}),
-                       step_info=_CASCADE_INFO, period=_cascade_period),
+                       step_info=_CASCADE_INFO, settings=_CASCADE_SETTINGS,
+                       check_settings=_check_cascade, period=_cascade_period),
         ControllerType("nmpc",
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
                        _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO,

@@ -101,7 +101,10 @@ def _validate_gains(ctx, key, gains: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
 
 
-def _validate_backend(ctx, key, name: str, ctype, options: dict) -> None:
+def _validate_backend(ctx, key, name: str, ctype, options: dict,
+                      presets: tuple[str, ...] = ()) -> None:
+    """``name`` must be an installed backend of a kind ``ctype`` takes, ``options`` (the
+    controller's settings and the backend's options of one run) valid for it."""
     from mpcbench.backends.registry import solver_class
 
     try:
@@ -113,8 +116,12 @@ def _validate_backend(ctx, key, name: str, ctype, options: dict) -> None:
         kinds = " or ".join(sorted(k.value for k in ctype.backend_kinds))
         ctx.fail(key, f"a backend of kind {kinds} for an {ctype.name} controller ('{name}' is "
                       f"{cls.kind.value})")
+    own, options = ctype.split_options(options)
     try:
         cls.parse_options(dict(options))
+        if ctype.check_settings is not None:
+            for preset in presets:
+                ctype.check_settings(preset, name, own)
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
 
@@ -138,6 +145,16 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
             if p not in ctype.presets:
                 ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
         distinct(ctx, f"{key}.presets", presets, "presets")
+    settings = c.get("settings", {})
+    if not isinstance(settings, dict):
+        ctx.fail(f"{key}.settings", "a table of the controller's own settings", settings)
+    for name, value in settings.items():
+        if name not in ctype.settings:
+            known = ", ".join(ctype.settings) or "none"
+            ctx.fail(f"{key}.settings.{name}", f"a setting of an {ctype.name} controller "
+                     f"(known: {known})")
+        if not isinstance(value, (bool, int, float, str)):
+            ctx.fail(f"{key}.settings.{name}", "a number, boolean or string", value)
     options = c.get("options", {})
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
@@ -171,8 +188,13 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
         if not backends:
             ctx.fail(f"{key}.backends", "at least one installed backend", list(raw))
         for j, b in enumerate(backends):
-            _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype, options.get(b, {}))
-    for b in options:
+            _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype,
+                              {**settings, **options.get(b, {})}, presets)
+    for b, o in options.items():
+        for name in o:
+            if name in ctype.settings:
+                ctx.fail(f"{key}.options.{b}.{name}", f"the controller's setting '{name}' in "
+                         f"{key}.settings (or its sweep), not in a backend's options")
         if b in BACKEND_ALIASES:
             ctx.fail(f"{key}.options.{b}", f"options under each backend's own name ('{b}' stands "
                                            f"for several backends and takes no options)")
@@ -181,11 +203,11 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
                      f"options only for the listed backends ({', '.join(backends) or 'none'})")
     group = ControllerGroup(ctype.name, presets, backends,
                             {k: dict(v) for k, v in options.items()},
-                            sweep_table(ctx, key, c.get("sweep"), ctype))
+                            sweep_table(ctx, key, c.get("sweep"), ctype), dict(settings))
     for b in backends:
         for point in group.points() if group.sweep else ():
             _validate_backend(ctx, f"{key}.sweep ({sweep_label(b, point)})", b, ctype,
-                              {**options.get(b, {}), **point})
+                              {**settings, **options.get(b, {}), **point}, presets)
     return group
 
 

@@ -26,7 +26,7 @@ TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
             {"study", "controllers", "scenarios", "tables"})
 STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window",
                "settle_tol", "traces"}, {"name", "duration"})
-CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep"}, {"type"})
+CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep", "settings"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
                   "gains", "coordinates"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
@@ -88,6 +88,8 @@ class ControllerGroup:
     options: dict
     sweep: dict = field(default_factory=dict)
     """Option name -> the values to run every backend of the entry with (their product)."""
+    settings: dict = field(default_factory=dict)
+    """The controller's own settings (``ControllerType.settings``), for every backend."""
 
     def points(self) -> list[dict[str, Any]]:
         """The sweep's points (the product of its values, in file order); ``[{}]`` without one."""
@@ -177,7 +179,7 @@ class Study:
                 for backend, point in ((b, p) for b in backends for p in group.points()):
                     stochastic = backend != NO_BACKEND and solver_class(backend).stochastic
                     label = sweep_label(backend, point)
-                    options = {**group.options.get(backend, {}), **point}
+                    options = {**group.settings, **group.options.get(backend, {}), **point}
                     for sc in self.scenarios:
                         for seed in (self.seeds if stochastic else (0,)):
                             parts = [group.type, preset, label, sc.name] \
