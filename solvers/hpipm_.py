@@ -84,6 +84,7 @@ class HPIPMBackend(Backend):
 
     _solver: Any
     _key: tuple | None
+    _Hdm: Any  # casadi.DM of the last H, or None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
