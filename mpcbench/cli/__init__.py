@@ -349,6 +349,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "(rows <method>-no-est)")
     nm.set_defaults(func=cmd_bench_nmpc)
 
+    from mpcbench.cli.horizon import add_parser as add_horizon
+
+    add_horizon(sub)
+
     so = sub.add_parser("solvers", help="list every registered backend",
                         description="List every registered backend with its version, kind and "
                                     "warm-start support.")

@@ -29,6 +29,7 @@ and is run again by ``--resume``.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import os
 import signal
 import sys
@@ -40,8 +41,8 @@ from typing import Any
 from mpcbench.errors import MpcbenchError
 from mpcbench.study.schema import RunSpec
 
-__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "WARM_UP_LIMIT", "failed_result", "hard_limit",
-           "run_dask", "run_inline", "run_local"]
+__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "THREAD_VARIABLES", "WARM_UP_LIMIT", "failed_result",
+           "hard_limit", "run_dask", "run_inline", "run_local", "worker_threads"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
@@ -79,6 +80,30 @@ def _exit_reason(code: int | None) -> str:
 
 
 # ------------------------------------------------------------------------------- workers
+#: the thread-count variables of the BLAS and OpenMP runtimes under numpy, scipy and the solvers
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def worker_threads(workers: int):
+    """While active, processes spawned from here start their BLAS/OpenMP runtimes with
+    ``cpu_count // workers`` threads (at least 1), unless the user set the variable. Without it
+    each of 2 workers on 2 cores starts 2 OpenBLAS threads, and on a loaded machine a 600 x 600
+    Cholesky factorisation (the convexity check of an N_c = N_p = 100 condensed QP) took 0.5 to
+    1.9 s instead of 15 ms. Set in the parent's environment (spawned children read it when they
+    import numpy; pebble restarts a worker after a crash, so it stays set while the pool
+    lives)."""
+    n = str(max(1, (os.cpu_count() or 1) // max(1, workers)))
+    added = [v for v in THREAD_VARIABLES if v not in os.environ]
+    for v in added:
+        os.environ[v] = n
+    try:
+        yield
+    finally:
+        for v in added:
+            os.environ.pop(v, None)
+
+
 def _watch_parent(parent: int) -> None:
     while True:
         time.sleep(0.5)
@@ -101,6 +126,8 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
     from mpcbench.study.runner import execute_run, warm_up
 
     todo = list(todo)
+    threads = worker_threads(workers)
+    threads.__enter__()
     pool = ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
                        initializer=_worker_init, initargs=(os.getpid(),))
     try:
@@ -133,6 +160,7 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
     finally:
         pool.close()
         pool.join()
+        threads.__exit__(None, None, None)
 
 
 def run_inline(todo: Iterable[RunSpec], handle: Handle) -> None:

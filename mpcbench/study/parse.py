@@ -41,6 +41,7 @@ from mpcbench.study.values import (
     named_table,
     number,
     safe_name,
+    settings_table,
     str_list,
     sweep_table,
     time_window,
@@ -103,8 +104,7 @@ def _validate_gains(ctx, key, gains: dict) -> None:
 
 def _validate_backend(ctx, key, name: str, ctype, options: dict,
                       presets: tuple[str, ...] = ()) -> None:
-    """``name`` must be an installed backend of a kind ``ctype`` takes, ``options`` (the
-    controller's settings and the backend's options of one run) valid for it."""
+    """An installed backend of a kind ``ctype`` takes, with valid settings and options."""
     from mpcbench.backends.registry import solver_class
 
     try:
@@ -145,16 +145,7 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
             if p not in ctype.presets:
                 ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
         distinct(ctx, f"{key}.presets", presets, "presets")
-    settings = c.get("settings", {})
-    if not isinstance(settings, dict):
-        ctx.fail(f"{key}.settings", "a table of the controller's own settings", settings)
-    for name, value in settings.items():
-        if name not in ctype.settings:
-            known = ", ".join(ctype.settings) or "none"
-            ctx.fail(f"{key}.settings.{name}", f"a setting of an {ctype.name} controller "
-                     f"(known: {known})")
-        if not isinstance(value, (bool, int, float, str)):
-            ctx.fail(f"{key}.settings.{name}", "a number, boolean or string", value)
+    settings = settings_table(ctx, key, c.get("settings", {}), ctype)
     options = c.get("options", {})
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
@@ -191,10 +182,9 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
             _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype,
                               {**settings, **options.get(b, {})}, presets)
     for b, o in options.items():
-        for name in o:
-            if name in ctype.settings:
-                ctx.fail(f"{key}.options.{b}.{name}", f"the controller's setting '{name}' in "
-                         f"{key}.settings (or its sweep), not in a backend's options")
+        for name in set(o) & set(ctype.settings):
+            ctx.fail(f"{key}.options.{b}.{name}", f"the controller's setting '{name}' in "
+                     f"{key}.settings (or its sweep), not in a backend's options")
         if b in BACKEND_ALIASES:
             ctx.fail(f"{key}.options.{b}", f"options under each backend's own name ('{b}' stands "
                                            f"for several backends and takes no options)")

@@ -130,3 +130,18 @@ def sweep_table(ctx: Ctx, key: str, sweep: Any, ctype) -> dict[str, tuple]:
         ctx.fail(f"{key}.sweep", f"at most {SWEEP_MAX_POINTS} points (the product of the value "
                                  f"counts)", n)
     return out
+
+
+def settings_table(ctx: Ctx, key: str, settings: Any, ctype) -> dict[str, Any]:
+    """A ``[[controllers]] settings`` table: the controller type's own settings, scalar values
+    (checked against the backends and presets by ``ControllerType.check_settings``)."""
+    if not isinstance(settings, dict):
+        ctx.fail(f"{key}.settings", "a table of the controller's own settings", settings)
+    for name, value in settings.items():
+        if name not in ctype.settings:
+            known = ", ".join(ctype.settings) or "none"
+            ctx.fail(f"{key}.settings.{name}", f"a setting of an {ctype.name} controller "
+                     f"(known: {known})")
+        if not isinstance(value, (bool, int, float, str)):
+            ctx.fail(f"{key}.settings.{name}", "a number, boolean or string", value)
+    return dict(settings)

@@ -1,0 +1,255 @@
+"""Horizon scaling (``mpcbench bench-horizon``): which backend, in which formulation, for which MPC.
+
+**Open loop.** The inputs of ``steps`` consecutive MPC steps (pose error, previous command,
+operating point) are recorded once along the tuned cascade's closed loop on the helix
+(:func:`mpcbench.bench.qp.record_qps`). For every prediction horizon ``N_p`` in
+:data:`HORIZONS`, control horizon ``N_c = 5`` and ``N_c = N_p``, formulation (condensed,
+sparse) and exact backend, the QP of each recorded step is built at that horizon and solved
+warm, as the cascade does (one persistent backend, the previous solution shifted as the warm
+start); an MPC step's time is build + solve (the wall time the loop pays). Three untimed steps
+first (imports, compilation, first-call costs). Each configuration runs in a supervised worker
+process (2 by default) with a budget of ``cap`` seconds: a configuration that exhausts it stops
+(``time_limit``, with the steps it finished), one whose single step outlives the budget by a
+minute is ended (``killed``), one that runs out of memory is recorded (``memory``): nothing is
+dropped. A step counts as a failure when the backend gave no usable point or its point violates
+the QP by more than :data:`~mpcbench.core.qp.VIOLATION_TOL`.
+
+**Outputs.** ``horizon.csv`` (one row per configuration: sizes, bytes of one QP's arrays, steps
+done, status, failures, median/p95 build, solve and step time), ``horizon_fit.csv`` (the growth
+exponent of the median step time, a least-squares slope of log time on log N_p over the
+horizons a configuration finished, at least three), ``horizon.md`` (both, and the condensed/
+sparse crossover horizon per backend), ``horizon.png`` (log-log, one panel per N_c). The
+closed-loop half is the shipped study ``horizon`` (``studies/horizon.toml``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["HORIZONS", "bench_horizon", "crossovers", "fit_exponents", "format_horizon",
+           "plot_horizon", "qp_bytes"]
+
+#: the prediction horizons of the scaling study (steps of 10 ms)
+HORIZONS = (5, 10, 20, 50, 100, 200, 400)
+#: the two control horizons: five moves, or as many as the prediction horizon
+NC_MODES = ("5", "Np")
+FORMULATIONS = ("condensed", "sparse")
+
+
+def qp_bytes(qp) -> int:
+    """Bytes of a QP's arrays (H, g, A, lb, ub; a CSC matrix's data, indices and pointers)."""
+    import scipy.sparse as sp
+
+    def size(M) -> int:
+        if sp.issparse(M):
+            return int(M.data.nbytes + M.indices.nbytes + M.indptr.nbytes)
+        return int(np.asarray(M).nbytes)
+
+    return sum(size(a) for a in (qp.H, qp.g, qp.A, qp.lb, qp.ub))
+
+
+def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
+            cap: float) -> dict:
+    """One configuration, in a worker: warm-up, then the timed sequence (see module doc)."""
+    from mpcbench.backends.registry import get_solver
+    from mpcbench.control.cascade import PRESETS
+    from mpcbench.control.mpc.builder import QPBuilder
+    from mpcbench.core.qp import VIOLATION_TOL
+
+    Nc = 5 if nc_mode == "5" else Np
+    row: dict = {"backend": backend, "formulation": formulation, "nc": nc_mode, "Np": Np,
+                 "Nc": min(Nc, Np), "steps": len(inputs)}
+    try:
+        settings = PRESETS["tuned"].mpc.replace(prediction_horizon=Np, control_horizon=min(Nc, Np))
+        builder = QPBuilder(settings, validate=False, formulation=formulation)
+        b = get_solver(backend)
+        qp0 = builder.build(*inputs[0])
+        row.update(n=qp0.n, m=qp0.m, qp_bytes=qp_bytes(qp0))
+        t_start = time.perf_counter()
+        for args in inputs[:3]:  # untimed: imports, compilation, first calls
+            b.solve(builder.build(*args))
+            if time.perf_counter() - t_start > cap:
+                break
+        b.reset()
+        builder.reset()
+        builds, solves, viol = [], [], []
+        failures = 0
+        x_prev = None
+        t_start = time.perf_counter()
+        for args in inputs:
+            t0 = time.perf_counter()
+            qp = builder.build(*args)
+            t1 = time.perf_counter()
+            r = b.solve(qp, warm_start=None if x_prev is None else builder.shift(x_prev))
+            t2 = time.perf_counter()
+            builds.append(t1 - t0)
+            solves.append(t2 - t1)
+            ok = r.ok and r.violation <= VIOLATION_TOL
+            failures += not ok
+            viol.append(r.violation if r.ok else math.inf)
+            x_prev = r.x if ok else None
+            if t2 - t_start > cap:
+                break
+    except MemoryError:
+        row["status"] = "memory"
+        return row
+    except Exception as exc:  # noqa: BLE001 - a backend or build error is this configuration's result
+        row["status"] = f"error: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"
+        return row
+    done = len(builds)
+    step = np.add(builds, solves)
+    row.update(steps_done=done, failures=failures,
+               status="ok" if done == len(inputs) else "time_limit",
+               build_median_us=1e6 * float(np.median(builds)),
+               solve_median_us=1e6 * float(np.median(solves)),
+               step_median_us=1e6 * float(np.median(step)),
+               step_p95_us=1e6 * float(np.percentile(step, 95)),
+               violation_max=float(np.max(viol)))
+    return row
+
+
+def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[int] = HORIZONS,
+                  steps: int = 50, cap: float = 5.0, workers: int = 2,
+                  progress=None) -> pd.DataFrame:
+    """Every configuration (see module doc); one row each, in a fixed order."""
+    import multiprocessing as mp
+    from concurrent.futures import TimeoutError as FutureTimeout
+
+    from pebble import ProcessPool
+
+    from mpcbench.backends.base import Kind
+    from mpcbench.backends.registry import available_solvers, solver_class
+    from mpcbench.bench.qp import record_qps
+    from mpcbench.study.executors import worker_threads
+
+    if backends is None:  # the native exact backends (the qpsolvers adapters repeat them)
+        backends = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP
+                    and ":" not in n]
+    inputs = record_qps(steps, "tuned").inputs
+    jobs = [(b, Np, nc, f) for b in backends for nc in NC_MODES for Np in horizons
+            for f in FORMULATIONS if not (nc == "Np" and Np == 5)]  # Nc = Np = 5 is Nc = 5
+    rows = []
+    with worker_threads(workers), ProcessPool(max_workers=workers,
+                                              context=mp.get_context("spawn")) as pool:
+        futures = [pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + 60.0)
+                   for job in jobs]
+        for job, fut in zip(jobs, futures, strict=True):
+            b, Np, nc, f = job
+            try:
+                row = fut.result()
+            except FutureTimeout:
+                row = {"backend": b, "formulation": f, "nc": nc, "Np": Np,
+                       "Nc": 5 if nc == "5" else Np, "steps": steps, "steps_done": 0,
+                       "status": f"killed: one step outlived the {cap:g} s budget by 60 s"}
+            except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
+                row = {"backend": b, "formulation": f, "nc": nc, "Np": Np,
+                       "Nc": 5 if nc == "5" else Np, "steps": steps, "steps_done": 0,
+                       "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
+            rows.append(row)
+            if progress is not None:
+                progress(row)
+    return pd.DataFrame(rows)
+
+
+def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFrame:
+    """Growth exponent of ``column`` in N_p per (backend, formulation, nc), over the horizons
+    with a measured time (at least three; else NaN)."""
+    out = []
+    for (b, f, nc), g in df.groupby(["backend", "formulation", "nc"], sort=True):
+        g = g[np.isfinite(g.get(column, pd.Series(dtype=float)).astype(float))]
+        g = g[g["steps_done"].fillna(0) >= 1] if "steps_done" in g else g
+        k = math.nan
+        if len(g) >= 3:
+            k = float(np.polyfit(np.log(g["Np"].astype(float)), np.log(g[column].astype(float)),
+                                 1)[0])
+        full = df[(df.backend == b) & (df.formulation == f) & (df.nc == nc)]
+        out.append({"backend": b, "formulation": f, "nc": nc, "exponent": k,
+                    "horizons_fitted": len(g), "horizons": len(full),
+                    "largest_ok_Np": int(full[full.status == "ok"]["Np"].max())
+                    if (full.status == "ok").any() else 0})
+    return pd.DataFrame(out)
+
+
+def crossovers(df: pd.DataFrame) -> pd.DataFrame:
+    """Per backend and nc: the smallest N_p from which the sparse step is faster than the
+    condensed one at every larger horizon measured (NaN: never, within the horizons run)."""
+    out = []
+    for (b, nc), g in df.groupby(["backend", "nc"], sort=True):
+        t = g.pivot_table(index="Np", columns="formulation", values="step_median_us")
+        if not {"condensed", "sparse"} <= set(t.columns):
+            continue
+        faster = (t["sparse"] < t["condensed"]) | (t["condensed"].isna() & t["sparse"].notna())
+        cross = math.nan
+        for Np in sorted(t.index, reverse=True):
+            if not faster.loc[Np]:
+                break
+            cross = Np
+        out.append({"backend": b, "nc": nc, "sparse_faster_from_Np": cross})
+    return pd.DataFrame(out)
+
+
+def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
+    """Log-log median step time (build + solve) against N_p, one panel per N_c."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    backends = sorted(df["backend"].unique())
+    colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(backends)}
+    for ax, nc in zip(axes, NC_MODES, strict=True):
+        for (b, f), g in df[df.nc == nc].groupby(["backend", "formulation"], sort=True):
+            g = g.sort_values("Np")
+            part = g[(g.status != "ok") & g["step_median_us"].notna()] \
+                if "step_median_us" in g else g.iloc[:0]
+            ls = "-" if f == "condensed" else "--"
+            ax.plot(g["Np"], g.get("step_median_us"), ls, color=colours[b], marker="o",
+                    ms=3, label=f"{b} ({f})")
+            ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
+        ax.axhline(1e4, color="grey", lw=0.8, ls=":")
+        ax.text(df["Np"].min(), 1.1e4, "Ts = 10 ms", fontsize=8, color="grey")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("prediction horizon N_p")
+        ax.set_title("N_c = 5" if nc == "5" else "N_c = N_p")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("median MPC step (build + solve), us")
+    axes[1].legend(fontsize=7, ncol=2, loc="upper left")
+    fig.suptitle(title or "Horizon scaling (x: stopped at the time budget)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *, steps: int,
+                   cap: float) -> str:
+    """The markdown report: per-configuration table, exponents, crossovers."""
+    from tabulate import tabulate
+
+    cols = ["backend", "formulation", "nc", "Np", "Nc", "n", "m", "qp_bytes", "steps_done",
+            "status", "failures", "build_median_us", "solve_median_us", "step_median_us",
+            "step_p95_us"]
+    t = df.reindex(columns=cols)
+    lines = [f"# Horizon scaling (open loop, {steps} recorded steps per configuration, "
+             f"budget {cap:g} s each)", "",
+             "Median MPC step = QP build + warm solve, in us; `qp_bytes`: one QP's arrays. "
+             "`time_limit`: the budget ran out after `steps_done` steps (medians over those).", "",
+             "## Growth exponents (median step time ~ N_p^k)", "",
+             tabulate(fits, headers="keys", tablefmt="github", showindex=False,
+                      floatfmt=".2f"), "",
+             "## Condensed/sparse crossover", "",
+             "The smallest N_p from which the sparse formulation's step is faster than the "
+             "condensed one at every larger horizon run (empty: never).", "",
+             tabulate(cross, headers="keys", tablefmt="github", showindex=False), "",
+             "## Every configuration", "",
+             tabulate(t, headers="keys", tablefmt="github", showindex=False, floatfmt=".4g"), ""]
+    return "\n".join(lines)

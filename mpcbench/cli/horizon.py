@@ -1,0 +1,87 @@
+"""``mpcbench bench-horizon``: the open-loop half of the horizon-scaling study."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from mpcbench.cli.arguments import positive_float, positive_int, workers
+
+__all__ = ["add_parser", "cmd_bench_horizon"]
+
+
+def _horizons(text: str) -> tuple[int, ...]:
+    import argparse
+
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 1, got "
+                                         f"{text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 1, got {text!r}")
+    return values
+
+
+def cmd_bench_horizon(args) -> int:
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.bench.horizon import (
+        bench_horizon,
+        crossovers,
+        fit_exponents,
+        format_horizon,
+        plot_horizon,
+    )
+    from mpcbench.cli.arguments import check_out
+
+    names = None
+    if args.backends:
+        names = [n.strip().lower() for n in args.backends.split(",") if n.strip()]
+        for n in names:
+            solver_class(n).check_installed()
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_out(out, "--out")
+
+    def progress(row) -> None:
+        if not args.quiet:
+            print(f"{row['backend']:>10} {row['formulation']:>9} Nc={row['nc']:>2} "
+                  f"Np={row['Np']:>3}: {row.get('status')}", file=sys.stderr)
+
+    df = bench_horizon(names, horizons=args.horizons, steps=args.steps, cap=args.cap,
+                       workers=args.workers, progress=progress)
+    fits, cross = fit_exponents(df), crossovers(df)
+    text = format_horizon(df, fits, cross, steps=args.steps, cap=args.cap)
+    print(text)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        df.to_csv(out / "horizon.csv", index=False)
+        fits.to_csv(out / "horizon_fit.csv", index=False)
+        (out / "horizon.md").write_text(text)
+        plot_horizon(df, out / "horizon.png")
+        print(f"wrote {out}/horizon.csv, horizon_fit.csv, horizon.md, horizon.png")
+    return 0
+
+
+def add_parser(sub) -> None:
+    from mpcbench.bench.horizon import HORIZONS
+
+    h = sub.add_parser("bench-horizon",
+                       help="horizon scaling: every exact backend, condensed and sparse, "
+                            "N_p from 5 to 400",
+                       description="Open-loop horizon scaling on recorded MPC steps: build + "
+                                   "warm solve per step for every exact backend, both "
+                                   "formulations, N_c = 5 and N_c = N_p; growth exponents, "
+                                   "crossover horizons, memory per QP, a log-log figure.")
+    h.add_argument("--backends", help="comma-separated backend names (default: every installed "
+                                      "native exact QP backend)")
+    h.add_argument("--horizons", type=_horizons, default=HORIZONS,
+                   help=f"comma-separated N_p (default {','.join(map(str, HORIZONS))})")
+    h.add_argument("--steps", type=positive_int, default=50,
+                   help="recorded MPC steps per configuration (default 50)")
+    h.add_argument("--cap", type=positive_float, default=5.0,
+                   help="time budget per configuration (s, default 5)")
+    h.add_argument("--workers", type=workers, default=2, help="worker processes (default 2)")
+    h.add_argument("--out", help="directory for horizon.csv/.md/.png")
+    h.add_argument("--quiet", action="store_true", help="no progress lines")
+    h.set_defaults(func=cmd_bench_horizon)

@@ -1,0 +1,90 @@
+"""Horizon scaling (issue 12, item 2): the open-loop bench, its fits, and the worker threads."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mpcbench.bench.horizon import bench_horizon, crossovers, fit_exponents, format_horizon
+from mpcbench.cli import main
+from mpcbench.study.executors import THREAD_VARIABLES, worker_threads
+
+
+def _synthetic(exponent_c=2.0, exponent_s=1.0):
+    rows = []
+    for Np in (5, 10, 20, 50, 100):
+        for f, k, a in (("condensed", exponent_c, 1.0), ("sparse", exponent_s, 20.0)):
+            rows.append({"backend": "x", "formulation": f, "nc": "Np", "Np": Np,
+                         "step_median_us": a * Np ** k, "steps_done": 10, "status": "ok"})
+    return pd.DataFrame(rows)
+
+
+def test_the_growth_exponent_is_the_log_log_slope():
+    fits = fit_exponents(_synthetic(2.0, 1.0)).set_index("formulation")
+    assert fits.loc["condensed", "exponent"] == pytest.approx(2.0)
+    assert fits.loc["sparse", "exponent"] == pytest.approx(1.0)
+    assert (fits["largest_ok_Np"] == 100).all()
+
+
+def test_too_few_horizons_give_no_exponent():
+    df = _synthetic().query("Np <= 10")
+    assert fit_exponents(df)["exponent"].isna().all()
+
+
+def test_the_crossover_is_where_sparse_stays_faster():
+    # condensed N^2, sparse 20 N: sparse faster from N = 50 on (20 N < N^2 for N > 20)
+    cross = crossovers(_synthetic(2.0, 1.0))
+    assert cross.loc[0, "sparse_faster_from_Np"] == 50
+    never = crossovers(_synthetic(1.0, 1.0))  # sparse always 20x slower
+    assert np.isnan(never.loc[0, "sparse_faster_from_Np"])
+
+
+def test_bench_horizon_runs_every_configuration_and_records_the_budget():
+    df = bench_horizon(["daqp", "hpipm"], horizons=(5, 10), steps=4, cap=30.0, workers=1)
+    # per backend: N_c = 5 at N_p 5 and 10, N_c = N_p at 10 only (5 is the same), two forms
+    assert len(df) == 2 * (2 * 2 + 2)
+    assert (df["status"] == "ok").all(), df[["backend", "status"]]
+    assert (df["steps_done"] == 4).all()
+    sparse = df[df.formulation == "sparse"]
+    assert (sparse["n"] == 6 * sparse["Nc"] + 12 * sparse["Np"]).all()
+    cond = df[df.formulation == "condensed"]
+    assert (cond["n"] == 6 * cond["Nc"]).all() and (df["qp_bytes"] > 0).all()
+    text = format_horizon(df, fit_exponents(df), crossovers(df), steps=4, cap=30.0)
+    assert "Growth exponents" in text and "hpipm" in text
+    short = bench_horizon(["daqp"], horizons=(20,), steps=6, cap=1e-9, workers=1)
+    assert (short["status"] == "time_limit").all() and (short["steps_done"] == 1).all()
+
+
+def test_an_unknown_backend_is_recorded_not_dropped():
+    df = bench_horizon(["daqp", "no-such-backend"], horizons=(5,), steps=2, cap=10.0, workers=1)
+    bad = df[df.backend == "no-such-backend"]
+    assert len(bad) == 2 and bad["status"].str.startswith("error").all()
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("argv, needle", [
+    (["bench-horizon", "--horizons", "5,x"], "comma-separated integers"),
+    (["bench-horizon", "--horizons", "0"], "comma-separated integers"),
+    (["bench-horizon", "--backends", "nope"], "nope"),
+])
+def test_bench_horizon_arguments_are_checked(argv, needle, capsys):
+    with pytest.raises(SystemExit) as exc:
+        code = main(argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and needle in err[-1]
+
+
+def test_worker_threads_set_and_restore_the_thread_variables(monkeypatch):
+    for v in THREAD_VARIABLES:
+        monkeypatch.delenv(v, raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")  # the user's choice is kept
+    with worker_threads(2):
+        assert os.environ["OMP_NUM_THREADS"] == "7"
+        n = str(max(1, (os.cpu_count() or 1) // 2))
+        assert os.environ["OPENBLAS_NUM_THREADS"] == n == os.environ["MKL_NUM_THREADS"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "7"
