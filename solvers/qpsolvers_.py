@@ -41,11 +41,12 @@ _ACCURATE: dict[str, dict[str, Any]] = {
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True,
                "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},
     "daqp": {"primal_tol": 1e-9},
+    "qpalm": {"eps_abs": 1e-9, "eps_rel": 1e-9},
 }
 # member -> distribution whose version is reported, where it differs from the member's name
 _DISTRIBUTIONS = {"proxqp": "proxsuite", "gurobi": "gurobipy", "highs": "highspy",
                   "hpipm": "hpipm_python", "jaxopt_osqp": "jaxopt", "qpswift": "qpSWIFT"}
-_EXTRA_QP = {"piqp", "quadprog"}  # installed by mpcbench[qp]
+_EXTRA_QP = {"piqp", "quadprog", "qpalm", "highs"}  # installed by mpcbench[qp]
 
 
 @dataclass(frozen=True)

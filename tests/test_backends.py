@@ -34,13 +34,15 @@ from mpcbench.core.problems import (
 )
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
-NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp"]
+NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp", "qpalm", "highs", "qpoases"]
 # (backend, "dense"/"sparse") that do not report infeasibility as such; for these the test
 # only asks that no usable feasible point comes back. qpsolvers' DAQP interface drops DAQP's
-# exit flag, so an infeasible QP comes back as "not found" (ERROR). ProxQP's sparse backend
+# exit flag, so an infeasible QP comes back as "not found" (ERROR); so does its HiGHS interface
+# (qpsolvers 4.13.0, highspy 1.16.1; the native `highs` says infeasible). ProxQP's sparse backend
 # runs into its iteration limit on 2 of 3 small infeasible QPs tried (its dense backend
 # detects all three), for any eps_primal_inf from 1e-2 to 1e-8.
 NO_INFEASIBILITY_STATUS = {("qpsolvers:daqp", "dense"), ("qpsolvers:daqp", "sparse"),
+                           ("qpsolvers:highs", "dense"), ("qpsolvers:highs", "sparse"),
                            ("proxqp", "sparse")}
 # (backend, case) of tests/test_answers.py::test_a_usable_status_comes_with_a_feasible_point
 # that return a usable status with a point violating the QP by more than VIOLATION_TOL (1e-3);
@@ -340,14 +342,16 @@ def test_native_backend_without_its_library(monkeypatch):
 
 def test_modules_import_without_solver_libraries():
     code = ("import sys\n"
-            "for m in ['osqp', 'clarabel', 'proxsuite', 'daqp', 'piqp', 'qpsolvers', 'quadprog']:\n"
+            "for m in ['osqp', 'clarabel', 'proxsuite', 'daqp', 'piqp', 'qpsolvers', 'quadprog',\n"
+            "          'qpalm', 'highspy']:\n"
             "    sys.modules[m] = None\n"
             "import mpcbench_solvers.osqp_, mpcbench_solvers.clarabel_, mpcbench_solvers.proxqp_\n"
             "import mpcbench_solvers.daqp_, mpcbench_solvers.piqp_\n"
+            "import mpcbench_solvers.qpalm_, mpcbench_solvers.highs_\n"
             "import mpcbench_solvers.qpsolvers_\n"
             "from mpcbench.backends.registry import available_solvers\n"
             "names = available_solvers()\n"
-            "native = ['osqp', 'daqp', 'piqp', 'clarabel', 'proxqp']\n"
+            "native = ['osqp', 'daqp', 'piqp', 'clarabel', 'proxqp', 'qpalm', 'highs']\n"
             "assert not any(n in names for n in native), names\n"
             "assert not any(n.startswith('qpsolvers:') for n in names), names\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

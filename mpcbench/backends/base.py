@@ -53,6 +53,8 @@ class Backend(abc.ABC):
     problem_type: ClassVar[type] = QP
     #: whether ``solve(problem, warm_start=x0)`` (or internal state) is used to warm-start
     warm_starts: ClassVar[bool] = False
+    #: one line on what the warm start does (measured), shown by ``mpcbench solvers``
+    warm_start_note: ClassVar[str] = ""
     #: whether results depend on a random seed (then ``Options`` must have a ``seed`` field)
     stochastic: ClassVar[bool] = False
     #: import names of the libraries the backend needs

@@ -192,6 +192,8 @@ class BackendInfo:
     """The installed package that provides the backend and its version, e.g. ``mpcbench 0.2.0``."""
     install_hint: str
     """What to run to install the missing library (empty when installed)."""
+    warm_start_note: str = ""
+    """What the warm start does, as the backend states it (``Backend.warm_start_note``)."""
 
 
 def _package(prov: tuple[str, str] | None, module: str) -> str:
@@ -204,7 +206,7 @@ def _info(cls: type[Backend]) -> BackendInfo:
     return BackendInfo(cls.name, cls.kind.value, cls.version() if not missing else "-",
                        cls.warm_starts, cls.stochastic, not missing,
                        _package(cls.provider(), cls.__module__),
-                       cls.install_hint(missing[0]) if missing else "")
+                       cls.install_hint(missing[0]) if missing else "", cls.warm_start_note)
 
 
 def solver_info(installed_only: bool = False) -> list[BackendInfo]:

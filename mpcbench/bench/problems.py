@@ -50,6 +50,11 @@ ACCURACY: dict[str, dict[str, dict[str, Any]]] = {
                  "low": {"tol_gap_abs": 1e-3, "tol_gap_rel": 1e-3, "tol_feas": 1e-3}},
     "piqp": {"high": {"eps_abs": 1e-9, "eps_rel": 0.0}, "low": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
     "proxqp": {"high": {"eps_abs": 1e-9}, "low": {"eps_abs": 1e-3}},
+    "qpalm": {"high": {"eps_abs": 1e-9, "eps_rel": 0.0}, "low": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
+    "highs": {"high": {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9},
+              "low": {"primal_feasibility_tolerance": 1e-3, "dual_feasibility_tolerance": 1e-3}},
+    "qpoases": {"high": {"termination_tolerance": 1e-12},
+                "low": {"termination_tolerance": 1e-3}},
 }
 
 

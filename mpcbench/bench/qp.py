@@ -16,7 +16,9 @@
 
 Reported per backend and mode: success rate (a solution with violation <= 1e-6, and for
 exact backends a relative cost gap <= 1e-6 as well),
-median / p95 / max wall time per call, median setup time, deadline misses
+median / p95 / max wall time per call, median setup time, the median of the solver's own
+time where a backend reports it (``extras["library_time"]``: qpOASES through CasADi, whose
+Python call costs more than the solve; QPALM), deadline misses
 against Ts, median and max cost gap, max violation, and the **shifted geometric
 mean** of the wall times, ``exp(mean(log(t + s))) - s`` with ``s = 10 us``:
 general QP benchmarks shift by 10 s, which flattens everything below a
@@ -138,10 +140,11 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
         x_prev = r.x if r.ok else None
         s = score(qp, r.x, x_ref, 6)
         gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
-        rows.append((r.wall_time, r.setup_time, r.solve_time, r.status.value, r.ok, gap,
+        rows.append((r.wall_time, r.setup_time, r.solve_time,
+                     float(r.extras.get("library_time", math.nan)), r.status.value, r.ok, gap,
                      r.violation, fme))
-    return pd.DataFrame(rows, columns=["wall", "setup", "solve", "status", "ok", "gap", "violation",
-                                       "fme"])
+    return pd.DataFrame(rows, columns=["wall", "setup", "solve", "library", "status", "ok", "gap",
+                                       "violation", "fme"])
 
 
 def _summarise(name, kind, mode, df, ts):
@@ -154,6 +157,7 @@ def _summarise(name, kind, mode, df, ts):
         "p95_us": 1e6 * float(w.quantile(0.95)), "max_us": 1e6 * float(w.max()),
         "shifted_geomean_us": 1e6 * shifted_geomean(w),
         "setup_median_us": 1e6 * float(df["setup"].median()),
+        "library_median_us": 1e6 * float(df["library"].median()),
         "deadline_misses": int((w > ts).sum()), "gap_median": float(df["gap"].median()),
         "gap_max": float(df["gap"].max()), "violation_max": float(df["violation"].max()),
         "first_move_error_max": float(df["fme"].max()),
@@ -253,7 +257,9 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
     lines = [f"# bench-qp: {len(seq.qps)} consecutive MPC QPs, preset '{seq.preset}' "
              f"({seq.qps[0].n} variables, {seq.qps[0].m} rows; constraints active at the optimum "
              f"in {100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
-             "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds.", "",
+             "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds; "
+             "library_median_us: the solver's own time as the library reports it (NaN: not "
+             "reported), so wall minus library is the cost of the call around it.", "",
              table.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(overhead):
         lines += ["## mpcbench call against the raw native call (warm, interleaved, order "

@@ -203,10 +203,11 @@ def cmd_solvers(args) -> int:
 
     rows = [(i.name, i.kind, i.version, i.package, "yes" if i.warm_starts else "no",
              "yes" if i.stochastic else "no",
-             "yes" if i.installed else f"no ({i.install_hint})" if i.install_hint else "no")
+             "yes" if i.installed else f"no ({i.install_hint})" if i.install_hint else "no",
+             i.warm_start_note)
             for i in solver_info(installed_only=False)]
     print(tabulate(rows, headers=["backend", "kind", "library version", "package", "warm-starts",
-                                  "stochastic", "installed"]))
+                                  "stochastic", "installed", "warm-start notes"]))
     return 0
 
 
