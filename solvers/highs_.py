@@ -80,8 +80,7 @@ class HiGHSBackend(Backend):
     name = "highs"
     kind = Kind.EXACT_QP
     warm_starts = False
-    warm_start_note = ("none: model updated in place; supplied solution/basis ignored, and "
-                       "its hot start (option hot_start) returned wrong optima")
+    warm_start_note = "none: a given solution/basis is ignored; its hot start gave wrong optima"
     requires = ("highspy",)
     distribution = "highspy"
     extra = "qp"

@@ -77,8 +77,7 @@ class QPALMBackend(Backend):
     name = "qpalm"
     kind = Kind.EXACT_QP
     warm_starts = True
-    warm_start_note = ("update API keeps the factorisation; warm start (x, previous y): "
-                       "19 -> 14 median iterations on the seed QPs")
+    warm_start_note = "warm start x + previous y: 19 -> 14 median iterations (seed QPs)"
     requires = ("qpalm",)
     distribution = "qpalm"
     extra = "qp"

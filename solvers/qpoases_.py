@@ -108,8 +108,7 @@ class QPOASESBackend(Backend):
     name = "qpoases"
     kind = Kind.EXACT_QP
     warm_starts = True
-    warm_start_note = ("hot start from the previous QP's active set (casadi.conic; a supplied "
-                       "point is ignored); library_time in bench-qp excludes casadi's call")
+    warm_start_note = "hot start from the previous active set; a given point is ignored"
     requires = ("casadi",)
     distribution = "casadi"
     extra = None
