@@ -1,6 +1,7 @@
 """The native backends qpalm, highs and qpoases beyond the conformance suite
-(tests/test_backends.py): nothing printed, the update paths and warm starts they declare, their own option checks and the
-solver time qpoases reports beside its wall time. No wall-clock thresholds."""
+(tests/test_backends.py): nothing printed, the update paths and warm starts they declare,
+their own option checks and the solver time qpoases reports beside its wall time. No
+wall-clock thresholds."""
 
 from __future__ import annotations
 
