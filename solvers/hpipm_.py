@@ -77,6 +77,7 @@ class HPIPMBackend(Backend):
     name = "hpipm"
     kind = Kind.EXACT_QP
     warm_starts = False
+    warm_start_note = "none (interior point); uses a sparse QP's stage structure (Riccati)"
     requires = ("casadi",)
     distribution = "casadi"
     extra = None

@@ -37,6 +37,7 @@ from mpcbench.study.values import (
     Ctx,
     check_keys,
     distinct,
+    expand_backends,
     is_number,
     named_table,
     number,
@@ -175,7 +176,7 @@ def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
         raw = str_list(ctx, f"{key}.backends", c["backends"])
         distinct(ctx, f"{key}.backends", [_backend_key(b) for b in raw],
                   "backend names (ignoring case)")
-        backends = tuple(_expand_backends([_backend_key(b) for b in raw]))
+        backends = tuple(expand_backends([_backend_key(b) for b in raw], BACKEND_ALIASES))
         if not backends:
             ctx.fail(f"{key}.backends", "at least one installed backend", list(raw))
         for j, b in enumerate(backends):
@@ -351,21 +352,6 @@ def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> Non
                 raise StudyError(f"{ctx.path}: study.dt: expected a step that divides the period "
                                  f"of every controller, got {dt:g} s ({key}: {group.type}"
                                  f"{', ' + where if where else ''}, period {period:g} s)")
-
-
-def _expand_backends(raw) -> list[str]:
-    """The backend names of a study entry, each alias (:data:`BACKEND_ALIASES`) expanded."""
-    from mpcbench.backends.registry import available_solvers, solver_class
-
-    out: list[str] = []
-    for name in raw:
-        if name in BACKEND_ALIASES:
-            for n in available_solvers():
-                if solver_class(n).kind is BACKEND_ALIASES[name] and n not in out:
-                    out.append(n)
-        elif name not in out:
-            out.append(name)
-    return out
 
 
 def shipped_studies() -> dict[str, Any]:

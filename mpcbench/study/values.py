@@ -145,3 +145,19 @@ def settings_table(ctx: Ctx, key: str, settings: Any, ctype) -> dict[str, Any]:
         if not isinstance(value, (bool, int, float, str)):
             ctx.fail(f"{key}.settings.{name}", "a number, boolean or string", value)
     return dict(settings)
+
+
+def expand_backends(raw, aliases) -> list[str]:
+    """The backend names of a study entry, each alias (name -> a backend ``Kind``) expanded to
+    every installed backend of that kind."""
+    from mpcbench.backends.registry import available_solvers, solver_class
+
+    out: list[str] = []
+    for name in raw:
+        if name in aliases:
+            for n in available_solvers():
+                if solver_class(n).kind is aliases[name] and n not in out:
+                    out.append(n)
+        elif name not in out:
+            out.append(name)
+    return out
