@@ -12,10 +12,11 @@ on that variable. Any other QP is passed as a one-stage OCP (``N = 1``, no state
 variable an input, every row a general constraint of stage 0): HPIPM then works as a dense
 interior-point solver, which it is not made for, but every QP can be scored.
 
-**Cost of the call.** Each solve is one CasADi function call from Python (the data as
-``casadi.DM``): ``extras["solver_time"]`` is HPIPM's own wall time as CasADi measures it
-(``t_wall_solver``), ``solve_time - solver_time`` the CasADi and conversion overhead;
-``mpcbench bench-qp`` reports both.
+**Cost of the call.** Each solve is one call of the CasADi function through its
+``FunctionBuffer`` (the arrays read in place: about 10-15 us instead of the ~200 us of a plain
+call with ``casadi.DM`` arguments): ``extras["library_time"]`` is HPIPM's own wall time as
+CasADi measures it (``t_wall_solver``), ``solve_time - library_time`` the CasADi overhead;
+``mpcbench bench-qp`` reports both (``library_median_us``).
 
 **State and warm start.** The CasADi function is built once per structure (its construction,
 which sizes HPIPM's workspace, is the setup time); later calls pass the new data. HPIPM's
@@ -85,7 +86,7 @@ class HPIPMBackend(Backend):
 
     _solver: Any
     _key: tuple | None
-    _Hdm: Any  # casadi.DM of the last H, or None
+    _h: Any  # H's values in the setup's sparsity, or None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -95,7 +96,7 @@ class HPIPMBackend(Backend):
         self._solver = None
         self._key = None
         self._H = None
-        self._Hdm = None
+        self._h = None
 
     def _setup(self, qp) -> None:
         """Split the rows, build the CasADi function (the setup), keep the gather maps."""
@@ -145,22 +146,21 @@ class HPIPMBackend(Backend):
                           "iter_max": o.iter_max}}
         self._solver = ca.conic("hpipm", "hpipm", {"h": self._Hsp, "a": self._Asp}, opts)
 
-    def _data(self, qp):
-        """``(H, A)`` as ``casadi.DM`` in the setup's sparsity (H reused while it is the same
-        object)."""
-        import casadi as ca
-
+    def _data(self, qp) -> None:
+        """H's and A's values in the setup's sparsity (casadi's column-major order), kept as
+        contiguous arrays the function buffer reads (H's while it is the same object)."""
         if qp.H is not self._H:
             if qp.is_sparse:
                 Hc = sp.csc_matrix(qp.H_csc)
                 Hc.sort_indices()
-                self._Hdm = ca.DM(self._Hsp, Hc.data)
+                self._h = np.ascontiguousarray(Hc.data)
             else:
-                self._Hdm = ca.DM(qp.H_dense)
+                self._h = np.ravel(qp.H_dense, order="F")
             self._H = qp.H
         if self._amap is not None:
-            return self._Hdm, ca.DM(self._Asp, qp.A_csc.data[self._amap])
-        return self._Hdm, ca.DM(qp.A_dense)
+            self._a = np.ascontiguousarray(qp.A_csc.data[self._amap])
+        else:
+            self._a = np.ravel(qp.A_dense, order="F")
 
     def _bounds(self, qp) -> tuple[np.ndarray, np.ndarray]:
         lbx = np.full(qp.n, -np.inf)
@@ -178,15 +178,31 @@ class HPIPMBackend(Backend):
         if self._solver is None or qp.structure_key != self._key:
             self.reset()  # a failing setup must not leave half of the new state
             self._setup(qp)
+            self._buf, self._trigger = self._solver.buffer()
+            self._x = np.zeros(qp.n)
+            # every output gets memory (x, cost, lam_a, lam_x): the interface writes them all
+            self._out = (self._x, np.zeros(1), np.zeros(self._general.size), np.zeros(qp.n))
+            for i, arr in enumerate(self._out):
+                self._buf.set_res(i, arr.data)
+            # x0, lam_x0, lam_a0: read by the interface, unused by HPIPM (no warm start)
+            self._zeros = (np.zeros(qp.n), np.zeros(qp.n), np.zeros(self._general.size))
+            for i, arr in enumerate(self._zeros, start=7):
+                self._buf.set_arg(i, arr.data)
+            self._t_solver = 0.0
             self._key = qp.structure_key
-        Hdm, Adm = self._data(qp)
+        self._data(qp)
         lbx, ubx = self._bounds(qp)
         g = self._general
+        args = (self._h, np.ascontiguousarray(qp.g), self._a,
+                np.ascontiguousarray(qp.lb[g]), np.ascontiguousarray(qp.ub[g]), lbx, ubx)
+        for i, arr in enumerate(args):  # casadi reads the arrays in place (FunctionBuffer)
+            self._buf.set_arg(i, arr.data)
         t1 = time.perf_counter()
-        out = self._solver(h=Hdm, g=qp.g, a=Adm, lba=qp.lb[g], uba=qp.ub[g], lbx=lbx,
-                           ubx=ubx)
-        stats = self._solver.stats()
+        self._trigger()
         t2 = time.perf_counter()
+        stats = self._buf.stats()
+        library = float(stats.get("t_wall_solver", np.nan)) - self._t_solver
+        self._t_solver = float(stats.get("t_wall_solver", np.nan))
         raw = stats.get("return_status", "")
         iters = int(stats.get("iter_count", 0) or 0)
         if stats.get("success"):
@@ -195,12 +211,11 @@ class HPIPMBackend(Backend):
             status = Status.ITERATION_LIMIT
         else:
             status = Status.ERROR
-        x = np.array(out["x"]).reshape(-1) if status.has_solution else None
+        x = self._x.copy() if status.has_solution else None
         extras = {}
         if x is not None and np.any(np.abs(x) >= 0.5 * self.options.inf):
             x, status = None, Status.ERROR
             extras["error"] = (f"a variable reached half of the value infinite bounds are passed "
                                f"as (inf = {self.options.inf:g})")
         return RawSolution(x, status, iters, t1 - t0, t2 - t1,
-                           extras={**extras, "raw_status": str(raw),
-                                   "solver_time": float(stats.get("t_wall_solver", np.nan))})
+                           extras={**extras, "raw_status": str(raw), "library_time": library})
