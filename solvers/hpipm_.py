@@ -179,11 +179,6 @@ class HPIPMBackend(Backend):
             self.reset()  # a failing setup must not leave half of the new state
             self._setup(qp)
             self._buf, self._trigger = self._solver.buffer()
-            self._x = np.zeros(qp.n)
-            # every output gets memory (x, cost, lam_a, lam_x): the interface writes them all
-            self._out = (self._x, np.zeros(1), np.zeros(self._general.size), np.zeros(qp.n))
-            for i, arr in enumerate(self._out):
-                self._buf.set_res(i, arr.data)
             # x0, lam_x0, lam_a0: read by the interface, unused by HPIPM (no warm start)
             self._zeros = (np.zeros(qp.n), np.zeros(qp.n), np.zeros(self._general.size))
             for i, arr in enumerate(self._zeros, start=7):
@@ -197,6 +192,12 @@ class HPIPMBackend(Backend):
                 np.ascontiguousarray(qp.lb[g]), np.ascontiguousarray(qp.ub[g]), lbx, ubx)
         for i, arr in enumerate(args):  # casadi reads the arrays in place (FunctionBuffer)
             self._buf.set_arg(i, arr.data)
+        # fresh output memory for every call: with the previous call's output arrays given again
+        # (whether refilled with zeros or not) HPIPM returned wrong optima reported as success
+        self._x = np.zeros(qp.n)
+        self._out = (self._x, np.zeros(1), np.zeros(g.size), np.zeros(qp.n))
+        for i, arr in enumerate(self._out):
+            self._buf.set_res(i, arr.data)
         t1 = time.perf_counter()
         self._trigger()
         t2 = time.perf_counter()
@@ -211,7 +212,7 @@ class HPIPMBackend(Backend):
             status = Status.ITERATION_LIMIT
         else:
             status = Status.ERROR
-        x = self._x.copy() if status.has_solution else None
+        x = self._x if status.has_solution else None
         extras = {}
         if x is not None and np.any(np.abs(x) >= 0.5 * self.options.inf):
             x, status = None, Status.ERROR
