@@ -28,7 +28,7 @@ import numpy as np
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 
-_INF = 1e30  # DAQP's infinity
+_clock = time.perf_counter
 
 
 @dataclass(frozen=True)
@@ -79,32 +79,40 @@ class DAQPBackend(Backend):
 
     _eq_free = False
     _model: Any  # a daqp.Model, or None
+    _sense0: Any  # the workspace's constraint flags (5 on equality rows, else 0), or None
+    _free: Any  # rows that are not equality rows, or None when none is
 
     def reset(self) -> None:
         self._model = None
-        self._key = self._eq = self._H = self._A = None
+        self._key = self._eq = self._H = self._A = self._sense0 = self._free = None
 
-    def _raw(self, flag, iterations, t, lam=None, x=None) -> RawSolution:
+    def _raw(self, flag, iterations, setup, solve, lam=None, x=None) -> RawSolution:
         raw, status, has_x = self._EXITS.get(flag) or (f"exit flag {flag}", Status.ERROR, False)
-        return RawSolution(x if has_x else None, status, iterations, t[0], t[1],
-                           extras={"raw_status": raw, "lam": lam})
+        return RawSolution(x if has_x else None, status, iterations, setup, solve, 0,
+                           {"raw_status": raw, "lam": lam})
 
-    @staticmethod
-    def _sense_at(x, A, lb, ub, tol=1e-7):
-        """DAQP's constraint flags with the rows (nearly) active at ``x`` as working set."""
+    def _sense_at(self, x, A, lb, ub, tol=1e-7):
+        """DAQP's constraint flags with the rows (nearly) active at ``x`` as working set: the
+        workspace's flags (5 on equality rows, else 0) with 1 on the free rows within
+        ``tol (1 + |a'x|)`` of their upper side, else 3 on those as near their lower side."""
         Ax = A @ x
-        scale = tol * (1.0 + np.abs(Ax))  # not |b|: infinite bounds must never count as active
-        sense = np.where(lb == ub, 5, 0).astype(np.intc)  # 5: equality
-        free = sense == 0
-        at_ub = free & (np.abs(Ax - ub) <= scale)
-        at_lb = free & ~at_ub & (np.abs(Ax - lb) <= scale)
-        sense[at_ub] = 1  # active
+        scale = np.abs(Ax)
+        scale += 1.0
+        scale *= tol  # tol (1 + |Ax|), not |b|: infinite bounds must never count as active
+        d = Ax - ub
+        at_ub = np.abs(d, out=d) <= scale
+        d = np.subtract(Ax, lb, out=Ax)
+        at_lb = np.abs(d, out=d) <= scale
+        if self._free is not None:  # equality rows keep their flag
+            at_ub &= self._free
+            at_lb &= self._free
+        sense = self._sense0.copy()
         sense[at_lb] = 3  # active at the lower bound
+        sense[at_ub] = 1  # active (the upper side first, as one flag per row)
         return sense
 
     def _solve(self, qp, warm_start):
-        t0 = time.perf_counter()
-        lb, ub = qp.lb, qp.ub
+        t0 = _clock()
         model = self._model
         if warm_start is None and model is not None and qp.A is self._A and self._eq_free \
                 and qp.structure_key == self._key:
@@ -112,56 +120,59 @@ class DAQPBackend(Backend):
             # workspace was set up without equality rows (every sense 0), so a row whose bounds
             # meet now is solved as a two-sided inequality with equal sides: still exact (DAQP
             # activates it at either side), only without the equality shortcut. The opposite
-            # case, a row flagged equality whose bounds part, cannot reach this path.
-            bu, bl = np.minimum(ub, _INF), np.maximum(lb, -_INF)
-            if qp.H is self._H:
-                flag = model.update(f=qp.g, bupper=bu, blower=bl)
+            # case, a row flagged equality whose bounds part, cannot reach this path. DAQP reads
+            # infinite bounds itself (the same bits as bounds clipped to its 1e30).
+            H = qp.H
+            if H is self._H:
+                flag = model.update(f=qp.g, bupper=qp.ub, blower=qp.lb)
             else:
-                flag = model.update(H=qp.H, f=qp.g, bupper=bu, blower=bl)
+                flag = model.update(H=H, f=qp.g, bupper=qp.ub, blower=qp.lb)
             if flag >= 0:
-                self._H = qp.H
-                t1 = time.perf_counter()
+                self._H = H
+                t1 = _clock()
                 x, _, flag, info = model.solve()
-                t2 = time.perf_counter()
-                return self._raw(flag, info["iterations"], (t1 - t0, t2 - t1), info["lam"], x)
+                t2 = _clock()
+                return self._raw(flag, info["iterations"], t1 - t0, t2 - t1, info["lam"], x)
             self.reset()
-            return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
-        bu, bl = np.minimum(ub, _INF), np.maximum(lb, -_INF)
+            return self._raw(flag, 0, _clock() - t0, 0.0)
+        lb, ub = qp.lb, qp.ub
         eq = (lb == ub).tobytes()
         key = qp.structure_key
         H, A = (qp.H, qp.A) if key[0] == "dense" else (qp.H_dense, qp.A_dense)
-        if self._model is None or key != self._key or eq != self._eq:
+        if model is None or key != self._key or eq != self._eq:
             import daqp
 
             self.reset()
             model = daqp.Model()
             model.settings = self._settings
             sense = np.where(lb == ub, 5, 0).astype(np.intc)  # the workspace keeps (and marks) it
-            flag, _ = model.setup(H, qp.g, A, bu, bl, sense, primal_start=warm_start)
+            flag, _ = model.setup(H, qp.g, A, ub, lb, sense, primal_start=warm_start)
             if flag < 0:
-                return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
-            self._model, self._key, self._eq = model, key, eq
-            self._eq_free = key[0] == "dense" and qp.m > 0 and not np.any(lb == ub)
+                return self._raw(flag, 0, _clock() - t0, 0.0)
+            self._model, self._key, self._eq, self._sense0 = model, key, eq, sense.copy()
+            has_eq = bool(sense.any())
+            self._free = (sense == 0) if has_eq else None
+            self._eq_free = key[0] == "dense" and qp.m > 0 and not has_eq
         else:
             if warm_start is None and qp.H is self._H and qp.A is self._A and qp.m:
-                flag = self._model.update(f=qp.g, bupper=bu, blower=bl)  # the MPC case
+                flag = model.update(f=qp.g, bupper=ub, blower=lb)  # the MPC case
             else:
-                kw = {"bupper": bu, "blower": bl} if qp.m else {}
+                kw = {"bupper": ub, "blower": lb} if qp.m else {}
                 if warm_start is not None and qp.m:
                     kw["sense"] = self._sense_at(warm_start, A, lb, ub)
                 if qp.H is not self._H:
                     kw["H"] = H
                 if qp.A is not self._A:
                     kw["A"] = A
-                flag = self._model.update(f=qp.g, **kw)
+                flag = model.update(f=qp.g, **kw)
             if flag < 0:
                 self.reset()
-                return self._raw(flag, 0, (time.perf_counter() - t0, 0.0))
+                return self._raw(flag, 0, _clock() - t0, 0.0)
         self._H, self._A = qp.H, qp.A
-        t1 = time.perf_counter()
-        x, _, flag, info = self._model.solve()
-        t2 = time.perf_counter()
-        result = self._raw(flag, info["iterations"], (t1 - t0, t2 - t1), info["lam"], x)
+        t1 = _clock()
+        x, _, flag, info = model.solve()
+        t2 = _clock()
+        result = self._raw(flag, info["iterations"], t1 - t0, t2 - t1, info["lam"], x)
         if warm_start is not None and result.status in (Status.ERROR, Status.ITERATION_LIMIT):
             self.reset()  # a poor initial active set must not cost the answer: retry cold
             retry = self._solve(qp, None)

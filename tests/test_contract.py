@@ -30,7 +30,12 @@ class _Returns(Backend):
     (RawSolution(None, Status.OPTIMAL), "status optimal without a point"),
     (RawSolution(np.ones(3), Status.OPTIMAL), "non-finite or mis-shaped point"),
     (RawSolution(np.array([1.0, np.nan]), Status.OPTIMAL), "non-finite or mis-shaped point"),
+    (RawSolution(np.array([1.0, -np.inf]), Status.OPTIMAL), "non-finite or mis-shaped point"),
+    (RawSolution(np.array([1e200, 0.0]), Status.OPTIMAL), "non-finite or mis-shaped point"),
+    (RawSolution(np.ones((2, 2)), Status.OPTIMAL), "non-finite or mis-shaped point"),
+    (RawSolution(np.array([1.0, np.nan], dtype=np.float32), Status.OPTIMAL), "non-finite"),
 ])
+@pytest.mark.filterwarnings("ignore:overflow encountered in dot")  # the x'x of the 1e200 point
 def test_a_malformed_answer_is_an_error_result_with_its_reason(answer, needle):
     backend = _Returns()
     backend.answer = answer
@@ -38,6 +43,45 @@ def test_a_malformed_answer_is_an_error_result_with_its_reason(answer, needle):
     assert result.status is Status.ERROR and not result.ok and result.x is None
     assert needle in result.extras["error"]
     assert np.isnan(result.cost) and result.violation == np.inf
+
+
+@pytest.mark.parametrize("x", [[0.5, 1.0], np.array([[0.5], [1.0]]),
+                               np.array([0.5, 1.0], np.float32), np.array([1, 2]),
+                               np.array([0.5, 1.0]).astype(">f8")])
+def test_an_answer_of_another_float_layout_is_converted_not_refused(x):
+    backend = _Returns()
+    backend.answer = RawSolution(x, Status.OPTIMAL, extras={"raw_status": "ok"})
+    result = backend.solve(QP)
+    assert result.ok and result.x.dtype == np.float64 and result.x.shape == (2,)
+    assert np.array_equal(result.x, np.asarray(x, dtype=np.float64).reshape(-1))
+    assert result.extras == {"raw_status": "ok"}
+
+
+class _Raises(Backend):
+    name = "test-raises"
+    kind = Kind.EXACT_QP
+
+    def _solve(self, qp, warm_start):
+        raise ZeroDivisionError("inside the library")
+
+
+def test_an_exception_inside_the_backend_is_a_failure_result_timed_whole():
+    result = _Raises().solve(QP, warm_start=[0.0, 0.0])
+    assert result.status is Status.ERROR and result.x is None and not result.ok
+    assert result.extras == {"error": "ZeroDivisionError: inside the library"}
+    assert result.setup_time == 0.0 and result.solve_time == result.wall_time > 0.0
+    assert result.violation == np.inf
+
+
+def test_the_violation_is_the_problems_own_computed_once_when_read(monkeypatch):
+    backend = _Returns()
+    backend.answer = RawSolution(np.array([2.0, 0.0]), Status.OPTIMAL)  # violates x0 <= 1 by 1
+    calls = []
+    result = backend.solve(QP)
+    original = type(QP).violation
+    monkeypatch.setattr(type(QP), "violation", lambda self, x: calls.append(1) or original(self, x))
+    assert result.violation == 1.0 and result.violation == 1.0 and len(calls) == 1
+    assert result.ok  # the status is the backend's claim; the cascade judges it by the violation
 
 
 def test_a_backend_defined_outside_any_package_reports_no_version():

@@ -150,6 +150,11 @@ class Backend(abc.ABC):
         """Solve ``qp`` and return a :class:`SolveResult` scored by ``qp`` itself. Never raises for
         solver failures: an exception, a non-finite or mis-shaped point becomes ``Status.ERROR``.
 
+        The timed region (``wall_time``) is the whole call after the problem-type check: the
+        warm-start check, the backend's ``_solve`` (its conversions, setup or update, the native
+        solve and the packing of its answer), the checks of the answer and the building of the
+        result. Scoring (``cost``, ``violation``) is lazy and outside it.
+
         Raises
         ------
         ProblemError
@@ -158,44 +163,68 @@ class Backend(abc.ABC):
         if not isinstance(qp, self.problem_type):
             raise ProblemError(f"backend '{self.name}' solves {self.problem_type.__name__} "
                                f"problems, got {type(qp).__name__}")
-        n = qp.n
+        t0 = _clock()
         if warm_start is not None:
-            if type(warm_start) is not np.ndarray or warm_start.dtype != np.float64:
-                warm_start = np.asarray(warm_start, dtype=np.float64)
-            if warm_start.shape != (n,) or not math.isfinite(warm_start.sum()):
-                warm_start = None
-        t0 = time.perf_counter()
+            warm_start = _checked_warm_start(warm_start, qp.n)
         try:
             raw = self._solve(qp, warm_start)
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failing solver is a result:
             # a library's sys.exit() too (a KeyboardInterrupt is left to the runner to judge)
-            wall = time.perf_counter() - t0
-            return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
-                               extras={"error": f"{type(exc).__name__}: {exc}"})
-        wall = time.perf_counter() - t0
+            return _failure(qp, t0, f"{type(exc).__name__}: {exc}")
         if type(raw) is not RawSolution or type(raw.status) is not Status:
-            error = (f"_solve returned {type(raw).__name__} with status "
-                     f"{getattr(raw, 'status', None)!r}, not a RawSolution with a Status")
-            return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
-                               extras={"error": error})
+            return _failure(qp, t0, f"_solve returned {type(raw).__name__} with status "
+                                    f"{getattr(raw, 'status', None)!r}, not a RawSolution with a "
+                                    f"Status")
         x, status, extras = raw.x, raw.status, raw.extras
-        if x is not None:
-            if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 1:
-                x = np.asarray(x, dtype=np.float64).reshape(-1)
-            # x'x is finite exactly when every entry is, short of entries beyond 1e154 (treated as
-            # non-finite: no QP answer is that large): one BLAS call, no temporary, 0.3 us
-            if x.shape != (n,) or not math.isfinite(x.dot(x)):
-                extras = {**extras,
-                          "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
-                x, status = None, Status.ERROR
-        if x is None and status._usable:
-            extras = {**extras, "error": f"status {status.value} without a point"}
-            status = Status.ERROR
-        return SolveResult(x, status, None, None, raw.iterations, raw.setup_time, raw.solve_time,
-                           wall, raw.evaluations, extras, problem=qp)
+        # the common case in four cheap tests: a float64 vector of length n whose x'x is finite
+        # (exactly when every entry is, short of entries beyond 1e154, treated as non-finite: no
+        # QP answer is that large; one BLAS call, no temporary); anything else takes _checked_point
+        if x is None:
+            if status._usable:
+                extras = {**extras, "error": f"status {status.value} without a point"}
+                status = Status.ERROR
+        elif type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != (qp.n,) \
+                or not _isfinite(x.dot(x)):
+            x, status, extras = _checked_point(x, qp.n, status, extras)
+        result = SolveResult(x, status, None, None, raw.iterations, raw.setup_time,
+                             raw.solve_time, 0.0, raw.evaluations, extras, problem=qp)
+        result.wall_time = _clock() - t0
+        return result
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.options})"
+
+
+_clock = time.perf_counter
+_isfinite = math.isfinite
+_F64 = np.dtype(np.float64)
+
+
+def _checked_warm_start(warm_start, n: int) -> np.ndarray | None:
+    """``warm_start`` as a float64 array of shape ``(n,)`` with finite entries, else None."""
+    if type(warm_start) is not np.ndarray or warm_start.dtype != np.float64:
+        warm_start = np.asarray(warm_start, dtype=np.float64)
+    if warm_start.shape != (n,) or not math.isfinite(warm_start.sum()):
+        return None
+    return warm_start
+
+
+def _checked_point(x, n: int, status: Status, extras: dict):
+    """The slow path of the answer check: ``x`` converted to a 1-D float64 array, and kept if it
+    has ``n`` finite entries; otherwise no point, ``Status.ERROR`` and the reason in extras."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    if x.shape == (n,) and math.isfinite(x.dot(x)):
+        return x, status, extras
+    return None, Status.ERROR, {
+        **extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
+
+
+def _failure(qp, t0: float, error: str) -> SolveResult:
+    """The result of a ``_solve`` that raised or returned something else than a RawSolution:
+    no point, ``Status.ERROR``, the whole time since ``t0`` as ``solve_time``."""
+    wall = _clock() - t0
+    return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
+                       extras={"error": error})
 
 
 @functools.cache

@@ -24,7 +24,9 @@ millisecond; 10 us is about a tenth of the fastest MPC solves here, so it damps
 timer noise without hiding differences.
 
 Also measured, side by side in the same run: the raw native call of each native
-backend on the same QPs (the overhead ratio of mpcbench's call), and the full MPC
+backend on the same QPs, through the library's update API and, for DAQP, the plainest
+call ``daqp.solve(H, f, A, bupper, blower, sense)``: mpcbench's wrapper cost in us and as a
+ratio against both (:func:`mpcbench.bench.raw_calls.measure_overhead`); and the full MPC
 step (QP build + solve) of the fastest exact backend.
 """
 
@@ -168,7 +170,7 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
     table for native backends, and the full-MPC-step timing of each exact backend.
     """
     from mpcbench.backends.registry import available_solvers, get_solver, solver_class
-    from mpcbench.bench.raw_calls import make_raw
+    from mpcbench.bench.raw_calls import measure_overhead
 
     if names is None:
         names = [n for n in available_solvers()
@@ -188,36 +190,11 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
         if cls.kind is Kind.EXACT_QP:
             steps.append(_full_step(name, seq))
             if include_raw:
-                raw = make_raw(name, b.options)
-                if raw is not None:
-                    over.append(_overhead(name, b, raw, seq))
+                row = measure_overhead(name, b, seq.qps)
+                if row is not None:
+                    over.append(row)
     table = pd.DataFrame(rows)
     return table, pd.DataFrame(over), pd.DataFrame(steps)
-
-
-def _overhead(name, backend, raw, seq: RecordedSequence) -> dict:
-    """Median per-call time of mpcbench's warm call and of the raw native call, interleaved
-    QP by QP so that machine noise hits both alike. The order alternates from one QP to the
-    next: whichever call comes first after the other solver's workspace was touched pays
-    for the cache misses (about 15 % for DAQP here), so a fixed order would bias the ratio."""
-    backend.reset()
-    raw.reset()
-    for qp in seq.qps[:20]:
-        backend.solve(qp)
-        raw.solve(qp)
-    backend.reset()
-    raw.reset()
-    t_mb: list[float] = []
-    t_raw: list[float] = []
-    calls = [(backend.solve, t_mb), (raw.solve, t_raw)]
-    for k, qp in enumerate(seq.qps):
-        for solve, times in (calls if k % 2 == 0 else calls[::-1]):
-            t0 = time.perf_counter()
-            solve(qp)
-            times.append(time.perf_counter() - t0)
-    m_mb, m_raw = float(np.median(t_mb)), float(np.median(t_raw))
-    return {"backend": name, "mpcbench_median_us": 1e6 * m_mb, "raw_median_us": 1e6 * m_raw,
-            "ratio": m_mb / m_raw, "target": "<= 1.15"}
 
 
 def _full_step(name: str, seq: RecordedSequence) -> dict:
@@ -256,8 +233,14 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
              "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds.", "",
              table.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(overhead):
-        lines += ["## mpcbench call against the raw native call (warm, interleaved, order "
-                  "alternating)", "", overhead.to_markdown(index=False, floatfmt=".3g"), ""]
+        lines += ["## mpcbench call against the raw native calls", "",
+                  "`backend.solve(qp)` (warm: the backend's state, no warm-start point) against "
+                  "the library's update API (set up once, update, solve) and, for DAQP, the "
+                  "plainest call `daqp.solve(H, f, A, bupper, blower, sense)`, each timed from "
+                  "call to return, interleaved QP by QP in every order, the sequence solved "
+                  "`repeats` times: medians over the QPs, median over the passes; wrapper = "
+                  "mpcbench's median minus the reference's (worst pass beside it).", "",
+                  overhead.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(steps):
         best = steps.sort_values("step_median_us").iloc[0]
         lines += ["## Full MPC step (QP build + warm solve)", "",

@@ -1,20 +1,28 @@
 """The same libraries called directly, for the overhead measurement of ``bench-qp``.
 
-Each class solves dense MPC QPs the way a user writing against the library would:
+Each update-API class solves dense MPC QPs the way a user writing against the library would:
 set up once, then update the values that change (H, g, bounds; A is one fixed
 object in MPC) and solve, with the settings of the mpcbench backend it is
 compared with. No scoring, no status mapping, no copies: the floor under
-mpcbench's call.
+mpcbench's call. The library is imported once, at setup, as a user imports it once.
+For DAQP there is also the plainest call of all, :class:`PlainDAQP`:
+``daqp.solve(H, f, A, bupper, blower, sense)`` on every QP, no workspace kept.
+
+:func:`measure_overhead` times mpcbench's call against these references on one QP
+sequence, interleaved; its result is the wrapper cost ``bench-qp`` reports.
 """
 
 from __future__ import annotations
+
+import itertools
+import time
 
 import numpy as np
 import scipy.sparse as sp
 
 from mpcbench.backends.silence import silenced_stdout
 
-__all__ = ["make_raw"]
+__all__ = ["PlainDAQP", "make_plain", "make_raw", "measure_overhead"]
 
 
 def _upper_pattern(n: int):
@@ -40,9 +48,9 @@ class _Raw:
 
 class RawOSQP(_Raw):
     def solve(self, qp):
-        import osqp
-
         if self.s is None:
+            import osqp
+
             n = qp.n
             rows, indptr, self.flat = _upper_pattern(n)  # the MPC Hessian is dense
             P = sp.csc_matrix((np.take(qp.H, self.flat), rows, indptr), shape=(n, n))
@@ -61,27 +69,56 @@ class RawOSQP(_Raw):
         return self.s.solve(raise_error=False).x
 
 
+def _daqp_settings(o) -> dict:
+    return {"primal_tol": o.primal_tol, "dual_tol": o.dual_tol, "iter_limit": o.iter_limit,
+            "time_limit": o.time_limit}
+
+
 class RawDAQP(_Raw):
+    """``daqp.Model``: setup once, then ``update(H, f, bupper, blower)`` and ``solve()``.
+    DAQP reads infinite bounds itself (the same bits as bounds clipped to its 1e30)."""
+
     def solve(self, qp):
+        if self.s is None:
+            import daqp
+
+            self.s = daqp.Model()
+            self.s.settings = _daqp_settings(self.o)
+            self.s.setup(qp.H, qp.g, qp.A, qp.ub, qp.lb, np.zeros(qp.m, dtype=np.intc))
+        else:
+            self.s.update(H=qp.H, f=qp.g, bupper=qp.ub, blower=qp.lb)
+        return self.s.solve()[0]
+
+
+class PlainDAQP:
+    """The plainest call: ``daqp.solve(H, f, A, bupper, blower, sense)`` on every QP, with the
+    backend's settings as keywords and no workspace kept (a fresh setup, cold active set).
+    ``sense`` is made once from the first QP's equality rows (an MPC keeps its row kinds);
+    ``daqp.solve`` is looked up on the module at every call, as a user's code does."""
+
+    def __init__(self, options):
         import daqp
 
-        bu, bl = np.minimum(qp.ub, 1e30), np.maximum(qp.lb, -1e30)
-        if self.s is None:
-            self.s = daqp.Model()
-            o = self.o
-            self.s.settings = {"primal_tol": o.primal_tol, "dual_tol": o.dual_tol,
-                               "iter_limit": o.iter_limit, "time_limit": o.time_limit}
-            self.s.setup(qp.H, qp.g, qp.A, bu, bl, np.zeros(qp.m, dtype=np.intc))
-        else:
-            self.s.update(H=qp.H, f=qp.g, bupper=bu, blower=bl)
-        return self.s.solve()[0]
+        self.daqp = daqp
+        self.settings = _daqp_settings(options)
+        self.sense: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Nothing is kept between calls but ``sense``, made for the QP's rows."""
+
+    def solve(self, qp):
+        sense = self.sense
+        if sense is None or sense.size != qp.m:
+            sense = self.sense = np.where(qp.lb == qp.ub, 5, 0).astype(np.intc)
+        return self.daqp.solve(qp.H, qp.g, qp.A, qp.ub, qp.lb, sense, **self.settings)[0]
 
 
 class RawProxQP(_Raw):
     def solve(self, qp):
-        from proxsuite import proxqp
-
         if self.s is None:
+            from proxsuite import proxqp
+
+            self.warm = getattr(proxqp.InitialGuess, self.o.previous_result.upper())
             self.s = proxqp.dense.QP(qp.n, 0, qp.m)
             st, o = self.s.settings, self.o
             st.eps_abs, st.eps_rel, st.max_iter, st.verbose = \
@@ -93,17 +130,16 @@ class RawProxQP(_Raw):
             self.s.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         else:
             self.s.update(H=qp.H, g=qp.g, l=qp.lb, u=qp.ub)
-            self.s.settings.initial_guess = getattr(proxqp.InitialGuess,
-                                                    self.o.previous_result.upper())
+            self.s.settings.initial_guess = self.warm
         self.s.solve()
         return self.s.results.x
 
 
 class RawPIQP(_Raw):
     def solve(self, qp):
-        import piqp
-
         if self.s is None:
+            import piqp
+
             self.s = piqp.DenseSolver()
             st, o = self.s.settings, self.o
             st.eps_abs, st.eps_rel, st.max_iter, st.verbose = \
@@ -117,10 +153,10 @@ class RawPIQP(_Raw):
 
 class RawClarabel(_Raw):
     def solve(self, qp):
-        import clarabel
-
         b = np.concatenate([qp.ub, -qp.lb])
         if self.s is None:
+            import clarabel
+
             n = qp.n
             cols_u, rows_u = np.tril_indices(n)
             self.pflat = rows_u * n + cols_u
@@ -150,3 +186,67 @@ def make_raw(name: str, options):
     (same settings, persistent objects and updates)."""
     cls = _RAW.get(name)
     return None if cls is None else cls(options)
+
+
+_PLAIN = {"daqp": PlainDAQP}
+
+
+def make_plain(name: str, options):
+    """The plainest one-call runner for backend ``name`` (a fresh solve per QP, no workspace),
+    or None where the library has none measured here."""
+    cls = _PLAIN.get(name)
+    return None if cls is None else cls(options)
+
+
+def _median_us(times) -> float:
+    return 1e6 * float(np.median(times))
+
+
+def measure_overhead(name: str, backend, qps, *, repeats: int = 5, warmup: int = 20) -> dict | None:
+    """The wrapper cost of mpcbench's call ``backend.solve(qp)`` (warm: the backend's own state,
+    no warm-start point) against the raw update-API call and, where there is one, the plainest
+    call, on the QP sequence ``qps``; None if ``name`` has no raw counterpart.
+
+    Each call is timed alone with ``perf_counter``, from before the call to after it returns.
+    The calls are interleaved QP by QP so that machine noise hits all alike, in an order that
+    runs through every permutation from one QP to the next: whichever call comes first after
+    another solver's workspace was touched pays for the cache misses (about 15 % for DAQP here),
+    so a fixed order would bias the ratio. The sequence is solved ``repeats`` times (every
+    runner reset before each pass, after ``warmup`` untimed QPs); per pass the median over the
+    QPs is taken, and the row reports the median over the passes of each call's median, the
+    wrapper cost as the difference of those medians (us) and as their ratio, and the worst pass.
+    """
+    refs = [(label, r) for label, r in (("update_api", make_raw(name, backend.options)),
+                                        ("plain", make_plain(name, backend.options)))
+            if r is not None]
+    if not refs:
+        return None
+    runners = [backend, *(r for _, r in refs)]
+    for r in runners:
+        r.reset()
+    for qp in qps[:warmup]:
+        for r in runners:
+            r.solve(qp)
+    calls = [r.solve for r in runners]
+    orders = list(itertools.permutations(range(len(calls))))
+    medians = np.empty((repeats, len(calls)))
+    for rep in range(repeats):
+        for r in runners:
+            r.reset()
+        times: list[list[float]] = [[] for _ in calls]
+        for k, qp in enumerate(qps):
+            for i in orders[(k + rep) % len(orders)]:
+                solve = calls[i]
+                t0 = time.perf_counter()
+                solve(qp)
+                times[i].append(time.perf_counter() - t0)
+        medians[rep] = [_median_us(t) for t in times]
+    mid = np.median(medians, axis=0)
+    row: dict = {"backend": name, "qps": len(qps), "repeats": repeats, "mpcbench_us": mid[0]}
+    for j, (label, _) in enumerate(refs, start=1):
+        excess = medians[:, 0] - medians[:, j]
+        row |= {f"{label}_us": mid[j], f"wrapper_vs_{label}_us": mid[0] - mid[j],
+                f"worst_pass_vs_{label}_us": float(excess.max()),
+                f"ratio_vs_{label}": mid[0] / mid[j]}
+    row["target"] = "wrapper <= 3 us" if name == "daqp" else "ratio <= 1.15"
+    return row
