@@ -132,6 +132,10 @@ class DAQPBackend(Backend):
                 t1 = _clock()
                 x, _, flag, info = model.solve()
                 t2 = _clock()
+                exit_ = self._EXITS.get(flag)
+                if exit_ is not None and exit_[2]:  # _raw, inlined on the MPC step's path
+                    return RawSolution(x, exit_[1], info["iterations"], t1 - t0, t2 - t1, 0,
+                                       {"raw_status": exit_[0], "lam": info["lam"]})
                 return self._raw(flag, info["iterations"], t1 - t0, t2 - t1, info["lam"], x)
             self.reset()
             return self._raw(flag, 0, _clock() - t0, 0.0)
@@ -145,13 +149,14 @@ class DAQPBackend(Backend):
             self.reset()
             model = daqp.Model()
             model.settings = self._settings
-            sense = np.where(lb == ub, 5, 0).astype(np.intc)  # the workspace keeps (and marks) it
-            flag, _ = model.setup(H, qp.g, A, ub, lb, sense, primal_start=warm_start)
+            sense0 = np.where(lb == ub, 5, 0).astype(np.intc)
+            # the workspace keeps (and marks) the array it is given: a copy, the template intact
+            flag, _ = model.setup(H, qp.g, A, ub, lb, sense0.copy(), primal_start=warm_start)
             if flag < 0:
                 return self._raw(flag, 0, _clock() - t0, 0.0)
-            self._model, self._key, self._eq, self._sense0 = model, key, eq, sense.copy()
-            has_eq = bool(sense.any())
-            self._free = (sense == 0) if has_eq else None
+            has_eq = bool(sense0.any())
+            self._model, self._key, self._eq, self._sense0 = model, key, eq, sense0
+            self._free = (sense0 == 0) if has_eq else None
             self._eq_free = key[0] == "dense" and qp.m > 0 and not has_eq
         else:
             if warm_start is None and qp.H is self._H and qp.A is self._A and qp.m:

@@ -186,8 +186,7 @@ class Backend(abc.ABC):
         elif type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != (qp.n,) \
                 or not _isfinite(x.dot(x)):
             x, status, extras = _checked_point(x, qp.n, status, extras)
-        result = SolveResult(x, status, None, None, raw.iterations, raw.setup_time,
-                             raw.solve_time, 0.0, raw.evaluations, extras, problem=qp)
+        result = _from_raw(raw, x, status, extras, qp)
         result.wall_time = _clock() - t0
         return result
 
@@ -197,6 +196,7 @@ class Backend(abc.ABC):
 
 _clock = time.perf_counter
 _isfinite = math.isfinite
+_from_raw = SolveResult.from_raw
 _F64 = np.dtype(np.float64)
 
 

@@ -13,6 +13,8 @@ import numpy as np
 
 __all__ = ["Kind", "RawSolution", "SolveResult", "Status"]
 
+_new = object.__new__
+
 
 class Status(str, enum.Enum):
     """Normalised solver status."""
@@ -86,8 +88,10 @@ class SolveResult:
     setup_time, solve_time : float
         Seconds spent in the solver's setup/update and in its solve call.
     wall_time : float
-        Seconds of the backend's ``_solve`` call as :meth:`Backend.solve` measures it (setup,
-        update and solve together; the wrapper's own checks and scoring are outside it).
+        Seconds of the :meth:`Backend.solve` call as it measures itself: everything after the
+        problem-type check (the warm-start check, the backend's ``_solve`` with its setup or
+        update and solve, the checks of the answer, this object's construction); the lazy
+        scoring is outside it.
     evaluations : int
         Objective evaluations (metaheuristics; 0 for exact solvers).
     extras : dict
@@ -112,6 +116,25 @@ class SolveResult:
         self._cost = cost
         self._violation = violation
         self._problem = problem
+
+    @classmethod
+    def from_raw(cls, raw: RawSolution, x, status: Status, extras: dict[str, Any],
+                 problem) -> SolveResult:
+        """The result of a checked ``raw`` answer (``x``, ``status`` and ``extras`` as checked),
+        ``wall_time`` 0 until the caller sets it: what :meth:`Backend.solve` builds on every
+        call, without the keyword handling of ``__init__`` (0.3 us less)."""
+        self = _new(cls)
+        self.x = x
+        self.status = status
+        self.iterations = raw.iterations
+        self.setup_time = raw.setup_time
+        self.solve_time = raw.solve_time
+        self.wall_time = 0.0
+        self.evaluations = raw.evaluations
+        self.extras = extras
+        self._cost = self._violation = None
+        self._problem = problem
+        return self
 
     @property
     def cost(self) -> float:
