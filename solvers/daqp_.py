@@ -15,6 +15,13 @@ previous active set. With ``solve(qp, warm_start=x)`` the initial active set is
 the rows nearly active at ``x`` instead (``primal_start=x`` at setup, the same
 set as ``sense`` flags on an update). If a warm-started solve fails (e.g. an
 overdetermined initial set), it is repeated cold.
+
+**The call.** Bounds go to DAQP as they are: it reads an infinite side itself, with the same
+bits as a side clipped to its 1e30 (``tests/test_wrapper.py``). On the MPC step's path (no warm
+start, same structure and ``A``) the backend adds to the library's ``update`` and ``solve`` only
+its identity checks, three clock reads and the packing of the answer, about 1 us; the warm
+start's working set comes from the flags the workspace was set up with (equality rows), not
+recomputed from the bounds.
 """
 
 from __future__ import annotations

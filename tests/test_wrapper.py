@@ -21,10 +21,15 @@ daqp = pytest.importorskip("daqp")
 
 
 @pytest.fixture(scope="module")
-def seed_qps():
+def seed_sequence():
     from mpcbench.bench.qp import record_qps
 
-    return record_qps(120, "seed").qps
+    return record_qps(120, "seed")
+
+
+@pytest.fixture(scope="module")
+def seed_qps(seed_sequence):
+    return seed_sequence.qps
 
 
 def _old_sense_at(x, A, lb, ub, tol=1e-7):
@@ -158,3 +163,14 @@ def test_the_overhead_row_reports_the_wrapper_against_both_references(seed_qps):
     if osqp_row is not None:  # no plain call measured for OSQP: its columns are absent
         assert "plain_us" not in osqp_row and osqp_row["update_api_us"] > 0
     assert measure_overhead("quadprog-none", backend, seed_qps[:5]) is None
+
+
+def test_bench_qp_prints_the_wrapper_against_both_references_in_one_run(seed_sequence):
+    from mpcbench.bench.qp import bench_qp, format_report
+
+    table, overhead, steps = bench_qp(seed_sequence, ["daqp"])
+    assert list(overhead["backend"]) == ["daqp"] and overhead.columns[-1] == "target"
+    text = format_report(seed_sequence, table, overhead, steps)
+    for column in ("update_api_us", "wrapper_vs_update_api_us", "ratio_vs_update_api", "plain_us",
+                   "wrapper_vs_plain_us", "ratio_vs_plain"):
+        assert column in text and np.isfinite(overhead[column].iloc[0])

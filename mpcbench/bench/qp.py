@@ -194,7 +194,10 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
                 if row is not None:
                     over.append(row)
     table = pd.DataFrame(rows)
-    return table, pd.DataFrame(over), pd.DataFrame(steps)
+    overhead = pd.DataFrame(over)
+    if len(overhead):  # the plainest call's columns (DAQP's only) before the target
+        overhead = overhead[[c for c in overhead.columns if c != "target"] + ["target"]]
+    return table, overhead, pd.DataFrame(steps)
 
 
 def _full_step(name: str, seq: RecordedSequence) -> dict:
