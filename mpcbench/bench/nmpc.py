@@ -19,13 +19,17 @@ true parameters equal to the believed ones) and are compared on:
   ``[transient, duration]`` on the 1 kHz samples
   (:func:`mpcbench.simulation.metrics.compute_metrics`), ``rmse`` the norm of the three;
   ``rmse_ratio*``: the same divided by IPOPT's
-  (the target is an RTI ratio within 1.10).
+  (the target is an RTI ratio within 1.10); ``time_ratio_qrqp``: ``median_ms`` divided by
+  that of ``rti-qrqp`` (the RTI with CasADi's qrqp on the original form, the default before
+  the stage-structured QP).
 - ``max_distance_to_ipopt`` (m): largest distance between the method's position
   trajectory and IPOPT's over the whole run.
 
 Rows are the methods (``ipopt``, ``rti``) with their default options, i.e. with
-disturbance estimation (offset-free NMPC); ``compare=True`` (``--compare``) adds
-``ipopt-no-est`` and ``rti-no-est``, the same methods with
+disturbance estimation (offset-free NMPC), and ``rti-qrqp`` (the RTI's QP by CasADi's qrqp on
+the original form, one whole-horizon linearisation); ``compare=True`` (``--compare``) adds
+``rti-hpipm`` (HPIPM for every QP, no Riccati first), ``rti-vm`` (the linearisation in CasADi's
+SX virtual machine), and ``ipopt-no-est`` and ``rti-no-est``, the same methods with
 ``disturbance_estimation=False`` (the plain NMPC, no integral action).
 
 Run ``mpcbench bench-nmpc [--duration 20] [--disturbance seed] [--kappa 0.05] [--compare]``.
@@ -61,7 +65,16 @@ def _disturbance(d: Disturbance | str | None) -> Disturbance | None:
     raise ParameterError(f"disturbance must be None, 'none', 'seed' or a Disturbance, got {d!r}")
 
 
-def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "rti"),
+#: rows that are a method with other options: label -> (method, options)
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "rti-qrqp": ("rti", {"qpsol": "qrqp"}),
+    "rti-hpipm": ("rti", {"riccati": False}),
+    "rti-vm": ("rti", {"codegen": False}),
+}
+
+
+def bench_nmpc(duration: float = 20.0, *,
+               methods: tuple[str, ...] = ("ipopt", "rti", "rti-qrqp"),
                reference: Reference | None = None, disturbance: Disturbance | str | None = None,
                plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
                transient: float = 5.0, dt: float = 1e-3, compare: bool = False,
@@ -73,8 +86,11 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     duration : float
         Simulated time per run (s).
     methods : tuple of str
-        NMPC methods, ``"ipopt"`` and/or ``"rti"``; the ratios are against ``"ipopt"``
-        (NaN without it).
+        NMPC methods (``"ipopt"``, ``"rti"``, any NMPC backend's short name) or variants
+        (:data:`VARIANTS`: ``"rti-qrqp"``, the RTI's QP by CasADi's qrqp on the original form;
+        ``"rti-hpipm"``, HPIPM for every QP, no Riccati first; ``"rti-vm"``, the linearisation
+        in CasADi's SX virtual machine); the RMSE ratios are against ``"ipopt"`` and the time
+        ratios against ``"rti-qrqp"`` (NaN without them).
     reference : Reference, optional
         Default: the seed's :class:`~mpcbench.model.references.Helix`.
     disturbance : Disturbance, "seed", "none" or None
@@ -86,9 +102,8 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     dt : float
         Simulator step (s).
     compare : bool
-        Also run every method with ``disturbance_estimation=False`` (rows ``<method>-no-est``),
-        and the RTI with its linearisation in CasADi's SX virtual machine instead of generated C
-        (row ``rti-vm``).
+        Also run ``ipopt`` and ``rti`` with ``disturbance_estimation=False`` (rows
+        ``<method>-no-est``), and the variants ``rti-hpipm`` and ``rti-vm``.
     **options
         NMPC options shared by both methods (``horizon``, ``step``, weights...).
 
@@ -102,11 +117,17 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     reference = reference or Helix()
     dist = _disturbance(disturbance)
     rows, logs = [], {}
-    runs: list[tuple[str, str, dict[str, Any]]] = [(m, m, {}) for m in methods]
+    def run(label: str) -> tuple[str, str, dict[str, Any]]:
+        method, extra = VARIANTS.get(label, (label, {}))
+        return label, method, extra
+
+    labels = list(methods)
     if compare:
-        runs += [(f"{m}-no-est", m, {"disturbance_estimation": False}) for m in methods]
-        if "rti" in methods:  # the linearisation in CasADi's SX virtual machine, side by side
-            runs.append(("rti-vm", "rti", {"codegen": False}))
+        labels += [v for v in ("rti-hpipm", "rti-vm") if v not in labels]
+    runs = [run(m) for m in labels]
+    if compare:
+        runs += [(f"{m}-no-est", m, {"disturbance_estimation": False})
+                 for m in ("ipopt", "rti") if m in methods]
     for label, method, extra in runs:
         ctrl = make_nmpc(method, believed=believed, **{**options, **extra})
         step_times: list[float] = []
@@ -152,6 +173,8 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     for col in ("rmse_x", "rmse_y", "rmse_z", "rmse"):
         base = df.loc["ipopt", col] if "ipopt" in df.index else math.nan
         df[f"{col.replace('rmse', 'rmse_ratio')}"] = df[col] / base
+    base = df.loc["rti-qrqp", "median_ms"] if "rti-qrqp" in df.index else math.nan
+    df["time_ratio_qrqp"] = df["median_ms"] / base
     if "ipopt" in logs:
         ref_pos = logs["ipopt"].state[:, :3]
         dists = []
@@ -168,9 +191,9 @@ def bench_nmpc(duration: float = 20.0, *, methods: tuple[str, ...] = ("ipopt", "
     return df
 
 
-TABLE_COLUMNS = ["status", "median_ms", "p95_ms", "max_ms", "first_ms", "step_median_ms",
-                 "step_p95_ms", "iterations_mean", "fallbacks", "rmse_x", "rmse_y", "rmse_z",
-                 "rmse_ratio", "max_distance_to_ipopt"]
+TABLE_COLUMNS = ["status", "median_ms", "time_ratio_qrqp", "p95_ms", "max_ms", "first_ms",
+                 "step_median_ms", "step_p95_ms", "iterations_mean", "fallbacks", "rmse_x",
+                 "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
 
 
 def format_table(df: pd.DataFrame) -> str:

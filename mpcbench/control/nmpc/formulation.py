@@ -44,7 +44,27 @@ from mpcbench.control.nmpc.options import NMPCOptions
 from mpcbench.errors import ParameterError
 from mpcbench.model.params import QuadrotorParams
 
-__all__ = ["NMPCFormulation", "NMPCProblem"]
+__all__ = ["NMPCFormulation", "NMPCProblem", "state_residual", "torque_offsets"]
+
+
+def state_residual(o: NMPCOptions, x, r, scale: float):
+    """The state cost's weighted residual at node state ``x`` and reference ``r`` (CasADi)."""
+    import casadi as ca
+
+    V = casadi_rotation(x[3], x[4], x[5]) @ x[6:9]
+    return ca.vertcat(math.sqrt(scale * o.w_position) * (x[0:3] - r[0:3]),
+                      math.sqrt(scale * o.w_tilt) * (x[3:5] - r[6:8]),
+                      math.sqrt(scale * o.w_yaw) * (x[5] - r[8]),
+                      math.sqrt(scale * o.w_velocity) * (V - r[3:6]),
+                      math.sqrt(scale * o.w_rates) * (x[9:12] - r[9:12]))
+
+
+def torque_offsets(params: QuadrotorParams, dist):
+    """Rotor-thrust offsets that cancel the disturbance torque ``dist[3:6]`` at zero collective
+    change (the torque part of the steady-state target; zero without a disturbance; CasADi)."""
+    import casadi as ca
+
+    return ca.DM(np.linalg.inv(params.mixer)[:, 1:4]) @ (-dist[3:6])
 
 
 class NMPCFormulation:
@@ -84,26 +104,16 @@ class NMPCFormulation:
         dist = ca.SX.sym("dist", ND)
         R = ca.SX.sym("ref", NREF, N + 1)
         p = ca.vertcat(x_meas, u_prev, dist, ca.vec(R))
-        # rotor-thrust offsets that cancel the disturbance torque at zero collective change
-        # (the torque part of the steady-state target; zero without a disturbance)
-        counter = ca.DM(np.linalg.inv(P.mixer)[:, 1:4]) @ (-dist[3:6])
-
-        def state_residual(x, r, scale):
-            V = casadi_rotation(x[3], x[4], x[5]) @ x[6:9]
-            return ca.vertcat(math.sqrt(scale * o.w_position) * (x[0:3] - r[0:3]),
-                              math.sqrt(scale * o.w_tilt) * (x[3:5] - r[6:8]),
-                              math.sqrt(scale * o.w_yaw) * (x[5] - r[8]),
-                              math.sqrt(scale * o.w_velocity) * (V - r[3:6]),
-                              math.sqrt(scale * o.w_rates) * (x[9:12] - r[9:12]))
+        counter = torque_offsets(P, dist)
 
         res, defects = [], [X[0] - x_meas]
         su, sd = math.sqrt(h * o.w_thrust), math.sqrt(h * o.w_thrust_rate) / h
         for k in range(N):
             r = R[:, k]
-            res += [state_residual(X[k], r, h), su * (U[k] - r[12] - counter),
+            res += [state_residual(o, X[k], r, h), su * (U[k] - r[12] - counter),
                     sd * (U[k] - (u_prev if k == 0 else U[k - 1]))]
             defects.append(self.Fd(X[k], U[k], dist) - X[k + 1])
-        res.append(state_residual(X[N], R[:, N], h * o.terminal_factor))
+        res.append(state_residual(o, X[N], R[:, N], h * o.terminal_factor))
         r_all = ca.vertcat(*res)
         g = ca.vertcat(*defects)
         J = ca.sumsqr(r_all)

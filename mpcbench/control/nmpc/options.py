@@ -24,6 +24,11 @@ class NMPCOptions:
     """Number of shooting intervals N."""
     step: float = 0.05
     """Interval length h (s); also the controller period."""
+    horizon_time: float = 0.0
+    """The horizon in seconds, ``N h``; when positive it sets ``horizon`` to
+    ``horizon_time / step``, which must be a whole number (the NMPC at 100 Hz with the
+    default's 1 s preview: ``step = 0.01, horizon_time = 1.0``, N = 100). 0: ``horizon`` as
+    given. Giving both is an error unless they agree."""
     substeps: int = 1
     """RK4 steps per interval."""
     w_position: float = 10.0
@@ -60,6 +65,20 @@ class NMPCOptions:
             raise ValueError(f"horizon must be at least 1, got {self.horizon}")
         if not (self.step > 0 and math.isfinite(self.step)):
             raise ValueError(f"step must be positive (s), got {self.step!r}")
+        if not (self.horizon_time >= 0 and math.isfinite(self.horizon_time)):
+            raise ValueError(f"horizon_time must be non-negative and finite (s), got "
+                             f"{self.horizon_time!r}")
+        if self.horizon_time > 0:
+            n = self.horizon_time / self.step
+            N = round(n)
+            if N < 1 or abs(n - N) > 1e-9 * max(1.0, n):
+                raise ValueError(f"horizon_time ({self.horizon_time} s) must be a whole, positive "
+                                 f"number of steps of {self.step} s, got {n:.6g}")
+            default = next(f.default for f in fields(NMPCOptions) if f.name == "horizon")
+            if self.horizon not in (default, N):
+                raise ValueError(f"horizon ({self.horizon}) disagrees with horizon_time / step "
+                                 f"({self.horizon_time} / {self.step} = {N}); give one of them")
+            object.__setattr__(self, "horizon", N)
         if self.substeps < 1:
             raise ValueError(f"substeps must be at least 1, got {self.substeps}")
         for f in fields(NMPCOptions):
