@@ -201,7 +201,7 @@ class NMPCRTI(NMPCBackend):
         n_iter = o.init_iterations if cold else 1
         t_lin = t_qp = 0.0
         step = math.inf
-        qp_iters = 0
+        qp_iters = riccati_qps = 0
         status = Status.ITERATION_LIMIT if cold else Status.OPTIMAL
         raw = ""
         t0 = time.perf_counter()
@@ -212,6 +212,7 @@ class NMPCRTI(NMPCBackend):
             t_qp += tq
             raw = str(st.get("return_status", ""))
             qp_iters += int(st.get("iter_count", 0) or 0)
+            riccati_qps += raw == "riccati"
             if dw is None or not np.all(np.isfinite(dw)):
                 status = Status.ERROR
                 if dw is not None:  # the QP solver's word is not why it failed
@@ -226,6 +227,7 @@ class NMPCRTI(NMPCBackend):
         t1 = time.perf_counter()
         return RawSolution(w if status is not Status.ERROR else None, status, it, setup, t1 - t0,
                            extras={"raw_status": raw, "step_norm": step, "qp_iterations": qp_iters,
+                                   "riccati_qps": riccati_qps, "qps": it,
                                    "linearise_time": t_lin, "qp_time": t_qp, "cold": cold,
                                    "engine": self.engine, "qpsol": o.qpsol,
                                    "lam_x": lam_x, "lam_g": lam_g})
