@@ -1,13 +1,18 @@
 """Backend ``nmpc-rti``: a hand-rolled real-time iteration on the NMPC's NLP.
 
-One Gauss-Newton SQP step per controller step. The QP of the linearisation (Hessian
-``2 J_r' J_r``, gradient ``2 J_r' r``, constraint Jacobian and residuals) is one CasADi
-Function built once, compiled to C and cached by default (``codegen``,
-:mod:`mpcbench.control.nmpc.codegen`: about 5 times faster than CasADi's SX virtual machine at
-N = 20, which it falls back to without a C compiler); the QP is solved by one persistent
-CasADi ``conic`` (``qrqp``, a sparse active-set method, by default; ``osqp`` optional). Its
-first call without a warm start (the start of a run) iterates the same SQP to convergence.
-The multipliers of each QP are returned in ``extras`` for the controller's dual warm start.
+One Gauss-Newton SQP step per controller step. By default (``qpsol="hpipm"``) on the
+stage-structured form of the NLP (:mod:`mpcbench.control.nmpc.structured`: the state augmented
+with the previous input), whose linearisation is one stage Function mapped over the horizon,
+compiled to C once and cached (``codegen``, :mod:`mpcbench.control.nmpc.codegen`; CasADi's SX
+virtual machine without a C compiler), evaluated through a ``FunctionBuffer`` into
+preallocated arrays; each QP is solved first by a Riccati recursion without the thrust bounds
+(:mod:`mpcbench.control.nmpc.riccati`: the QP's solution whenever it keeps within them) and by
+HPIPM (CasADi's ``hpipm`` conic) when it does not. ``qpsol="qrqp"`` (CasADi's sparse active
+set) or ``"osqp"`` solve the original form's QP (one whole-horizon linearisation, whose C code
+takes tens of seconds to compile at N = 20). Measured by ``mpcbench bench-nmpc`` at N = 20:
+0.23 ms per step median against 1.68 ms with qrqp, the same closed loop to 1e-9 m. The first
+call without a warm start (the start of a run) iterates the same SQP to convergence. The
+multipliers of each QP are returned in ``extras`` for the controller's dual warm start.
 """
 
 from __future__ import annotations
@@ -25,6 +30,11 @@ from mpcbench.control.nmpc.riccati import solve_lq
 from mpcbench.control.nmpc.structured import NZ, StagedOCP
 
 __all__ = ["NMPCRTI", "NMPCRTIOptions"]
+
+
+def _view(a: np.ndarray) -> memoryview:
+    """A writable view of a contiguous array, as CasADi's ``FunctionBuffer`` takes it."""
+    return memoryview(a)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -116,12 +126,12 @@ class NMPCRTI(NMPCBackend):
         fn = self._blocks
         self._buf, self._trigger = fn.buffer()
         self._y_in, self._p_in = np.zeros(ocp.n), np.zeros(ocp.formulation.n_par)
-        self._buf.set_arg(0, memoryview(self._y_in))
-        self._buf.set_arg(1, memoryview(self._p_in))
+        self._buf.set_arg(0, _view(self._y_in))
+        self._buf.set_arg(1, _view(self._p_in))
         outs = []
         for i in range(fn.n_out()):
             out = np.zeros(fn.sparsity_out(i).shape, order="F")
-            self._buf.set_res(i, memoryview(out.reshape(-1, order="F")))
+            self._buf.set_res(i, _view(out.reshape(-1, order="F")))
             outs.append(out)
         N, nz = ocp.N, NZ
         ny = nz + 4

@@ -10,6 +10,9 @@ The pieces, one module each:
 - ``formulation``: the multiple-shooting NLP (:class:`NMPCFormulation`) and one step's
   problem (:class:`NMPCProblem`, what an NMPC backend receives);
 - ``preview``: the reference sampled over the horizon (:func:`reference_preview`);
+- ``structured``: the NLP in stage-structured form (:class:`~mpcbench.control.nmpc.structured.
+  StagedOCP`, the state augmented with the previous input) for HPIPM and the Riccati recursion
+  (``riccati``);
 - ``backend``: :class:`NMPCBackend`, the base of the NMPC backends (the built-in
   ``nmpc-ipopt`` and ``nmpc-rti`` live in the plugin package, as every backend does);
 - ``estimator``: the disturbance observer of offset-free NMPC (:class:`DisturbanceEstimator`);
@@ -65,8 +68,10 @@ disturbance estimation on. On the seed's helix from rest they pitch up to about
 3e-6 m after 5 s (2.5e-4 m without estimation); a 1 m step in x, y, z overshoots
 by under 1 %. Measured on the 2-core development machine
 (``python -m mpcbench.bench.nmpc``): IPOPT about 6-12 ms per solve (1.3 iterations
-on average), the RTI about 1.9 ms (median; the whole controller step, estimate and
-preview included, about 2.5 ms) with the same tracking.
+on average), the RTI about 0.23 ms (median, on the stage-structured form:
+``structured``, ``riccati``; 1.7 ms with qrqp on the original form) with the same tracking.
+At 100 Hz with the same 1 s horizon (``step=0.01, horizon_time=1.0``, N = 100) the RTI takes
+about 0.9 ms per step.
 """
 
 from mpcbench.control.nmpc.backend import NMPCBackend

@@ -217,7 +217,8 @@ class StagedOCP:
             yv, p = ca.SX.sym("y", self.n), ca.SX.sym("p", f.n_par)
             R = ca.reshape(p[NZ + ND:], NREF, N + 1)
             d = p[NZ:NZ + ND]
-            J, g = 0, [yv[:NZ] - p[:NZ]]
+            J: Any = 0
+            g = [yv[:NZ] - p[:NZ]]
             for k in range(N):
                 res, fz = self.stage_fn(yv[k * NY:(k + 1) * NY], R[:, k], d)
                 J += ca.sumsqr(res)
