@@ -89,6 +89,9 @@ BASE_METRICS: tuple[Metric, ...] = (
     _m("t_end", "s", _R, _A, False, "simulated time at which the run ended"),
     _m("wall_time", "s", _R, _A, True,
        "wall-clock time of the whole run (set up, simulate, score)"),
+    _m("real_time_factor", "", _R, _A, True,
+       "simulated seconds per wall-clock second of the run: t_end / wall_time (> 1: faster "
+       "than real time)"),
 )
 
 

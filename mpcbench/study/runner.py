@@ -162,6 +162,8 @@ def execute_run(spec: RunSpec, inline: bool = False) -> dict[str, Any]:
         row.update(status="error", reason=f"{type(exc).__name__} raised inside the run: {exc}",
                    traceback=traceback.format_exc(limit=5))
     row["wall_time"] = time.perf_counter() - t0
+    if isinstance(row.get("t_end"), float) and row["wall_time"] > 0:
+        row["real_time_factor"] = row["t_end"] / row["wall_time"]
     row["spec_hash"] = spec_hash(spec)
     row["spec"] = spec_dict(spec)
     return {"row": row, "trace": trace}
