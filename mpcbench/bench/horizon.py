@@ -239,6 +239,20 @@ def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *,
             "status", "failures", "build_median_us", "solve_median_us", "step_median_us",
             "step_p95_us"]
     t = df.reindex(columns=cols)
+    sparse = df[(df.formulation == "sparse") & df.get("build_median_us", pd.Series(
+        dtype=float)).notna()] if "build_median_us" in df else df.iloc[:0]
+    per_stage = ""
+    if len(sparse):
+        big = sparse[sparse.Np == sparse.Np.max()]
+        per = (big["build_median_us"] / big["Np"]).median()
+        per_stage = (f"Sparse build per stage: {per:.2f} us at N_p = {int(big.Np.max())} (median "
+                     f"over backends and N_c; target <= 5 us).")
+    best = []
+    ok = df[df.get("status", pd.Series(dtype=str)) == "ok"] if "status" in df else df.iloc[:0]
+    for (nc, Np), g in ok.groupby(["nc", "Np"], sort=True):
+        r = g.loc[g["step_median_us"].idxmin()]
+        best.append({"nc": nc, "Np": Np, "fastest": f"{r.backend} ({r.formulation})",
+                     "step_median_us": r.step_median_us})
     lines = [f"# Horizon scaling (open loop, {steps} recorded steps per configuration, "
              f"budget {cap:g} s each)", "",
              "Median MPC step = QP build + warm solve, in us; `qp_bytes`: one QP's arrays. "
@@ -246,6 +260,10 @@ def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *,
              "## Growth exponents (median step time ~ N_p^k)", "",
              tabulate(fits, headers="keys", tablefmt="github", showindex=False,
                       floatfmt=".2f"), "",
+             per_stage, "",
+             "## The fastest backend and formulation per horizon", "",
+             tabulate(pd.DataFrame(best), headers="keys", tablefmt="github", showindex=False,
+                      floatfmt=".4g"), "",
              "## Condensed/sparse crossover", "",
              "The smallest N_p from which the sparse formulation's step is faster than the "
              "condensed one at every larger horizon run (empty: never).", "",

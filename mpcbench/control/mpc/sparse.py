@@ -16,7 +16,7 @@ term or offset: ``cost(z)`` is J itself. The sparsity pattern is fixed by ``(Np,
 6 x 6 blocks are stored whole, so a zero in ``A`` never changes it) and built once; a step
 writes the ``72 Np``-odd model entries into a copy of the constant data, sets the first stage's
 right-hand side and the velocity bounds: O(N) time and memory
-(``mpcbench bench-qp --sparse-build`` measures it per stage).
+(``mpcbench bench-horizon`` reports it per stage).
 """
 
 from __future__ import annotations
