@@ -1,6 +1,6 @@
-"""Benchmark of the standalone NMPC: IPOPT to convergence against the real-time iteration.
+"""Benchmark of the standalone NMPC: IPOPT and fatrop to convergence, the real-time iteration.
 
-Both methods run, one after the other in one process, the same closed loop
+Every method runs, one after the other in one process, the same closed loop
 (default: the seed's helix from rest at the origin, no disturbance, the plant's
 true parameters equal to the believed ones) and are compared on:
 
@@ -21,11 +21,11 @@ true parameters equal to the believed ones) and are compared on:
   ``rmse_ratio*``: the same divided by IPOPT's
   (the target is an RTI ratio within 1.10); ``time_ratio_qrqp``: ``median_ms`` divided by
   that of ``rti-qrqp`` (the RTI with CasADi's qrqp on the original form, the default before
-  the stage-structured QP).
+  the stage-structured QP); ``time_ratio_ipopt``: ``median_ms`` divided by IPOPT's.
 - ``max_distance_to_ipopt`` (m): largest distance between the method's position
   trajectory and IPOPT's over the whole run.
 
-Rows are the methods (``ipopt``, ``rti``) with their default options, i.e. with
+Rows are the methods (``ipopt``, ``fatrop``, ``rti``) with their default options, i.e. with
 disturbance estimation (offset-free NMPC), and ``rti-qrqp`` (the RTI's QP by CasADi's qrqp on
 the original form, one whole-horizon linearisation); ``compare=True`` (``--compare``) adds
 ``rti-hpipm`` (HPIPM for every QP, no Riccati first), ``rti-vm`` (the linearisation in CasADi's
@@ -74,7 +74,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 
 
 def bench_nmpc(duration: float = 20.0, *,
-               methods: tuple[str, ...] = ("ipopt", "rti", "rti-qrqp"),
+               methods: tuple[str, ...] = ("ipopt", "fatrop", "rti", "rti-qrqp"),
                reference: Reference | None = None, disturbance: Disturbance | str | None = None,
                plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
                transient: float = 5.0, dt: float = 1e-3, compare: bool = False,
@@ -175,6 +175,8 @@ def bench_nmpc(duration: float = 20.0, *,
         df[f"{col.replace('rmse', 'rmse_ratio')}"] = df[col] / base
     base = df.loc["rti-qrqp", "median_ms"] if "rti-qrqp" in df.index else math.nan
     df["time_ratio_qrqp"] = df["median_ms"] / base
+    base = df.loc["ipopt", "median_ms"] if "ipopt" in df.index else math.nan
+    df["time_ratio_ipopt"] = df["median_ms"] / base
     if "ipopt" in logs:
         ref_pos = logs["ipopt"].state[:, :3]
         dists = []
@@ -191,9 +193,9 @@ def bench_nmpc(duration: float = 20.0, *,
     return df
 
 
-TABLE_COLUMNS = ["status", "median_ms", "time_ratio_qrqp", "p95_ms", "max_ms", "first_ms",
-                 "step_median_ms", "step_p95_ms", "iterations_mean", "fallbacks", "rmse_x",
-                 "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
+TABLE_COLUMNS = ["status", "median_ms", "time_ratio_qrqp", "time_ratio_ipopt", "p95_ms",
+                 "max_ms", "first_ms", "step_median_ms", "step_p95_ms", "iterations_mean",
+                 "fallbacks", "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
 
 
 def format_table(df: pd.DataFrame) -> str:

@@ -14,7 +14,8 @@ The pieces, one module each:
   StagedOCP`, the state augmented with the previous input) for HPIPM and the Riccati recursion
   (``riccati``);
 - ``backend``: :class:`NMPCBackend`, the base of the NMPC backends (the built-in
-  ``nmpc-ipopt`` and ``nmpc-rti`` live in the plugin package, as every backend does);
+  ``nmpc-ipopt``, ``nmpc-fatrop`` and ``nmpc-rti`` live in the plugin package, as every
+  backend does);
 - ``estimator``: the disturbance observer of offset-free NMPC (:class:`DisturbanceEstimator`);
 - ``controller``: :class:`NMPCController` and :func:`make_nmpc`.
 

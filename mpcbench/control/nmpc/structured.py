@@ -59,6 +59,8 @@ class StagedOCP:
         self.formulation, self.N = f, N
         self.n = NY * N + NZ
         self.ng = NZ * N
+        #: rows of :attr:`nlp`'s ``g`` (the initial state, then the gaps)
+        self.n_g_nlp = NZ * (N + 1)
         su, sd = math.sqrt(h * o.w_thrust), math.sqrt(h * o.w_thrust_rate) / h
 
         y = ca.SX.sym("y", NY)
@@ -209,7 +211,9 @@ class StagedOCP:
     @property
     def nlp(self) -> dict:
         """The NLP in this form as ``nlpsol`` takes it (SX): ``g = [z_0 - z_meas, gap_0, ...,
-        gap_{N-1}]`` in stage order (what fatrop's structure detection reads)."""
+        gap_{N-1}]`` in stage order with ``gap_k = z_{k+1} - F_z(z_k, u_k)`` (the sign fatrop
+        requires; its structure detection reads the initial state as the dynamics of an empty
+        stage 0: :meth:`fatrop_structure`)."""
         if self._nlp is None:
             import casadi as ca
 
@@ -222,7 +226,47 @@ class StagedOCP:
             for k in range(N):
                 res, fz = self.stage_fn(yv[k * NY:(k + 1) * NY], R[:, k], d)
                 J += ca.sumsqr(res)
-                g.append(fz - yv[(k + 1) * NY:(k + 1) * NY + NZ])
+                g.append(yv[(k + 1) * NY:(k + 1) * NY + NZ] - fz)
             J += ca.sumsqr(self.terminal_fn(yv[N * NY:], R[:, N]))
             self._nlp = {"x": yv, "p": p, "f": J, "g": ca.vertcat(*g)}
         return self._nlp
+
+    def fatrop_structure(self) -> dict[str, Any]:
+        """:attr:`nlp`'s stages as fatrop's ``structure_detection = "manual"`` takes them (what
+        ``"auto"`` detects): an empty stage 0 whose dynamics are ``z_0 = z_meas``, then the N
+        stages ``(z_k, u_k)`` and the terminal ``z_N``; no path constraints."""
+        N = self.N
+        return {"N": N + 1, "nx": [0] + [NZ] * (N + 1), "nu": [0] + [NU] * N + [0],
+                "ng": [0] * (N + 2)}
+
+    def nlp_duals_to_stages(self, y: np.ndarray, lam_x: np.ndarray,
+                            lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The original NLP's multipliers (``lam_x``, ``lam_g`` of ``NMPCFormulation.nlp``) as
+        :attr:`nlp`'s, at this layout's point ``y``: the model rows of the gaps change sign
+        (``z_{k+1} - F`` against ``F - x_{k+1}``); the rows of ``v_0 = u_{-1}`` and of the
+        copies ``v_{k+1} = u_k`` have no counterpart and get what stationarity in ``v`` gives,
+        ``2 w_thrust_rate / h (u_k - v_k)`` at stage ``k`` (0 for ``v_N``, which has no cost)."""
+        f, N = self.formulation, self.N
+        lam_y = np.zeros(self.n)
+        lam_y[self._back] = lam_x                                # the copies v: no bounds
+        lam_s = np.zeros(NZ * (N + 1))
+        rate = 2.0 * f.options.w_thrust_rate / f.h
+        Y = np.asarray(y, dtype=np.float64)[:NY * N].reshape(N, NY)
+        vrow = rate * (Y[:, NZ:] - Y[:, NX:NZ])                  # (N, NU): stages 0..N-1
+        rows = lam_s.reshape(N + 1, NZ)
+        rows[0, :NX] = lam_g[:NX]
+        rows[1:, :NX] = -np.asarray(lam_g[NX:], dtype=np.float64).reshape(N, NX)
+        rows[:, NX:] = np.vstack([vrow, np.zeros((1, NU))])
+        return lam_y, lam_s
+
+    def nlp_duals_from_stages(self, lam_y: np.ndarray,
+                              lam_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`nlp`'s multipliers in the original NLP's layout (``lam_x``, ``lam_g``; the
+        copies' rows dropped, the gaps' model rows with the original sign)."""
+        f, N = self.formulation, self.N
+        lam_x = np.asarray(lam_y, dtype=np.float64)[self._back].copy()
+        rows = np.asarray(lam_s, dtype=np.float64).reshape(N + 1, NZ)
+        lam_g = np.empty(f.ng)
+        lam_g[:NX] = rows[0, :NX]
+        lam_g[NX:] = -rows[1:, :NX].ravel()
+        return lam_x, lam_g
