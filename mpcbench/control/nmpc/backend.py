@@ -6,7 +6,8 @@ settings; it receives an :class:`~mpcbench.control.nmpc.formulation.NMPCProblem`
 (``problem_type``), builds its solver once per formulation (:meth:`NMPCBackend._build`, timed
 as setup) and returns the decision vector ``w`` with, in ``extras``, the multipliers
 ``lam_x`` and ``lam_g`` if it has them (the controller shifts them into the next step's dual
-warm start). The built-in ones are ``nmpc-ipopt`` and ``nmpc-rti``.
+warm start). The built-in ones are ``nmpc-ipopt``, ``nmpc-fatrop`` and
+``nmpc-rti``.
 """
 
 from __future__ import annotations
