@@ -25,9 +25,10 @@ from mpcbench.control.base import Controller
 from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.errors import ParameterError
 from mpcbench.model.disturbances import Disturbance, NoDisturbance
-from mpcbench.model.params import P_FMAX, P_FMIN, P_TAU, QuadrotorParams
+from mpcbench.model.params import P_FMAX, P_FMIN, P_G, P_MASS, P_TAU, QuadrotorParams
 from mpcbench.model.plant import N_STATE, nb_rk4
 from mpcbench.model.references import Reference, RefSample
+from mpcbench.model.sensors import KS_COV, SensorModel, nb_accel_input, nb_observe
 from mpcbench.model.smc import (
     C_MODE,
     C_THRUST,
@@ -129,6 +130,11 @@ class SimLog:
     hover_thrust: float = float("nan")   # per rotor, of the true plant (N)
     controller: dict = field(default_factory=dict)
     failure_messages: list[str] = field(default_factory=list)  # see the class doc
+    #: (N, 12) what the controllers saw (the estimator's output), None without a sensor model
+    estimate: np.ndarray | None = None
+    #: (N, 9) the Kalman filter's covariance per axis (p00, p01, p11 for x, y, z) at the
+    #: filter's time (step k - delay), None without a Kalman filter
+    estimate_cov: np.ndarray | None = None
 
     @property
     def diverged(self) -> bool:
@@ -142,9 +148,12 @@ class SimLog:
 
 @nb.njit(cache=True, nogil=True)
 def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,
-            attlog):
+            attlog, sp, noise, ks, est, ulog, elog, plog):
     """Run n_sub inner steps from global inner index k0; log rows k0+1..k0+n_sub.
-    Returns the number of steps completed (< n_sub if the state diverged)."""
+    Returns the number of steps completed (< n_sub if the state diverged). With sensors
+    (``sp`` non-empty) the SMC runs on the estimate ``est`` of step k, and the estimate of
+    step k+1 is made after the plant step."""
+    sensing = sp.shape[0] > 0
     Fc = np.empty(4)
     Fm = np.empty(4)
     xn = np.empty(x.shape[0])
@@ -160,7 +169,7 @@ def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog
             for i in range(3):
                 attlog[k, i] = np.nan
         else:
-            nb_smc(x, j * dt, cmd, pb, gains, dt, cs, Fc)
+            nb_smc(est if sensing else x, j * dt, cmd, pb, gains, dt, cs, Fc)
             for i in range(3):
                 attlog[k, i] = cs[S_ATT + i]
         # physical rotor limits of the true plant
@@ -168,6 +177,8 @@ def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog
             v = Fc[i]
             Fc[i] = pp[P_FMIN] if v < pp[P_FMIN] else (pp[P_FMAX] if v > pp[P_FMAX] else v)
             Fclog[k, i] = Fc[i]
+        if sensing:
+            nb_accel_input(k, Fc, est, pb, dt, ks, ulog, sp[3])
         # first-order motor lag, integrated exactly; RK4 uses the mean thrust over the step
         if tau_m > 0:
             for i in range(4):
@@ -186,15 +197,27 @@ def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog
             xlog[k + 1, i] = xn[i]
             if not math.isfinite(xn[i]):
                 ok = False
+        if sensing and ok:
+            nb_observe(k + 1, xlog, noise, ulog, sp, pb, dt, ks, est)
+            _log_estimate(k + 1, est, ks, elog, plog)
         if not ok or abs(x[3]) > max_tilt or abs(x[4]) > max_tilt:
             return j + 1
     return n_sub
 
 
+@nb.njit(cache=True, nogil=True)
+def _log_estimate(k, est, ks, elog, plog):
+    for i in range(est.shape[0]):
+        elog[k, i] = est[i]
+    for i in range(plog.shape[1]):
+        plog[k, i] = ks[KS_COV + i]
+
+
 def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
              disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
              state0=None, limits: DivergenceLimits | None = None,
-             time_limit: float | None = None) -> SimLog:
+             time_limit: float | None = None, sensors: SensorModel | None = None,
+             seed: int = 0) -> SimLog:
     """Run ``controller`` on the plant along ``reference`` and return a :class:`SimLog`.
 
     Parameters
@@ -215,6 +238,11 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     limits : DivergenceLimits, optional
     time_limit : float, optional
         Wall-clock budget (s); exceeding it ends the run with ``time_limit``.
+    sensors : SensorModel, optional
+        Measurement noise, delay and estimator between plant and controllers
+        (:mod:`mpcbench.model.sensors`); default: the controllers see the true state.
+    seed : int
+        Seed of the measurement noise (with ``sensors``).
     """
     plant = plant or QuadrotorParams()
     disturbance = disturbance or NoDisturbance()
@@ -258,11 +286,24 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     failures: dict[str, int] = {}  # message -> steps, in the order of first occurrence
     cmd_arr = np.zeros(CMD_LEN)
     Fact = np.full(4, plant.hover_thrust)  # rotors spinning at hover when the run starts
+    # the sensors and the estimator (empty arrays without: the kernel then uses the true state)
+    est = x.copy()
+    if sensors is not None:
+        sp, noise = sensors.as_array(), sensors.noise(n_inner + 1, seed)
+        ks = sensors.initial_state(float(pb[P_MASS] * pb[P_G] / 4.0))  # believed hover
+        ulog = np.zeros((n_inner, 3))
+        elog = np.full((n_inner + 1, N_STATE), np.nan)
+        plog = np.full((n_inner + 1, 9), np.nan)
+        nb_observe(0, xlog, noise, ulog, sp, pb, dt, ks, est)
+        _log_estimate(0, est, ks, elog, plog)
+    else:
+        sp, noise, ks = np.zeros(0), np.zeros((1, 12)), np.zeros(0)
+        ulog, elog, plog = np.zeros((1, 3)), np.zeros((1, N_STATE)), np.zeros((1, 9))
 
     status, reason, k_end = ExitStatus.COMPLETED, "", n_outer
     wall0 = time.perf_counter()
     try:
-        controller.reset(reference, x.copy())
+        controller.reset(reference, est.copy())
     except Exception as exc:  # noqa: BLE001 - recorded, never raised
         status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
                                  f"reset: {type(exc).__name__}: {exc}", 0)
@@ -270,7 +311,8 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     for k in range(k_end):
         i0 = k * n_sub
         try:
-            cmd = controller.step(float(outer_t[k]), x.copy(), reference)
+            cmd = controller.step(float(outer_t[k]), (est if sensors is not None else x).copy(),
+                                  reference)
             pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
                          yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
         except Exception as exc:  # noqa: BLE001
@@ -294,7 +336,7 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
                 arr = info[key] = np.full(n_outer, np.nan)
             arr[k] = val
         done = _nb_run(x, cs, Fact, cmd_arr, i0, n_sub, dt, dist, pp, pb, gains, limits.max_tilt,
-                       xlog, Fclog, Falog, attlog)
+                       xlog, Fclog, Falog, attlog, sp, noise, ks, est, ulog, elog, plog)
         last_inner = i0 + done
         if done < n_sub:
             bad = "non-finite state" if not np.all(np.isfinite(x)) else \
@@ -322,4 +364,7 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
         wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
         failure_messages=[f"{c} x {m}" for m, c in failures.items()],
+        estimate=elog[:n_keep] if sensors is not None else None,
+        estimate_cov=plog[:n_keep] if sensors is not None and sensors.estimator == "kalman"
+        else None,
     )

@@ -86,6 +86,12 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         QuadrotorParams(**sc.plant)
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
+    from mpcbench.model.sensors import SensorModel
+
+    try:
+        SensorModel.from_dict(sc.sensors)
+    except (MpcbenchError, TypeError, ValueError) as exc:
+        raise StudyError(f"{ctx.path}: {key}.sensors: {exc}") from None
 
 
 def _validate_gains(ctx, key, gains: dict) -> None:
@@ -268,7 +274,11 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                     ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
                              f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
                              coords)
-        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords)
+        sensors = s.get("sensors", {})
+        if not isinstance(sensors, dict):
+            ctx.fail(f"{key}.sensors", "a table of sensor settings", sensors)
+        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
+                      dict(sensors))
         _validate_scenario_objects(ctx, key, sc)
         scenarios.append(sc)
     names = [s.name for s in scenarios]

@@ -94,6 +94,9 @@ def spec_dict(spec: RunSpec) -> dict[str, Any]:
     d = dataclasses.asdict(spec)
     if not d.get("label"):
         d.pop("label", None)
+    for key in ("sensors",):  # scenario keys added later: absent when unused, as before
+        if not d["scenario"].get(key):
+            d["scenario"].pop(key, None)
     return json.loads(json.dumps(d, sort_keys=True, default=list))
 
 
@@ -102,15 +105,23 @@ def spec_hash(spec: RunSpec) -> str:
     return hashlib.sha256(json.dumps(spec_dict(spec), sort_keys=True).encode()).hexdigest()
 
 
+def _sensor_model(spec: RunSpec):
+    from mpcbench.model.sensors import SensorModel
+
+    return SensorModel.from_dict(spec.scenario.sensors) if spec.scenario.sensors else None
+
+
 def _simulate(spec: RunSpec, duration: float | None = None):
     """Build the run's scenario and controller and fly it; ``(log, plant)``."""
     from mpcbench.simulation.simulate import simulate
 
     ref, dist, plant, believed = _scenario_objects(spec)
     controller = build_controller(spec, believed)
+    sensors = _sensor_model(spec)
     log = simulate(controller, ref, plant=plant, disturbance=dist, dt=spec.dt,
                    duration=spec.duration if duration is None else duration,
-                   time_limit=None if duration is not None else spec.time_limit)
+                   time_limit=None if duration is not None else spec.time_limit,
+                   sensors=sensors, seed=spec.seed)
     return log, plant
 
 

@@ -28,7 +28,7 @@ STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "
                "settle_tol", "traces"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
-                  "gains", "coordinates"}, {"name", "reference"})
+                  "gains", "coordinates", "sensors"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
 #: the preset and backend columns of a controller type without presets or backends
@@ -78,6 +78,16 @@ class Scenario:
     window: tuple[float, float] | None
     gains: dict = field(default_factory=dict)
     coordinates: str = "as-posed"
+    sensors: dict = field(default_factory=dict)
+    """The ``sensors`` table (:class:`~mpcbench.model.sensors.SensorModel`); empty: the
+    controllers see the true state. Left out of a run's spec dict when empty."""
+
+    @property
+    def random(self) -> bool:
+        """Whether the scenario itself draws random numbers (measurement noise): its runs are
+        repeated once per seed of the study, as a stochastic backend's."""
+        return any(float(self.sensors.get(k, 0.0)) > 0
+                   for k in ("position", "velocity", "attitude", "rates"))
 
 
 @dataclass(frozen=True)
@@ -179,9 +189,10 @@ class Study:
                     label = sweep_label(backend, point)
                     options = {**group.options.get(backend, {}), **point}
                     for sc in self.scenarios:
-                        for seed in (self.seeds if stochastic else (0,)):
+                        seeded = stochastic or sc.random
+                        for seed in (self.seeds if seeded else (0,)):
                             parts = [group.type, preset, label, sc.name] \
-                                + ([f"s{seed}"] if stochastic else [])
+                                + ([f"s{seed}"] if seeded else [])
                             try:
                                 rid = run_id(parts)
                             except StudyError as exc:
