@@ -1,4 +1,5 @@
-"""The controller types a study can name, one object per kind: ``smc``, ``mpc-smc``, ``nmpc``.
+"""The controller types a study can name, one object per kind: ``smc``, ``mpc-smc``, ``nmpc``,
+``se3``.
 
 A :class:`ControllerType` says everything the study machinery needs: its presets (each
 with the SMC gains it starts from), which kinds of backend it takes (none, QP backends, NMPC
@@ -148,6 +149,20 @@ def _build_smc(req: BuildRequest) -> Controller:
     return StandaloneSMC(believed=req.believed, gains=req.gains)
 
 
+def _build_se3(req: BuildRequest) -> Controller:
+    from mpcbench.control.geometric import GeometricController
+
+    return GeometricController(believed=req.believed)
+
+
+def _se3_period(preset: str, backend: str, options: Mapping[str, Any]) -> float:
+    import inspect
+
+    from mpcbench.control.geometric import GeometricController
+
+    return float(inspect.signature(GeometricController).parameters["period"].default)
+
+
 def _exact_reference() -> str:
     from mpcbench.backends.registry import available_solvers
 
@@ -214,6 +229,10 @@ def _builtin_types() -> list[ControllerType]:
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
                        _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO,
                        period=_nmpc_period),
+        ControllerType("se3",
+                       "the geometric SE(3) tracking controller (Lee, Leok, McClamroch 2010) "
+                       "commanding the rotor thrusts, no optimiser", _build_se3,
+                       period=_se3_period),
     ]
 
 
