@@ -50,42 +50,75 @@ metrics = ["rmse_x"]
 def _controller(kind: str, backend: str):
     if kind == "smc":
         return StandaloneSMC(), "standalone SMC", 20.0
+    if kind == "se3":
+        from mpcbench.control.geometric import GeometricController
+
+        return GeometricController(), "SE(3) controller", 20.0
     from mpcbench.control.cascade import make_mpc_smc
 
     return make_mpc_smc("tuned", backend), f"tuned MPC-SMC with {backend}", 15.0
 
 
-def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, controller: str = "smc",
-              backend: str = "daqp") -> str:
-    """A closed loop on the seed's helix for ``duration`` simulated seconds at inner step ``dt``:
-    the standalone SMC (target >= 20x real time) or the tuned MPC-SMC cascade with ``backend``
-    (target >= 15x with the fastest exact backend).
+def _timed(controller: str, backend: str, duration: float, dt: float, repeat: int,
+           plant_model=None) -> tuple[float, float, float, str, str, float]:
+    """(first call, best, median wall time, status, label, target) of ``repeat`` runs."""
+    def fresh():
+        if plant_model is None:
+            return None
+        from mpcbench.model.params import QuadrotorParams
+        from mpcbench.model.rotorpy_plant import RotorpyPlant
 
-    Reports the one-off compile time (numba, cached on disk after the first
-    run), the best and median wall time of ``repeat`` runs and the real-time
-    factor (simulated time / wall time).
-    """
+        return RotorpyPlant(QuadrotorParams())
+
     t0 = time.perf_counter()
     ctrl, label, target = _controller(controller, backend)
-    simulate(ctrl, Helix(), duration=0.05, dt=dt)
+    simulate(ctrl, Helix(), duration=0.05, dt=dt, plant_model=fresh())
     warm = time.perf_counter() - t0
     walls = []
     status = ""
     for _ in range(repeat):
         ctrl, label, target = _controller(controller, backend)
+        pm = fresh()  # built outside the timed region
         t0 = time.perf_counter()
-        log = simulate(ctrl, Helix(), duration=duration, dt=dt)
+        log = simulate(ctrl, Helix(), duration=duration, dt=dt, plant_model=pm)
         walls.append(time.perf_counter() - t0)
         status = log.status.value
-    best, med = min(walls), float(np.median(walls))
-    lines = [
-        f"{label}, seed helix, {duration:g} s simulated, inner step {dt * 1e3:g} ms "
-        f"({round(duration / dt)} RK4 steps), status {status}",
-        f"first call (compile or load from cache): {warm:.2f} s",
-        f"wall time: best {best:.3f} s, median {med:.3f} s over {repeat} runs",
-        f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best); target "
-        f">= {target:g}x",
-    ]
+    return warm, min(walls), float(np.median(walls)), status, label, target
+
+
+def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, controller: str = "smc",
+              backend: str = "daqp", plant: str = "mpcbench") -> str:
+    """A closed loop on the seed's helix for ``duration`` simulated seconds at inner step ``dt``:
+    the standalone SMC (target >= 20x real time), the tuned MPC-SMC cascade with ``backend``
+    (target >= 15x with the fastest exact backend) or the SE(3) controller.
+
+    Reports the one-off compile time (numba, cached on disk after the first
+    run), the best and median wall time of ``repeat`` runs and the real-time
+    factor (simulated time / wall time). With ``plant = "rotorpy"`` the same closed loop also
+    flies on RotorPy's Multirotor (aerodynamics and motor dynamics on, no wind), in the same run,
+    and the ratio of the two real-time factors is shown.
+    """
+    plants = ["mpcbench"] + (["rotorpy"] if plant == "rotorpy" else [])
+    lines = []
+    rtf = {}
+    for name in plants:
+        warm, best, med, status, label, target = _timed(controller, backend, duration, dt, repeat,
+                                                        plant_model=name == "rotorpy" or None)
+        rtf[name] = duration / med
+        where = "mpcbench's plant (compiled RK4)" if name == "mpcbench" else \
+            "RotorPy's Multirotor (Multirotor.step, RK45)"
+        lines += [
+            f"{label} on {where}, seed helix, {duration:g} s simulated, inner step "
+            f"{dt * 1e3:g} ms ({round(duration / dt)} plant steps), status {status}",
+            f"first call (compile or load from cache): {warm:.2f} s",
+            f"wall time: best {best:.3f} s, median {med:.3f} s over {repeat} runs",
+            f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best)"
+            + (f"; target >= {target:g}x" if name == "mpcbench" else ""),
+        ]
+    if "rotorpy" in rtf:
+        ratio = rtf["rotorpy"] / rtf["mpcbench"]
+        lines.append(f"RotorPy plant / mpcbench plant real-time factor: {ratio:.3f} "
+                     f"({1 / ratio:.0f} times slower)")
     return "\n".join(lines)
 
 

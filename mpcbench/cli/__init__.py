@@ -119,7 +119,7 @@ def cmd_bench(args) -> int:
 
     if args.what == "sim":
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat,
-                        controller=args.controller, backend=args.backend))
+                        controller=args.controller, backend=args.backend, plant=args.plant))
     elif args.what == "meta":
         from mpcbench.bench.meta import meta_report
 
@@ -301,8 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated seconds (default 60)")
     b.add_argument("--dt", type=positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=positive_int, default=3, help="timed repetitions (default 3)")
-    b.add_argument("--controller", choices=["smc", "mpc-smc"], default="smc",
-                   help="sim: standalone SMC (default) or the tuned MPC-SMC cascade")
+    b.add_argument("--controller", choices=["smc", "mpc-smc", "se3"], default="smc",
+                   help="sim: standalone SMC (default), the tuned MPC-SMC cascade or the SE(3) "
+                        "controller")
+    b.add_argument("--plant", choices=["mpcbench", "rotorpy"], default="mpcbench",
+                   help="sim: mpcbench's plant alone (default), or RotorPy's Multirotor (with "
+                        "aerodynamics and motor dynamics) beside mpcbench's plant in one run")
     b.add_argument("--backend", default="daqp",
                    help="sim with mpc-smc: the QP backend (default daqp)")
     b.set_defaults(func=cmd_bench)

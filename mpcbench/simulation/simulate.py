@@ -217,7 +217,7 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
              disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
              state0=None, limits: DivergenceLimits | None = None,
              time_limit: float | None = None, sensors: SensorModel | None = None,
-             seed: int = 0) -> SimLog:
+             seed: int = 0, plant_model=None) -> SimLog:
     """Run ``controller`` on the plant along ``reference`` and return a :class:`SimLog`.
 
     Parameters
@@ -242,9 +242,15 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         Measurement noise, delay and estimator between plant and controllers
         (:mod:`mpcbench.model.sensors`); default: the controllers see the true state.
     seed : int
-        Seed of the measurement noise (with ``sensors``).
+        Seed of the measurement noise (with ``sensors``) and of a random wind.
+    plant_model : RotorpyPlant, optional
+        An external plant stepped in Python (:mod:`mpcbench.model.rotorpy_plant`; ``plant``
+        then gives the rotor limits applied to the commands and the hover thrust); no
+        ``disturbance`` with it (wind is the plant's).
     """
     plant = plant or QuadrotorParams()
+    if plant_model is not None and not isinstance(disturbance or NoDisturbance(), NoDisturbance):
+        raise ParameterError("an external plant (plant_model) takes no disturbance; give it wind")
     disturbance = disturbance or NoDisturbance()
     limits = limits or DivergenceLimits()
     if not (duration > 0 and math.isfinite(duration)):
@@ -301,6 +307,10 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         ulog, elog, plog = np.zeros((1, 3)), np.zeros((1, N_STATE)), np.zeros((1, 9))
 
     status, reason, k_end = ExitStatus.COMPLETED, "", n_outer
+    if plant_model is not None:
+        from mpcbench.simulation.external import run_external
+
+        plant_model.reset(x.copy(), seed)
     wall0 = time.perf_counter()
     try:
         controller.reset(reference, est.copy())
@@ -335,8 +345,14 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
             if arr is None:
                 arr = info[key] = np.full(n_outer, np.nan)
             arr[k] = val
-        done = _nb_run(x, cs, Fact, cmd_arr, i0, n_sub, dt, dist, pp, pb, gains, limits.max_tilt,
-                       xlog, Fclog, Falog, attlog, sp, noise, ks, est, ulog, elog, plog)
+        if plant_model is None:
+            done = _nb_run(x, cs, Fact, cmd_arr, i0, n_sub, dt, dist, pp, pb, gains,
+                           limits.max_tilt, xlog, Fclog, Falog, attlog, sp, noise, ks, est, ulog,
+                           elog, plog)
+        else:
+            done = run_external(plant_model, x, cs, cmd_arr, i0, n_sub, dt, pp, pb, gains,
+                                limits.max_tilt, xlog, Fclog, Falog, attlog, sp, noise, ks, est,
+                                ulog, elog, plog)
         last_inner = i0 + done
         if done < n_sub:
             bad = "non-finite state" if not np.all(np.isfinite(x)) else \

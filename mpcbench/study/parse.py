@@ -23,6 +23,7 @@ from mpcbench.study.schema import (
     CONTROLLER_KEYS,
     NO_BACKEND,
     NO_PRESET,
+    ROTORPY_KEYS,
     SCENARIO_KEYS,
     STUDY_KEYS,
     TABLE_KEYS,
@@ -69,7 +70,8 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
     except (MpcbenchError, TypeError, ValueError) as exc:
         raise StudyError(f"{ctx.path}: {key}.disturbance: {exc}") from None
     known = {f.name for f in dataclasses.fields(QuadrotorParams)}
-    for k, v in sc.plant.items():
+    _validate_plant_model(ctx, key, sc)
+    for k, v in sc.airframe.items():
         if k not in known:
             raise StudyError(f"{ctx.path}: {key}.plant.{k}: unknown parameter of the quadrotor "
                              f"(parameters: {', '.join(sorted(known))})")
@@ -83,7 +85,7 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         elif not is_number(v):
             ctx.fail(f"{key}.plant.{k}", "a number", v)
     try:
-        QuadrotorParams(**sc.plant)
+        QuadrotorParams(**sc.airframe)
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
     from mpcbench.model.sensors import SensorModel
@@ -92,6 +94,44 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         SensorModel.from_dict(sc.sensors)
     except (MpcbenchError, TypeError, ValueError) as exc:
         raise StudyError(f"{ctx.path}: {key}.sensors: {exc}") from None
+
+
+def _validate_plant_model(ctx, key, sc: Scenario) -> None:
+    """The keys of an external plant model (``plant.model = "rotorpy"``)."""
+    plant = sc.plant
+    if "model" not in plant:
+        for k in sorted(ROTORPY_KEYS & set(plant)):
+            ctx.fail(f"{key}.plant.{k}", "a key only of plant.model = \"rotorpy\" (set model)")
+        return
+    if plant["model"] != "rotorpy":
+        ctx.fail(f"{key}.plant.model", "\"rotorpy\" (RotorPy's Multirotor; omit model for "
+                                       "mpcbench's own plant)", plant["model"])
+    for k in ("aero", "motor_dynamics"):
+        if k in plant and not isinstance(plant[k], bool):
+            ctx.fail(f"{key}.plant.{k}", "true or false", plant[k])
+    if "dt" in plant:
+        number(ctx, f"{key}.plant.dt", plant["dt"], positive=True)
+    if sc.disturbance.get("name", "none") != "none":
+        ctx.fail(f"{key}.disturbance", "\"none\" with plant.model = \"rotorpy\" (give the "
+                                       "plant a wind instead)", sc.disturbance.get("name"))
+    if "gravity" in plant and plant["gravity"] != 9.81:
+        ctx.fail(f"{key}.plant.gravity", "9.81 (RotorPy's, fixed) with plant.model = \"rotorpy\"",
+                 plant["gravity"])
+    wind = plant.get("wind", {"name": "none"})
+    if not isinstance(wind, dict):
+        ctx.fail(f"{key}.plant.wind", "a table { name = \"constant\" | \"sinusoid\" | "
+                                      "\"dryden\", ... }", wind)
+    from mpcbench.model.rotorpy_plant import RotorpyPlant
+
+    try:
+        RotorpyPlant._check_wind(wind)
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
+    try:
+        import rotorpy  # noqa: F401
+    except ImportError:
+        raise StudyError(f"{ctx.path}: {key}.plant.model: RotorPy is not installed (pip install "
+                         f"'mpcbench[rotorpy]')") from None
 
 
 def _validate_gains(ctx, key, gains: dict) -> None:
@@ -280,6 +320,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
                       dict(sensors))
         _validate_scenario_objects(ctx, key, sc)
+        if "dt" in sc.plant:
+            for i_g, grp in enumerate(groups):
+                _check_periods(ctx, f"controllers[{i_g}]", grp, sc.plant_dt(dt),
+                               f"{key}.plant.dt")
         scenarios.append(sc)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
@@ -330,7 +374,8 @@ def _backend_key(name: str) -> str:
     return name.strip().lower()
 
 
-def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> None:
+def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float,
+                   dt_key: str = "study.dt") -> None:
     """``dt`` must divide the period of every controller of the group, as the simulator requires
     (the same test and tolerance as :func:`mpcbench.simulation.simulate.simulate`)."""
     from mpcbench.control.registry import controller_type
@@ -346,7 +391,7 @@ def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> Non
             if n_sub < 1 or abs(n_sub * dt - period) > 1e-9 * max(1.0, period):
                 where = ", ".join(f"{k} {v}" for k, v in (("preset", preset),
                                                          ("backend", backend)) if v != "-")
-                raise StudyError(f"{ctx.path}: study.dt: expected a step that divides the period "
+                raise StudyError(f"{ctx.path}: {dt_key}: expected a step that divides the period "
                                  f"of every controller, got {dt:g} s ({key}: {group.type}"
                                  f"{', ' + where if where else ''}, period {period:g} s)")
 

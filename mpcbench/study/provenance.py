@@ -48,7 +48,8 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
 
     libs: dict[str, str | None] = {}
     for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite",
-                 "qpsolvers", "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed"):
+                 "qpsolvers", "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed",
+                 "rotorpy"):
         try:
             libs[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:

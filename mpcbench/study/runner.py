@@ -69,7 +69,7 @@ def _scenario_objects(spec: RunSpec):
     ref = make_reference(r.pop("name"), **r)
     d = dict(sc.disturbance)
     dist = make_disturbance(d.pop("name"), **d)
-    plant = QuadrotorParams(**sc.plant)
+    plant = QuadrotorParams(**sc.airframe)
     believed = plant.scaled(mass=sc.belief.get("mass", 1.0), inertia=sc.belief.get("inertia", 1.0))
     return ref, dist, plant, believed
 
@@ -111,6 +111,18 @@ def _sensor_model(spec: RunSpec):
     return SensorModel.from_dict(spec.scenario.sensors) if spec.scenario.sensors else None
 
 
+def _plant_model(spec: RunSpec, plant):
+    """RotorPy's Multirotor for a scenario with ``plant.model = "rotorpy"``, else None."""
+    p = spec.scenario.plant
+    if p.get("model") != "rotorpy":
+        return None
+    from mpcbench.model.rotorpy_plant import RotorpyPlant
+
+    return RotorpyPlant(plant, aero=p.get("aero", True), motor_dynamics=p.get("motor_dynamics",
+                                                                              True),
+                        wind=p.get("wind"))
+
+
 def _simulate(spec: RunSpec, duration: float | None = None):
     """Build the run's scenario and controller and fly it; ``(log, plant)``."""
     from mpcbench.simulation.simulate import simulate
@@ -118,10 +130,11 @@ def _simulate(spec: RunSpec, duration: float | None = None):
     ref, dist, plant, believed = _scenario_objects(spec)
     controller = build_controller(spec, believed)
     sensors = _sensor_model(spec)
-    log = simulate(controller, ref, plant=plant, disturbance=dist, dt=spec.dt,
+    log = simulate(controller, ref, plant=plant, disturbance=dist,
+                   dt=spec.scenario.plant_dt(spec.dt),
                    duration=spec.duration if duration is None else duration,
                    time_limit=None if duration is not None else spec.time_limit,
-                   sensors=sensors, seed=spec.seed)
+                   sensors=sensors, seed=spec.seed, plant_model=_plant_model(spec, plant))
     return log, plant
 
 

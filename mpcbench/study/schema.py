@@ -18,8 +18,9 @@ from typing import Any
 from mpcbench.errors import StudyError
 
 __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEND", "NO_PRESET",
-           "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup",
-           "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id", "sweep_label"]
+           "ROTORPY_KEYS", "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS",
+           "ControllerGroup", "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id",
+           "sweep_label"]
 
 #: the keys of each section of a study file (required ones in the second set)
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
@@ -31,6 +32,9 @@ SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switch
                   "gains", "coordinates", "sensors"}, {"name", "reference"})
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
+#: the keys of a scenario's ``plant`` table beside the fields of ``QuadrotorParams``, with
+#: ``model = "rotorpy"`` (RotorPy's Multirotor, :mod:`mpcbench.model.rotorpy_plant`)
+ROTORPY_KEYS = {"model", "aero", "motor_dynamics", "wind", "dt"}
 #: the preset and backend columns of a controller type without presets or backends
 NO_PRESET = NO_BACKEND = "-"
 
@@ -82,12 +86,25 @@ class Scenario:
     """The ``sensors`` table (:class:`~mpcbench.model.sensors.SensorModel`); empty: the
     controllers see the true state. Left out of a run's spec dict when empty."""
 
+    def plant_dt(self, study_dt: float) -> float:
+        """The inner-loop and plant step of the scenario's runs: the plant's ``dt`` (RotorPy) or
+        the study's."""
+        return float(self.plant.get("dt", study_dt))
+
     @property
     def random(self) -> bool:
         """Whether the scenario itself draws random numbers (measurement noise): its runs are
         repeated once per seed of the study, as a stochastic backend's."""
-        return any(float(self.sensors.get(k, 0.0)) > 0
-                   for k in ("position", "velocity", "attitude", "rates"))
+        wind = self.plant.get("wind")
+        return (any(float(self.sensors.get(k, 0.0)) > 0
+                    for k in ("position", "velocity", "attitude", "rates"))
+                or (isinstance(wind, dict) and wind.get("name") == "dryden"))
+
+    @property
+    def airframe(self) -> dict:
+        """The ``plant`` table without the keys of an external plant model (``ROTORPY_KEYS``):
+        the fields of ``QuadrotorParams``."""
+        return {k: v for k, v in self.plant.items() if k not in ROTORPY_KEYS}
 
 
 @dataclass(frozen=True)
