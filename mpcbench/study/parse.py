@@ -18,12 +18,12 @@ from typing import Any
 
 from mpcbench.backends.base import Kind
 from mpcbench.errors import MpcbenchError, StudyError
+from mpcbench.study.plant_table import sensor_table, validate_plant_model, validate_sensors
 from mpcbench.study.schema import (
     BELIEF_KEYS,
     CONTROLLER_KEYS,
     NO_BACKEND,
     NO_PRESET,
-    ROTORPY_KEYS,
     SCENARIO_KEYS,
     STUDY_KEYS,
     TABLE_KEYS,
@@ -70,7 +70,7 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
     except (MpcbenchError, TypeError, ValueError) as exc:
         raise StudyError(f"{ctx.path}: {key}.disturbance: {exc}") from None
     known = {f.name for f in dataclasses.fields(QuadrotorParams)}
-    _validate_plant_model(ctx, key, sc)
+    validate_plant_model(ctx, key, sc)
     for k, v in sc.airframe.items():
         if k not in known:
             raise StudyError(f"{ctx.path}: {key}.plant.{k}: unknown parameter of the quadrotor "
@@ -88,50 +88,7 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         QuadrotorParams(**sc.airframe)
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
-    from mpcbench.model.sensors import SensorModel
-
-    try:
-        SensorModel.from_dict(sc.sensors)
-    except (MpcbenchError, TypeError, ValueError) as exc:
-        raise StudyError(f"{ctx.path}: {key}.sensors: {exc}") from None
-
-
-def _validate_plant_model(ctx, key, sc: Scenario) -> None:
-    """The keys of an external plant model (``plant.model = "rotorpy"``)."""
-    plant = sc.plant
-    if "model" not in plant:
-        for k in sorted(ROTORPY_KEYS & set(plant)):
-            ctx.fail(f"{key}.plant.{k}", "a key only of plant.model = \"rotorpy\" (set model)")
-        return
-    if plant["model"] != "rotorpy":
-        ctx.fail(f"{key}.plant.model", "\"rotorpy\" (RotorPy's Multirotor; omit model for "
-                                       "mpcbench's own plant)", plant["model"])
-    for k in ("aero", "motor_dynamics"):
-        if k in plant and not isinstance(plant[k], bool):
-            ctx.fail(f"{key}.plant.{k}", "true or false", plant[k])
-    if "dt" in plant:
-        number(ctx, f"{key}.plant.dt", plant["dt"], positive=True)
-    if sc.disturbance.get("name", "none") != "none":
-        ctx.fail(f"{key}.disturbance", "\"none\" with plant.model = \"rotorpy\" (give the "
-                                       "plant a wind instead)", sc.disturbance.get("name"))
-    if "gravity" in plant and plant["gravity"] != 9.81:
-        ctx.fail(f"{key}.plant.gravity", "9.81 (RotorPy's, fixed) with plant.model = \"rotorpy\"",
-                 plant["gravity"])
-    wind = plant.get("wind", {"name": "none"})
-    if not isinstance(wind, dict):
-        ctx.fail(f"{key}.plant.wind", "a table { name = \"constant\" | \"sinusoid\" | "
-                                      "\"dryden\", ... }", wind)
-    from mpcbench.model.rotorpy_plant import RotorpyPlant
-
-    try:
-        RotorpyPlant._check_wind(wind)
-    except MpcbenchError as exc:
-        raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
-    try:
-        import rotorpy  # noqa: F401
-    except ImportError:
-        raise StudyError(f"{ctx.path}: {key}.plant.model: RotorPy is not installed (pip install "
-                         f"'mpcbench[rotorpy]')") from None
+    validate_sensors(ctx, key, sc.sensors)
 
 
 def _validate_gains(ctx, key, gains: dict) -> None:
@@ -314,11 +271,8 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                     ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
                              f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
                              coords)
-        sensors = s.get("sensors", {})
-        if not isinstance(sensors, dict):
-            ctx.fail(f"{key}.sensors", "a table of sensor settings", sensors)
         sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
-                      dict(sensors))
+                      sensor_table(ctx, key, s))
         _validate_scenario_objects(ctx, key, sc)
         if "dt" in sc.plant:
             for i_g, grp in enumerate(groups):
