@@ -262,7 +262,12 @@ def test_shipped_studies_are_valid():
     files = sorted(root.glob("*.toml"))
     assert files, "no studies shipped"
     for f in files:
-        study = load_study(f)
+        try:
+            study = load_study(f)
+        except StudyError as exc:  # an optional extra it needs (rotorpy) is not installed here
+            if "is not installed" not in str(exc):
+                raise
+            continue
         assert study.runs()
 
 
