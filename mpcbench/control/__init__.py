@@ -1,8 +1,9 @@
-"""Controllers: the interface, the controller-type registry, and the three kinds.
+"""Controllers: the interface, the controller-type registry, and the four kinds.
 
 ``base`` (:class:`Controller`, :class:`Command`) <- ``standalone`` (the SMC baseline),
-``cascade`` (the seed's MPC-SMC, its MPC in ``mpc``) and ``nmpc`` (the nonlinear MPC
-baseline); ``registry`` says how a study builds each kind.
+``cascade`` (the seed's MPC-SMC, its MPC in ``mpc``), ``nmpc`` (the nonlinear MPC
+baseline) and ``geometric`` (the SE(3) tracking controller baseline); ``registry`` says how a
+study builds each kind.
 """
 
 from mpcbench.control.base import Command, Controller

@@ -4,7 +4,9 @@ references and disturbances.
 ``params`` (airframe, packed layout) -> ``kinematics`` (rotation, Euler rates, flat attitude)
 -> ``plant`` (Newton-Euler dynamics, RK4) and ``smc`` (sliding-mode force/torque loop, its
 gains and the packed command it runs on); ``references`` and ``disturbances`` are the
-scenario's inputs. Nothing here knows about optimisers, studies or benchmarks.
+scenario's inputs; ``sensors`` (measurement noise, delay and the Kalman filter between plant and
+controllers) and ``rotorpy_plant`` (RotorPy's Multirotor as the plant, the optional extra
+``rotorpy``). Nothing here knows about optimisers, studies or benchmarks.
 """
 
 from mpcbench.model.disturbances import (

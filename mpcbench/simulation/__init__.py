@@ -2,7 +2,8 @@
 
 ``simulate`` runs a controller (outer loop at its period, the SMC inner loop and the
 plant's RK4 at 1 kHz in one compiled kernel per outer period) and returns a
-:class:`SimLog`; ``metrics`` turns a log into the numbers of one run and holds the table
+:class:`SimLog`; ``external`` is its inner loop on an external plant (RotorPy's Multirotor),
+in Python; ``metrics`` turns a log into the numbers of one run and holds the table
 that defines every metric.
 """
 
