@@ -18,6 +18,7 @@ from typing import Any
 
 from mpcbench.backends.base import Kind
 from mpcbench.errors import MpcbenchError, StudyError
+from mpcbench.study.plant_table import sensor_table, validate_plant_model, validate_sensors
 from mpcbench.study.schema import (
     BELIEF_KEYS,
     CONTROLLER_KEYS,
@@ -71,7 +72,8 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
     except (MpcbenchError, TypeError, ValueError) as exc:
         raise StudyError(f"{ctx.path}: {key}.disturbance: {exc}") from None
     known = {f.name for f in dataclasses.fields(QuadrotorParams)}
-    for k, v in sc.plant.items():
+    validate_plant_model(ctx, key, sc)
+    for k, v in sc.airframe.items():
         if k not in known:
             raise StudyError(f"{ctx.path}: {key}.plant.{k}: unknown parameter of the quadrotor "
                              f"(parameters: {', '.join(sorted(known))})")
@@ -85,9 +87,10 @@ def _validate_scenario_objects(ctx, key, sc: Scenario):
         elif not is_number(v):
             ctx.fail(f"{key}.plant.{k}", "a number", v)
     try:
-        QuadrotorParams(**sc.plant)
+        QuadrotorParams(**sc.airframe)
     except MpcbenchError as exc:
         raise StudyError(f"{ctx.path}: {key}.plant: {exc}") from None
+    validate_sensors(ctx, key, sc.sensors)
 
 
 def _validate_gains(ctx, key, gains: dict) -> None:
@@ -281,8 +284,13 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
                     ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
                              f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
                              coords)
-        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords)
+        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
+                      sensor_table(ctx, key, s))
         _validate_scenario_objects(ctx, key, sc)
+        if "dt" in sc.plant:
+            for i_g, grp in enumerate(groups):
+                _check_periods(ctx, f"controllers[{i_g}]", grp, sc.plant_dt(dt),
+                               f"{key}.plant.dt")
         scenarios.append(sc)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
@@ -333,7 +341,8 @@ def _backend_key(name: str) -> str:
     return name.strip().lower()
 
 
-def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> None:
+def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float,
+                   dt_key: str = "study.dt") -> None:
     """``dt`` must divide the period of every controller of the group, as the simulator requires
     (the same test and tolerance as :func:`mpcbench.simulation.simulate.simulate`)."""
     from mpcbench.control.registry import controller_type
@@ -349,7 +358,7 @@ def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float) -> Non
             if n_sub < 1 or abs(n_sub * dt - period) > 1e-9 * max(1.0, period):
                 where = ", ".join(f"{k} {v}" for k, v in (("preset", preset),
                                                          ("backend", backend)) if v != "-")
-                raise StudyError(f"{ctx.path}: study.dt: expected a step that divides the period "
+                raise StudyError(f"{ctx.path}: {dt_key}: expected a step that divides the period "
                                  f"of every controller, got {dt:g} s ({key}: {group.type}"
                                  f"{', ' + where if where else ''}, period {period:g} s)")
 
