@@ -31,10 +31,11 @@ bench: benchmarks
 
 # Regenerate every committed table, figure and trace under results/ (about 17 minutes on 2 cores, 10 of them the budgets sweep).
 studies: $(STAMP)
-	for s in default optimisers disturbance robustness switching presets smoke budgets; do \
+	for s in default optimisers disturbance robustness switching presets smoke budgets horizon realism; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
 	done
 	$(BIN)/mpcbench frontier results/budgets > /dev/null
+	$(BIN)/mpcbench bench-horizon --quiet --out results/horizon/open-loop > /dev/null
 
 # The performance benchmarks quoted in the README (ratios against their reference, one run each);
 # everything printed is kept in results/bench/benchmarks.txt.
