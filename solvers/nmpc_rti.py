@@ -6,7 +6,7 @@ with the previous input), whose linearisation is one stage Function mapped over 
 compiled to C once and cached (``codegen``, :mod:`mpcbench.control.nmpc.codegen`; CasADi's SX
 virtual machine without a C compiler), evaluated through a ``FunctionBuffer`` into
 preallocated arrays; each QP is solved first by a Riccati recursion without the thrust bounds
-(:mod:`mpcbench.control.nmpc.riccati`: the QP's solution whenever it keeps within them) and by
+(:mod:`mpcbench.backends.riccati`: the QP's solution whenever it keeps within them) and by
 HPIPM (CasADi's ``hpipm`` conic) when it does not. ``qpsol="qrqp"`` (CasADi's sparse active
 set) or ``"osqp"`` solve the original form's QP (one whole-horizon linearisation, whose C code
 takes tens of seconds to compile at N = 20). Measured by ``mpcbench bench-nmpc`` at N = 20:
@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from mpcbench.backends.base import RawSolution, Status
+from mpcbench.backends.riccati import solve_lq
 from mpcbench.control.nmpc import NMPCBackend, NMPCOptions, NMPCProblem
-from mpcbench.control.nmpc.riccati import solve_lq
 from mpcbench.control.nmpc.structured import NZ, StagedOCP
 
 __all__ = ["NMPCRTI", "NMPCRTIOptions"]
@@ -49,7 +49,7 @@ class NMPCRTIOptions(NMPCOptions):
     HPIPM's cost grows linearly in N, qrqp's and the whole-horizon code's faster."""
     riccati: bool = True
     """With ``qpsol="hpipm"``: solve each QP first without the thrust bounds by a Riccati
-    recursion (:mod:`mpcbench.control.nmpc.riccati`), which is the QP's solution whenever it
+    recursion (:mod:`mpcbench.backends.riccati`), which is the QP's solution whenever it
     keeps within them; HPIPM only when it does not."""
     hpipm_mode: str = "speed"
     """HPIPM's preset ("speed_abs", "speed", "balance", "robust"), with ``qpsol="hpipm"``."""

@@ -176,3 +176,30 @@ def test_formulation_is_checked():
         make_mpc_smc("tuned", "ssa", formulation="sparse")
     with pytest.raises(ParameterError, match="need the condensed formulation"):
         make_mpc_smc("tuned", "daqp", formulation="sparse", coordinates="shifted")
+
+
+def test_riccati_is_exact_on_both_paths():
+    """The recursion's point where no bound is active, the fallback's where one is."""
+    s = _settings(30, 30, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    rng = np.random.default_rng(11)
+    paths = set()
+    for scale in (0.01, 0.02, 3.0, 5.0):  # small errors: bounds inactive; large: active
+        qs = b.build(*_step(rng, scale=scale))
+        r = get_solver("riccati").solve(qs)
+        ref = _exact().solve(qs)
+        assert r.ok and r.violation <= 1e-9
+        assert r.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-12)
+        paths.add(r.extras["path"])
+    assert paths == {"riccati", "hpipm"}
+    dense = QPBuilder(s).build(*_step(rng, scale=0.01))  # no stages: the fallback
+    r = get_solver("riccati").solve(dense)
+    assert r.ok and r.extras["path"] == "hpipm"
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("fallback, needle", [("ssa", "exact QP backend"),
+                                              ("riccati", "another exact QP backend")])
+def test_riccati_fallback_is_checked(fallback, needle):
+    with pytest.raises(Exception, match=needle):
+        get_solver("riccati", fallback=fallback)

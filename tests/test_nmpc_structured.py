@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mpcbench.backends.riccati import solve_lq
 from mpcbench.control.nmpc.controller import make_nmpc
 from mpcbench.control.nmpc.formulation import NMPCFormulation
 from mpcbench.control.nmpc.options import NMPCOptions
-from mpcbench.control.nmpc.riccati import solve_lq
 from mpcbench.control.nmpc.structured import StagedOCP
 from mpcbench.errors import OptionError
 from mpcbench.model.params import QuadrotorParams

@@ -173,7 +173,7 @@ class StagedOCP:
         """MX Function ``(y, p) -> (H, g, J, b, HN, gN)``: the same QP as dense stage blocks,
         side by side (``H`` 20 x 20 N, ``g`` 20 x N, ``J = [A_k B_k]`` 16 x 20 N, ``b`` 16 x N
         with ``dz_{k+1} = J_k dy_k + b_k``, the terminal ``HN`` 16 x 16 and ``gN``), what
-        :func:`mpcbench.control.nmpc.riccati.solve_lq` takes."""
+        :func:`mpcbench.backends.riccati.solve_lq` takes."""
         import casadi as ca
 
         N = self.N

@@ -1,7 +1,7 @@
 """The equality-constrained stage QP solved by a Riccati recursion (numba, cached on disk).
 
-The real-time iteration's QP on the stage-structured form
-(:mod:`mpcbench.control.nmpc.structured`) is::
+Shared by the NMPC's real-time iteration and the ``riccati`` QP backend. The stage QP (for the
+RTI: its QP on the stage-structured form, :mod:`mpcbench.control.nmpc.structured`) is::
 
     min  sum_{k<N} ( [dz_k; du_k]' H_k [dz_k; du_k] / 2 + g_k' [dz_k; du_k] )
          + dz_N' H_N dz_N / 2 + g_N' dz_N
