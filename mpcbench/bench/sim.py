@@ -47,7 +47,7 @@ metrics = ["rmse_x"]
 """
 
 
-def _controller(kind: str, backend: str):
+def _controller(kind: str, backend: str, mpc: dict | None = None, preset: str = "tuned"):
     if kind == "smc":
         return StandaloneSMC(), "standalone SMC", 20.0
     if kind == "se3":
@@ -56,11 +56,19 @@ def _controller(kind: str, backend: str):
         return GeometricController(), "SE(3) controller", 20.0
     from mpcbench.control.cascade import make_mpc_smc
 
-    return make_mpc_smc("tuned", backend), f"tuned MPC-SMC with {backend}", 15.0
+    if not mpc:
+        return make_mpc_smc(preset, backend), f"{preset} MPC-SMC with {backend}", 15.0
+    from mpcbench.control.registry import _cascade_settings
+
+    formulation, settings = _cascade_settings(preset, mpc)
+    label = (f"{preset} MPC-SMC with {backend}, N_p = {settings.prediction_horizon}, "
+             f"N_c = {settings.control_horizon}, {formulation}")
+    return make_mpc_smc(preset, backend, formulation=formulation, settings=settings), label, 5.0
 
 
 def _timed(controller: str, backend: str, duration: float, dt: float, repeat: int,
-           plant_model=None) -> tuple[float, float, float, str, str, float]:
+           plant_model=None, mpc: dict | None = None, preset: str = "tuned"
+           ) -> tuple[float, float, float, str, str, float]:
     """(first call, best, median wall time, status, label, target) of ``repeat`` runs."""
     def fresh():
         if plant_model is None:
@@ -71,39 +79,48 @@ def _timed(controller: str, backend: str, duration: float, dt: float, repeat: in
         return RotorpyPlant(QuadrotorParams())
 
     t0 = time.perf_counter()
-    ctrl, label, target = _controller(controller, backend)
+    ctrl, label, target = _controller(controller, backend, mpc, preset)
     simulate(ctrl, Helix(), duration=0.05, dt=dt, plant_model=fresh())
     warm = time.perf_counter() - t0
     walls = []
     status = ""
     for _ in range(repeat):
-        ctrl, label, target = _controller(controller, backend)
+        ctrl, label, target = _controller(controller, backend, mpc, preset)
         pm = fresh()  # built outside the timed region
         t0 = time.perf_counter()
         log = simulate(ctrl, Helix(), duration=duration, dt=dt, plant_model=pm)
         walls.append(time.perf_counter() - t0)
         status = log.status.value
-    return warm, min(walls), float(np.median(walls)), status, label, target
+        flown = float(log.t_end)
+        if status != "completed":  # the real-time factor counts the simulated time flown
+            status = f"{status} at t = {flown:.3g} s ({log.reason})"
+    scale = flown / duration
+    return warm, min(walls) / scale, float(np.median(walls)) / scale, status, label, target
 
 
 def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, controller: str = "smc",
-              backend: str = "daqp", plant: str = "mpcbench") -> str:
+              backend: str = "daqp", plant: str = "mpcbench", mpc: dict | None = None,
+              preset: str = "tuned") -> str:
     """A closed loop on the seed's helix for ``duration`` simulated seconds at inner step ``dt``:
     the standalone SMC (target >= 20x real time), the tuned MPC-SMC cascade with ``backend``
-    (target >= 15x with the fastest exact backend) or the SE(3) controller.
+    (target >= 15x with the fastest exact backend) or the SE(3) controller. ``mpc``: the
+    cascade's own settings (``formulation``, ``prediction_horizon``, ``control_horizon``, as in a
+    study's ``[[controllers]] settings``; target >= 5x real time at N_c = N_p = 100).
 
     Reports the one-off compile time (numba, cached on disk after the first
     run), the best and median wall time of ``repeat`` runs and the real-time
-    factor (simulated time / wall time). With ``plant = "rotorpy"`` the same closed loop also
-    flies on RotorPy's Multirotor (aerodynamics and motor dynamics on, no wind), in the same run,
-    and the ratio of the two real-time factors is shown.
+    factor (simulated time / wall time; for a run that ended early, the time it flew, and the
+    wall times are scaled to the full duration). With ``plant = "rotorpy"`` the same closed loop
+    also flies on RotorPy's Multirotor (aerodynamics and motor dynamics on, no wind), in the same
+    run, and the ratio of the two real-time factors is shown. ``preset``: the cascade's preset.
     """
     plants = ["mpcbench"] + (["rotorpy"] if plant == "rotorpy" else [])
     lines = []
     rtf = {}
     for name in plants:
         warm, best, med, status, label, target = _timed(controller, backend, duration, dt, repeat,
-                                                        plant_model=name == "rotorpy" or None)
+                                                        plant_model=name == "rotorpy" or None,
+                                                        mpc=mpc, preset=preset)
         rtf[name] = duration / med
         where = "mpcbench's plant (compiled RK4)" if name == "mpcbench" else \
             "RotorPy's Multirotor (Multirotor.step, RK45)"

@@ -15,6 +15,7 @@ from mpcbench.cli.arguments import (
     MAX_WORKERS,
     check_out,
     check_scheduler_reachable,
+    control_horizon,
     positive_float,
     positive_int,
     scheduler_address,
@@ -118,8 +119,12 @@ def cmd_bench(args) -> int:
     from mpcbench.bench.sim import bench_sim
 
     if args.what == "sim":
+        mpc = {k: v for k, v in (("formulation", args.formulation),
+                                 ("prediction_horizon", args.prediction_horizon),
+                                 ("control_horizon", args.control_horizon)) if v is not None}
         print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat,
-                        controller=args.controller, backend=args.backend, plant=args.plant))
+                        controller=args.controller, backend=args.backend, plant=args.plant,
+                        mpc=mpc or None, preset=args.preset))
     elif args.what == "meta":
         from mpcbench.bench.meta import meta_report
 
@@ -310,6 +315,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "aerodynamics and motor dynamics) beside mpcbench's plant in one run")
     b.add_argument("--backend", default="daqp",
                    help="sim with mpc-smc: the QP backend (default daqp)")
+    b.add_argument("--preset", choices=["seed", "tuned", "tuned-attitude"], default="tuned",
+                   help="sim with mpc-smc: the cascade's preset (default tuned)")
+    b.add_argument("--formulation", choices=["condensed", "sparse"],
+                   help="sim with mpc-smc: the QP's formulation (default condensed)")
+    b.add_argument("--prediction-horizon", type=positive_int,
+                   help="sim with mpc-smc: N_p (default the tuned preset's, 100)")
+    b.add_argument("--control-horizon", type=control_horizon,
+                   help="sim with mpc-smc: N_c, or 'full' for N_c = N_p (default 5)")
     b.set_defaults(func=cmd_bench)
 
     q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend,"

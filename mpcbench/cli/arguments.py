@@ -12,6 +12,7 @@ from pathlib import Path
 from mpcbench.errors import MpcbenchError
 
 __all__ = ["DASK_SCHEMES", "MAX_WORKERS", "check_out", "check_scheduler_reachable",
+           "control_horizon",
            "positive_float", "positive_int", "scheduler_address", "workers"]
 
 
@@ -100,3 +101,16 @@ def check_out(out: Path, label: str) -> None:
     for d in (existing, runs):
         if d.exists() and not os.access(d, os.W_OK | os.X_OK):
             raise MpcbenchError(f"{label} {out}: {d} is not writable")
+
+
+def control_horizon(text: str) -> int | str:
+    """``--control-horizon``: an integer >= 1 or ``full``."""
+    if text == "full":
+        return text
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'full', got {text!r}")
+    return v
