@@ -42,6 +42,9 @@ _ACCURATE: dict[str, dict[str, Any]] = {
                "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},
     "daqp": {"primal_tol": 1e-9},
     "qpalm": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+    # cvxopt (installed with rotorpy) stops at 1e-7 gaps by default: 3e-5 relative cost on the
+    # tuned QPs
+    "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
 }
 # member -> distribution whose version is reported, where it differs from the member's name
 _DISTRIBUTIONS = {"proxqp": "proxsuite", "gurobi": "gurobipy", "highs": "highspy",

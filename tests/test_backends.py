@@ -34,15 +34,21 @@ from mpcbench.core.problems import (
 )
 
 EXACT = [n for n in mpcbench.available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
-NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp", "qpalm", "highs", "qpoases"]
+NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "piqp", "qpalm", "highs", "qpoases", "hpipm",
+          "riccati"]
 # (backend, "dense"/"sparse") that do not report infeasibility as such; for these the test
 # only asks that no usable feasible point comes back. qpsolvers' DAQP interface drops DAQP's
 # exit flag, so an infeasible QP comes back as "not found" (ERROR); so does its HiGHS interface
-# (qpsolvers 4.13.0, highspy 1.16.1; the native `highs` says infeasible). ProxQP's sparse backend
-# runs into its iteration limit on 2 of 3 small infeasible QPs tried (its dense backend
+# (qpsolvers 4.13.0, highspy 1.16.1; the native `highs` says infeasible), and its CVXOPT
+# interface (cvxopt 1.3.3, installed with rotorpy: "unknown"); HPIPM (so `riccati`'s fallback)
+# has no infeasibility detection: it stops at a minimal step ("2", an error). ProxQP's sparse
+# backend runs into its iteration limit on 2 of 3 small infeasible QPs tried (its dense backend
 # detects all three), for any eps_primal_inf from 1e-2 to 1e-8.
 NO_INFEASIBILITY_STATUS = {("qpsolvers:daqp", "dense"), ("qpsolvers:daqp", "sparse"),
                            ("qpsolvers:highs", "dense"), ("qpsolvers:highs", "sparse"),
+                           ("qpsolvers:cvxopt", "dense"), ("qpsolvers:cvxopt", "sparse"),
+                           ("hpipm", "dense"), ("hpipm", "sparse"), ("riccati", "dense"),
+                           ("riccati", "sparse"),
                            ("proxqp", "sparse")}
 # (backend, case) of tests/test_answers.py::test_a_usable_status_comes_with_a_feasible_point
 # that return a usable status with a point violating the QP by more than VIOLATION_TOL (1e-3);
