@@ -80,9 +80,12 @@ def test_a_shipped_study_runs_by_name_from_an_empty_directory(fresh_env, tmp_pat
     assert listed.returncode == 0, listed.stderr
     for p in (ROOT / "studies").glob("*.toml"):
         assert p.stem in listed.stdout
-    # every shipped study runs with the core deps, but for realism, which needs the extra rotorpy
-    assert all("mpcbench[rotorpy]" in line for line in listed.stdout.splitlines()
-               if "not runnable" in line), listed.stdout
+    # every shipped study runs with the core deps, but for realism (the extra rotorpy) and horizon
+    # (every native exact backend: the extra qp); each says which extra it needs
+    bad = [line for line in listed.stdout.splitlines() if "not runnable" in line
+           and not ("realism" in line and "mpcbench[rotorpy]" in line)
+           and not ("horizon" in line and "mpcbench[qp]" in line)]
+    assert not bad, listed.stdout
     run = subprocess.run([mpcbench, "run", "smoke", "--workers", "1", "--quiet"],
                          capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(),
                          timeout=900)
