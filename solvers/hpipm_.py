@@ -34,6 +34,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
+from mpcbench.backends.results import HPIPM_STATUS
 
 _MODES = ("speed_abs", "speed", "balance", "robust")
 
@@ -219,4 +220,5 @@ class HPIPMBackend(Backend):
             extras["error"] = (f"a variable reached half of the value infinite bounds are passed "
                                f"as (inf = {self.options.inf:g})")
         return RawSolution(x, status, iters, t1 - t0, t2 - t1,
-                           extras={**extras, "raw_status": str(raw), "library_time": library})
+                           extras={**extras, "raw_status": f"{raw} ({HPIPM_STATUS[raw]})"
+                                   if raw in HPIPM_STATUS else str(raw), "library_time": library})

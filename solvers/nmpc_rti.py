@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from mpcbench.backends.base import RawSolution, Status
+from mpcbench.backends.results import HPIPM_STATUS
 from mpcbench.backends.riccati import solve_lq
 from mpcbench.control.nmpc import NMPCBackend, NMPCOptions, NMPCProblem
 from mpcbench.control.nmpc.structured import NZ, StagedOCP
@@ -220,7 +221,8 @@ class NMPCRTI(NMPCBackend):
             dw, lx, lg, st, tl, tq = self._qp_step(f, w, problem.p, lam_x, lam_g)
             t_lin += tl
             t_qp += tq
-            raw = str(st.get("return_status", ""))
+            code = st.get("return_status", "")
+            raw = f"HPIPM {code}: {HPIPM_STATUS[code]}" if code in HPIPM_STATUS else str(code)
             qp_iters += int(st.get("iter_count", 0) or 0)
             riccati_qps += raw == "riccati"
             if dw is None or not np.all(np.isfinite(dw)):

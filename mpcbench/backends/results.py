@@ -11,7 +11,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Kind", "RawSolution", "SolveResult", "Status"]
+__all__ = ["HPIPM_STATUS", "Kind", "RawSolution", "SolveResult", "Status"]
+
+#: HPIPM's return codes (``hpipm_common.h``), for the backends that call it through CasADi
+#: (whose statistics give the bare number)
+HPIPM_STATUS = {0: "success", 1: "maximum iterations", 2: "minimum step length",
+                3: "NaN in the solution", 4: "inconsistent equality constraints"}
+
 
 _new = object.__new__
 
