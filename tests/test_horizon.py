@@ -88,3 +88,13 @@ def test_worker_threads_set_and_restore_the_thread_variables(monkeypatch):
         n = str(max(1, (os.cpu_count() or 1) // 2))
         assert os.environ["OPENBLAS_NUM_THREADS"] == n == os.environ["MKL_NUM_THREADS"]
     assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "7"
+
+
+def test_the_steps_toward_reality_figure_is_drawn(tmp_path):
+    from mpcbench.study.figures import plot_by_scenario
+
+    df = pd.DataFrame({"controller": ["smc"] * 3 + ["se3"] * 3, "preset": ["tuned"] * 3 + ["-"] * 3,
+                       "backend": ["-"] * 6, "scenario": ["ideal", "lag", "noise"] * 2,
+                       "rmse_norm": [1e-3, 2e-3, 5e-3, 1e-9, 0.0, 4e-3]})
+    path = plot_by_scenario(df, "rmse_norm", ["ideal", "lag", "noise"], tmp_path / "f.png")
+    assert path.exists() and path.stat().st_size > 1000

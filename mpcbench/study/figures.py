@@ -15,7 +15,8 @@ import numpy as np
 
 from mpcbench.simulation.simulate import SimLog
 
-__all__ = ["Trace", "plot_position_error", "plot_trajectory_3d", "pyplot", "save", "trace_of"]
+__all__ = ["Trace", "plot_by_scenario", "plot_position_error", "plot_trajectory_3d", "pyplot",
+           "save", "trace_of"]
 
 
 @dataclass(frozen=True)
@@ -93,4 +94,25 @@ def plot_position_error(traces: Mapping[str, Trace], path: str | Path, title: st
     _legend(ax, len(traces))
     if title:
         ax.set_title(title)
+    return save(fig, path)
+
+
+def plot_by_scenario(df, metric: str, scenarios: list[str], path: str | Path,
+                     title: str = "") -> Path:
+    """``metric`` of every controller (one line each, log scale) across ``scenarios`` in their
+    order (a study's steps toward reality); ``df`` has the columns controller, preset, backend,
+    scenario and ``metric``."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x = np.arange(len(scenarios))
+    for key, g in df.groupby(["controller", "preset", "backend"], sort=True):
+        v = g.set_index("scenario")[metric].reindex(scenarios).to_numpy(dtype=float)
+        label = " ".join(p for p in key if p != "-")
+        ax.plot(x, np.where(v > 0, v, np.nan), marker="o", label=label)
+    ax.set_xticks(x, scenarios)
+    ax.set_yscale("log")
+    ax.set_ylabel(metric)
+    ax.grid(True, which="both", alpha=0.3)
+    _legend(ax, df.groupby(["controller", "preset", "backend"]).ngroups)
+    ax.set_title(title)
     return save(fig, path)

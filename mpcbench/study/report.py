@@ -220,6 +220,13 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
         _figures(out, runs)
+        for t in study.tables:  # the steps toward a baseline: each controller across scenarios
+            if t.baseline is not None and len(summary):
+                from mpcbench.study.figures import plot_by_scenario
+
+                order = list(t.scenarios or [s.name for s in study.scenarios])
+                plot_by_scenario(_with_degradation(summary, t.baseline), "rmse_norm", order,
+                                 out / "figures" / f"{t.name}_by_scenario.png", t.title)
     return summary
 
 
