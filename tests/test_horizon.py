@@ -98,3 +98,27 @@ def test_the_steps_toward_reality_figure_is_drawn(tmp_path):
                        "rmse_norm": [1e-3, 2e-3, 5e-3, 1e-9, 0.0, 4e-3]})
     path = plot_by_scenario(df, "rmse_norm", ["ideal", "lag", "noise"], tmp_path / "f.png")
     assert path.exists() and path.stat().st_size > 1000
+
+
+def test_a_warm_up_covers_the_controller_settings_too():
+    """Another formulation runs other kernels: it gets its own untimed warm-up."""
+    from mpcbench.study.parse import parse_study
+    from mpcbench.study.runner import warm_key
+
+    study = parse_study("""
+[study]
+name = "w"
+duration = 1.0
+[[controllers]]
+type = "mpc-smc"
+backends = ["riccati"]
+sweep = { formulation = ["condensed", "sparse"], prediction_horizon = [5, 10] }
+[[scenarios]]
+name = "h"
+reference = "helix"
+[[tables]]
+name = "t"
+metrics = ["rmse_x"]
+""")
+    keys = {warm_key(r) for r in study.runs()}
+    assert len(keys) == 2 and all(k[:3] == ("mpc-smc", "tuned", "riccati") for k in keys)

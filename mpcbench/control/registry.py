@@ -93,6 +93,9 @@ class ControllerType:
     ``[[controllers]] settings`` or swept; every other option goes to the backend."""
     check_settings: Callable[[str, str, Mapping[str, Any]], None] | None = None
     """``check_settings(preset, backend, settings)`` raises ``ParameterError`` on a bad value."""
+    code_settings: tuple[str, ...] = ()
+    """The settings whose values select other code (compiled kernels, another solver path): a
+    study warms a controller up once per value, untimed (the others only change sizes)."""
     period: Callable[[str, str, Mapping[str, Any]], float] | None = None
     """``period(preset, backend, options)``: the outer-loop period (s) of the controller a run
     with this preset, backend and backend options builds, without building it (a study's ``dt``
@@ -274,7 +277,8 @@ def _builtin_types() -> list[ControllerType]:
                        backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC,
                                                 Kind.BASELINE}),
                        step_info=_CASCADE_INFO, settings=_CASCADE_SETTINGS,
-                       check_settings=_check_cascade, period=_cascade_period),
+                       check_settings=_check_cascade, code_settings=("formulation",),
+                       period=_cascade_period),
         ControllerType("nmpc",
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
                        _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO,

@@ -123,7 +123,7 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
 
     from pebble import ProcessExpired, ProcessPool
 
-    from mpcbench.study.runner import execute_run, warm_up
+    from mpcbench.study.runner import execute_run, warm_key, warm_up
 
     todo = list(todo)
     threads = worker_threads(workers)
@@ -135,7 +135,7 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
         # limits: on an empty numba cache it compiles for a minute or more, which must count
         # neither in a timed step nor against a run's limit; the runs' own warm-ups then load
         # from the cache. A warm-up that fails or hangs is left to the runs to record.
-        first = {(s.controller, s.preset, s.backend): s for s in reversed(todo)}
+        first = {warm_key(s): s for s in reversed(todo)}
         cf.wait([pool.schedule(warm_up, args=(spec,), timeout=WARM_UP_LIMIT)
                  for spec in first.values()])
         futures: dict[cf.Future, RunSpec] = {

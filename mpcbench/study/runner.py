@@ -138,15 +138,30 @@ def _simulate(spec: RunSpec, duration: float | None = None):
     return log, plant
 
 
-_WARMED: set[tuple[str, str, str]] = set()
+_WARMED: set[tuple] = set()
+
+
+def warm_key(spec: RunSpec) -> tuple:
+    """What a warm-up covers: the controller type, preset, backend and the values of the
+    controller's settings that select other code (``ControllerType.code_settings``: warmed with
+    the condensed form only, the first sparse run of ``riccati`` loaded its compiled recursion
+    inside the timed run)."""
+    from mpcbench.control.registry import controller_type
+
+    try:
+        names = controller_type(spec.controller).code_settings
+    except Exception:  # noqa: BLE001 - an unknown type fails in the run itself
+        names = ()
+    return (spec.controller, spec.preset, spec.backend,
+            tuple((k, str(spec.options[k])) for k in names if k in spec.options))
 
 
 def warm_up(spec: RunSpec) -> None:
     """Fly ``spec``'s controller for :data:`WARM_UP_STEPS` steps, untimed, once per process and
-    (controller, preset, backend): compiles (or loads from numba's cache) every kernel it uses and
-    pays the solver libraries' first-call costs outside the timed run. Failures are left to the
-    timed run to record."""
-    key = (spec.controller, spec.preset, spec.backend)
+    :func:`warm_key`: compiles (or loads from numba's cache) every kernel it uses and pays the
+    solver libraries' first-call costs outside the timed run. Failures are left to the timed run
+    to record."""
+    key = warm_key(spec)
     if key in _WARMED:
         return
     _WARMED.add(key)
