@@ -35,6 +35,7 @@ import scipy.sparse as sp
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.backends.results import HPIPM_STATUS
+from mpcbench.core.conversions import BoundRows
 
 _MODES = ("speed_abs", "speed", "balance", "robust")
 
@@ -87,6 +88,7 @@ class HPIPMBackend(Backend):
 
     _solver: Any
     _key: tuple | None
+    _brows: BoundRows | None  # the one-variable rows of a sparse QP (None: a dense one)
     _h: Any  # H's values in the setup's sparsity, or None
 
     def __init__(self, **options) -> None:
@@ -105,13 +107,8 @@ class HPIPMBackend(Backend):
 
         n, m = qp.n, qp.m
         if qp.is_sparse:
-            A = sp.csr_matrix(qp.A_csc)
-            A.sort_indices()
-            count = np.diff(A.indptr)
-            single = np.flatnonzero(count == 1)
-            general = np.flatnonzero(count > 1)
-            self._bcol = A.indices[A.indptr[single]]
-            self._bval = A.data[A.indptr[single]]
+            self._brows = BoundRows(qp.A_csc)
+            general = self._brows.general
             # the general rows' entries, tagged by their place in A_csc.data: a gather map
             C = qp.A_csc
             tag = sp.csc_matrix((np.arange(1.0, C.nnz + 1), C.indices, C.indptr), shape=C.shape)
@@ -123,11 +120,11 @@ class HPIPMBackend(Backend):
             Hc.sort_indices()
             self._Hsp = _casadi_sparsity(Hc)
         else:  # a dense QP's zeros may move from one QP to the next (same structure key)
-            single, general = np.zeros(0, dtype=np.int64), np.arange(m)
-            self._bcol, self._bval = single, np.zeros(0)
+            self._brows = None
+            general = np.arange(m)
             self._amap = None
             self._Asp, self._Hsp = ca.Sparsity.dense(m, n), ca.Sparsity.dense(n, n)
-        self._single, self._general = single, general
+        self._general = general
         if qp.stages is not None:
             nx, nu = (list(v) for v in qp.stages)
             N = len(nu)
@@ -164,15 +161,9 @@ class HPIPMBackend(Backend):
             self._a = np.ravel(qp.A_dense, order="F")
 
     def _bounds(self, qp) -> tuple[np.ndarray, np.ndarray]:
-        lbx = np.full(qp.n, -np.inf)
-        ubx = np.full(qp.n, np.inf)
-        lo = qp.lb[self._single] / self._bval
-        hi = qp.ub[self._single] / self._bval
-        neg = self._bval < 0
-        lo[neg], hi[neg] = hi[neg], lo[neg]
-        np.maximum.at(lbx, self._bcol, lo)
-        np.minimum.at(ubx, self._bcol, hi)
-        return lbx, ubx
+        if self._brows is None:
+            return np.full(qp.n, -np.inf), np.full(qp.n, np.inf)
+        return self._brows.bounds(qp.lb, qp.ub, qp.n)
 
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()

@@ -32,6 +32,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
+from mpcbench.core.conversions import BoundRows
 
 
 @dataclass(frozen=True)
@@ -66,16 +67,11 @@ class _Layout:
                 off_u.append(pos)
                 pos += nu[k]
         self.nx, self.nuk, self.off_x, self.off_u = nx, nu, off_x, off_u
-        A = sp.csr_matrix(qp.A_csc)
-        A.sort_indices()
-        count = np.diff(A.indptr)
-        dyn = np.flatnonzero(count > 1)
-        single = np.flatnonzero(count == 1)
+        self.brows = BoundRows(qp.A_csc)
+        dyn = self.brows.general
         if dyn.size != sum(nx[1:]):
             raise ValueError("rows other than the dynamics touch several variables")
-        self.dyn, self.single = dyn, single
-        self.bcol = A.indices[A.indptr[single]]
-        self.bval = A.data[A.indptr[single]]
+        self.dyn = dyn
         # positions of A's and H's entries in their CSC data (+1; 0: a structural zero)
         tagA = sp.csc_matrix((np.arange(1.0, qp.A_csc.nnz + 1), qp.A_csc.indices,
                               qp.A_csc.indptr), shape=qp.A_csc.shape).toarray()
@@ -154,13 +150,7 @@ class _Layout:
         g.flat[self.g_pos] = qp.g[self.g_src]
         gN = np.zeros(nz)
         gN[:self.gN_src.size] = qp.g[self.gN_src]
-        lbx = np.full(qp.n, -np.inf)
-        ubx = np.full(qp.n, np.inf)
-        lo, hi = qp.lb[self.single] / self.bval, qp.ub[self.single] / self.bval
-        neg = self.bval < 0
-        lo[neg], hi[neg] = hi[neg], lo[neg]
-        np.maximum.at(lbx, self.bcol, lo)
-        np.minimum.at(ubx, self.bcol, hi)
+        lbx, ubx = self.brows.bounds(qp.lb, qp.ub, qp.n)
         lu = np.zeros((N, nuu))
         uu = np.zeros((N, nuu))
         lu.flat[self.u_pos] = lbx[self.u_src]

@@ -54,6 +54,17 @@ def qp_bytes(qp) -> int:
     return sum(size(a) for a in (qp.H, qp.g, qp.A, qp.lb, qp.ub))
 
 
+#: how long a configuration's worker may outlive its budget before it is ended (a single step
+#: does not return)
+KILL_GRACE = 60.0
+
+
+def _row(backend: str, Np: int, nc_mode: str, formulation: str, steps: int) -> dict:
+    """The columns every configuration's row has, whatever became of it."""
+    return {"backend": backend, "formulation": formulation, "nc": nc_mode, "Np": Np,
+            "Nc": min(5, Np) if nc_mode == "5" else Np, "steps": steps}
+
+
 def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
             cap: float) -> dict:
     """One configuration, in a worker: warm-up, then the timed sequence (see module doc)."""
@@ -62,11 +73,9 @@ def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
     from mpcbench.control.mpc.builder import QPBuilder
     from mpcbench.core.qp import VIOLATION_TOL
 
-    Nc = 5 if nc_mode == "5" else Np
-    row: dict = {"backend": backend, "formulation": formulation, "nc": nc_mode, "Np": Np,
-                 "Nc": min(Nc, Np), "steps": len(inputs)}
+    row = _row(backend, Np, nc_mode, formulation, len(inputs))
     try:
-        settings = PRESETS["tuned"].mpc.replace(prediction_horizon=Np, control_horizon=min(Nc, Np))
+        settings = PRESETS["tuned"].mpc.replace(prediction_horizon=Np, control_horizon=row["Nc"])
         builder = QPBuilder(settings, validate=False, formulation=formulation)
         b = get_solver(backend)
         qp0 = builder.build(*inputs[0])
@@ -137,19 +146,17 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     rows = []
     with worker_threads(workers), ProcessPool(max_workers=workers,
                                               context=mp.get_context("spawn")) as pool:
-        futures = [pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + 60.0)
+        futures = [pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + KILL_GRACE)
                    for job in jobs]
         for job, fut in zip(jobs, futures, strict=True):
-            b, Np, nc, f = job
             try:
                 row = fut.result()
             except FutureTimeout:
-                row = {"backend": b, "formulation": f, "nc": nc, "Np": Np,
-                       "Nc": 5 if nc == "5" else Np, "steps": steps, "steps_done": 0,
-                       "status": f"killed: one step outlived the {cap:g} s budget by 60 s"}
+                row = {**_row(*job, steps), "steps_done": 0,
+                       "status": f"killed: one step outlived the {cap:g} s budget by "
+                                 f"{KILL_GRACE:g} s"}
             except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
-                row = {"backend": b, "formulation": f, "nc": nc, "Np": Np,
-                       "Nc": 5 if nc == "5" else Np, "steps": steps, "steps_done": 0,
+                row = {**_row(*job, steps), "steps_done": 0,
                        "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
             rows.append(row)
             if progress is not None:

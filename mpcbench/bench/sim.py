@@ -58,9 +58,9 @@ def _controller(kind: str, backend: str, mpc: dict | None = None, preset: str = 
 
     if not mpc:
         return make_mpc_smc(preset, backend), f"{preset} MPC-SMC with {backend}", 15.0
-    from mpcbench.control.registry import _cascade_settings
+    from mpcbench.control.registry import cascade_settings
 
-    formulation, settings = _cascade_settings(preset, mpc)
+    formulation, settings = cascade_settings(preset, mpc)
     label = (f"{preset} MPC-SMC with {backend}, N_p = {settings.prediction_horizon}, "
              f"N_c = {settings.control_horizon}, {formulation}")
     return make_mpc_smc(preset, backend, formulation=formulation, settings=settings), label, 5.0

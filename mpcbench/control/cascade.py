@@ -71,7 +71,8 @@ from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.references import Reference
 from mpcbench.model.smc import SMC, SMCGains
 
-__all__ = ["MPCSMC", "PRESETS", "CascadePreset", "make_mpc_smc", "mpc_qp", "operating_point"]
+__all__ = ["MPCSMC", "PRESETS", "CascadePreset", "check_formulation", "make_mpc_smc", "mpc_qp",
+           "operating_point"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,20 @@ def _presets() -> dict[str, CascadePreset]:
 
 #: the cascade presets by name
 PRESETS: dict[str, CascadePreset] = _presets()
+
+
+def check_formulation(formulation: str, backend: str, kind: Kind,
+                      coordinates: str = "as-posed") -> None:
+    """``ParameterError`` unless the cascade can hand its QPs to ``backend`` (of ``kind``) in
+    ``formulation`` and ``coordinates``: the sparse form needs an exact QP backend (a search
+    backend samples increments, which only the condensed form parametrises) and the QP as posed."""
+    if formulation != "condensed" and kind is not Kind.EXACT_QP:
+        raise ParameterError(f"formulation '{formulation}' needs an exact QP backend; "
+                             f"'{backend}' is a {kind.value} backend, which stays on the "
+                             f"condensed form (it searches the increments)")
+    if formulation != "condensed" and coordinates != "as-posed":
+        raise ParameterError(f"coordinates '{coordinates}' need the condensed formulation, got "
+                             f"formulation '{formulation}'")
 
 
 class MPCSMC(Controller):
@@ -168,13 +183,7 @@ class MPCSMC(Controller):
         self.period = self.settings.sample_time
         self.builder = QPBuilder(self.settings, validate=validate_qp, formulation=formulation)
         self.formulation = formulation
-        if formulation != "condensed" and backend.kind is not Kind.EXACT_QP:
-            raise ParameterError(f"formulation '{formulation}' needs an exact QP backend; "
-                                 f"'{backend.name}' is a {backend.kind.value} backend, which "
-                                 f"stays on the condensed form (it searches the increments)")
-        if formulation != "condensed" and coordinates != "as-posed":
-            raise ParameterError(f"coordinates '{coordinates}' need the condensed formulation, "
-                                 f"got formulation '{formulation}'")
+        check_formulation(formulation, backend.name, backend.kind, coordinates)
         self.reference_backend: Backend | None = None
         if score_against is not None:
             ref = get_solver(score_against)

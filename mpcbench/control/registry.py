@@ -24,7 +24,8 @@ from mpcbench.errors import ParameterError
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.smc import SMCGains
 
-__all__ = ["EXACT_REFERENCES", "BuildRequest", "ControllerType", "StepInfo", "controller_type",
+__all__ = ["EXACT_REFERENCES", "BuildRequest", "ControllerType", "StepInfo", "cascade_settings",
+           "controller_type",
            "controller_types", "register_controller_type", "unregister_controller_type"]
 
 #: exact backends that score a non-exact one in the cascade (``score_against``): the first installed
@@ -195,7 +196,7 @@ _CASCADE_SETTINGS = {
 }
 
 
-def _cascade_settings(preset: str, settings: Mapping[str, Any]):
+def cascade_settings(preset: str, settings: Mapping[str, Any]):
     """``(formulation, MPCSettings)`` of a cascade run (``ParameterError`` on a bad value)."""
     from mpcbench.control.cascade import PRESETS
     from mpcbench.control.mpc.ocp import FORMULATIONS
@@ -213,13 +214,10 @@ def _cascade_settings(preset: str, settings: Mapping[str, Any]):
 
 def _check_cascade(preset: str, backend: str, settings: Mapping[str, Any]) -> None:
     from mpcbench.backends.registry import solver_class
+    from mpcbench.control.cascade import check_formulation
 
-    formulation, _ = _cascade_settings(preset, settings)
-    kind = solver_class(backend).kind
-    if formulation != "condensed" and kind is not Kind.EXACT_QP:
-        raise ParameterError(f"formulation '{formulation}' needs an exact QP backend; "
-                             f"'{backend}' is a {kind.value} backend, which stays on the "
-                             f"condensed form (it searches the increments)")
+    formulation, _ = cascade_settings(preset, settings)
+    check_formulation(formulation, backend, solver_class(backend).kind)
 
 
 def _build_cascade(req: BuildRequest) -> Controller:
@@ -228,7 +226,7 @@ def _build_cascade(req: BuildRequest) -> Controller:
 
     own = {k: v for k, v in req.options.items() if k in _CASCADE_SETTINGS}
     backend_options = {k: v for k, v in req.options.items() if k not in _CASCADE_SETTINGS}
-    formulation, mpc = _cascade_settings(req.preset, own)
+    formulation, mpc = cascade_settings(req.preset, own)
     score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
     return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed,
                         gains=req.gains, score_against=score, coordinates=req.coordinates,

@@ -12,6 +12,11 @@ qpsolvers form
     equality rows as ``A x = b``. It is what the ``qpsolvers:<solver>`` backends
     solve, what ``bench-qp --export`` writes and what the independent reference
     solver (:func:`mpcbench.core.problems.reference_solution`) takes.
+Bound rows
+    Solvers with variable bounds (HPIPM, the ``riccati`` backend) take a row with one nonzero
+    ``a x_j`` as a bound on ``x_j``: :class:`BoundRows` finds those rows of a sparse ``A`` once
+    and turns every QP's ``lb``, ``ub`` into per-variable bounds (several rows on one variable
+    intersected).
 Canonical CSC, dense nonzero patterns
     The solver libraries read CSC data positionally: :func:`canonical_csc` sorts the
     indices and sums duplicates (a copy only when needed). A dense QP is handed to a
@@ -34,7 +39,7 @@ import scipy.sparse as sp
 if TYPE_CHECKING:  # pragma: no cover
     from mpcbench.core.qp import QP
 
-__all__ = ["DensePattern", "canonical_csc", "row_kinds", "to_qpsolvers_problem"]
+__all__ = ["BoundRows", "DensePattern", "canonical_csc", "row_kinds", "to_qpsolvers_problem"]
 
 
 def row_kinds(lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -44,6 +49,36 @@ def row_kinds(lb: np.ndarray, ub: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     eq = (lb == ub) & finite_lb
     other = ~eq
     return eq, np.isfinite(ub) & other, finite_lb & other
+
+
+class BoundRows:
+    """The rows of a sparse ``A`` with one stored entry, as bounds on their variable.
+
+    Attributes: ``rows`` (those rows), ``general`` (the rows with more than one entry), ``cols``
+    and ``coef`` (each bound row's variable and coefficient). Rows with no entry are in neither.
+    """
+
+    def __init__(self, A) -> None:
+        A = sp.csr_matrix(A)
+        A.sort_indices()
+        count = np.diff(A.indptr)
+        self.rows = np.flatnonzero(count == 1)
+        self.general = np.flatnonzero(count > 1)
+        self.cols = A.indices[A.indptr[self.rows]]
+        self.coef = A.data[A.indptr[self.rows]]
+
+    def bounds(self, lb: np.ndarray, ub: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbx, ubx)`` of the ``n`` variables: ``lb <= a x_j <= ub`` divided by ``a`` (sides
+        swapped for ``a < 0``), intersected per variable; ``-inf``/``+inf`` where none."""
+        lbx = np.full(n, -np.inf)
+        ubx = np.full(n, np.inf)
+        lo = lb[self.rows] / self.coef
+        hi = ub[self.rows] / self.coef
+        neg = self.coef < 0
+        lo[neg], hi[neg] = hi[neg], lo[neg]
+        np.maximum.at(lbx, self.cols, lo)
+        np.minimum.at(ubx, self.cols, hi)
+        return lbx, ubx
 
 
 def to_qpsolvers_problem(qp: QP, *, sparse: bool = False, dense: bool = True) -> Any:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpcbench.core.conversions import BoundRows
 from mpcbench.core.qp import QP
 from mpcbench.errors import ParameterError
 
@@ -44,17 +45,7 @@ COORDINATES = ("as-posed", "shifted", "rotated")
 
 def variable_box(qp: QP) -> tuple[np.ndarray, np.ndarray]:
     """Per-variable bounds ``(lo, hi)`` implied by the rows with a single nonzero entry."""
-    A = qp.A_dense
-    lo = np.full(qp.n, -np.inf)
-    hi = np.full(qp.n, np.inf)
-    nnz = (A != 0.0).sum(axis=1)
-    for r in np.flatnonzero(nnz == 1):
-        j = int(np.flatnonzero(A[r])[0])
-        a = A[r, j]
-        lo_r, hi_r = (qp.lb[r] / a, qp.ub[r] / a) if a > 0 else (qp.ub[r] / a, qp.lb[r] / a)
-        lo[j] = max(lo[j], lo_r)
-        hi[j] = min(hi[j], hi_r)
-    return lo, hi
+    return BoundRows(qp.A_dense).bounds(qp.lb, qp.ub, qp.n)  # from dense: stored zeros dropped
 
 
 @dataclass(frozen=True)

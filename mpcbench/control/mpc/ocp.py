@@ -62,18 +62,11 @@ class LinearOCP:
         self.Np, self.Nc = int(Np), int(Nc)
         self.vel_lo, self.vel_hi, self.du_bound = vel_lo, vel_hi, du_bound
 
-    @property
-    def n_states(self) -> int:
-        return 12
-
-    @property
-    def n_inputs(self) -> int:
-        return 6
-
     def augmented(self) -> tuple[np.ndarray, np.ndarray]:
         """``(At, Bt)`` of the 12-state increment model."""
-        At = np.block([[self.A, self.B], [np.zeros((6, 6)), np.eye(6)]])
-        Bt = np.vstack([self.B, np.eye(6)])
+        from mpcbench.control.mpc.analysis import augmented_model  # analysis imports the builder
+
+        At, Bt, _ = augmented_model(self.A, self.B)
         return At, Bt
 
     def rollout(self, moves) -> np.ndarray:

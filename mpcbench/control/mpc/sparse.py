@@ -108,8 +108,7 @@ class SparseFormulation:
             diag[off_u[k]:off_u[k] + 6] = 2.0 * np.asarray(r, dtype=np.float64)
         for k in range(1, Np + 1):
             diag[off_x[k]:off_x[k] + 6] = 2.0 * np.asarray(q, dtype=np.float64)
-        self.H = sp.diags(diag, format="csc")
-        self._H_upper = self.H
+        self.H = sp.diags(diag, format="csc")  # diagonal: its own upper triangle
         self.g = np.zeros(self.n)
         self.stages = (tuple([0] + [12] * Np), tuple([6] * Nc + [0] * (Np - Nc)))
         self._structure_key: tuple | None = None
@@ -146,7 +145,7 @@ class SparseFormulation:
             d = qp.__dict__
             d["is_sparse"] = True
             d["H_csc"] = self.H
-            d["H_upper_csc"] = self._H_upper
+            d["H_upper_csc"] = self.H
             d["A_csc"] = A
             if self._structure_key is not None:
                 d["structure_key"] = self._structure_key

@@ -150,15 +150,7 @@ class StagedOCP:
         import casadi as ca
 
         N = self.N
-        stage_lin = stage_lin or self.stage_lin
-        terminal_lin = terminal_lin or self.terminal_lin
-        yv, p = ca.MX.sym("y", self.n), ca.MX.sym("p", self.formulation.n_par)
-        Y = ca.reshape(yv[:NY * N], NY, N)
-        zN = yv[NY * N:]
-        R = ca.reshape(p[NZ + ND:], NREF, N + 1)
-        d = p[NZ:NZ + ND]
-        Hs, gs, As, fs = stage_lin.map(N)(Y, R[:, :N], ca.repmat(d, 1, N))
-        HN, gN = terminal_lin(zN, R[:, N])
+        yv, p, Y, zN, Hs, gs, As, fs, HN, gN = self._mapped_stages(stage_lin, terminal_lin)
         H = ca.diagcat(*ca.horzsplit(Hs, NY), HN)
         g = ca.vertcat(ca.vec(gs), gN)
         A = ca.horzcat(ca.diagcat(*ca.horzsplit(As, NY)), ca.MX(NZ * N, NZ))
@@ -177,6 +169,20 @@ class StagedOCP:
         import casadi as ca
 
         N = self.N
+        yv, p, Y, zN, Hs, gs, As, fs, HN, gN = self._mapped_stages(stage_lin, terminal_lin)
+        nxt = ca.horzcat(Y[:NZ, 1:], zN) if N > 1 else zN
+        return ca.Function("nmpc_staged_blocks", [yv, p],
+                           [ca.densify(Hs), ca.densify(gs), ca.densify(As), fs - nxt,
+                            ca.densify(HN), ca.densify(gN)],
+                           ["y", "p"], ["H", "g", "J", "b", "HN", "gN"])
+
+    def _mapped_stages(self, stage_lin, terminal_lin):
+        """The symbols ``(y, p)``, the stage inputs ``Y``, the terminal state ``zN`` and the
+        stage Functions' outputs mapped over the horizon, ``(Hs, gs, As, fs, HN, gN)``: what both
+        QP Functions are assembled from."""
+        import casadi as ca
+
+        N = self.N
         stage_lin = stage_lin or self.stage_lin
         terminal_lin = terminal_lin or self.terminal_lin
         yv, p = ca.MX.sym("y", self.n), ca.MX.sym("p", self.formulation.n_par)
@@ -186,11 +192,7 @@ class StagedOCP:
         d = p[NZ:NZ + ND]
         Hs, gs, As, fs = stage_lin.map(N)(Y, R[:, :N], ca.repmat(d, 1, N))
         HN, gN = terminal_lin(zN, R[:, N])
-        nxt = ca.horzcat(Y[:NZ, 1:], zN) if N > 1 else zN
-        return ca.Function("nmpc_staged_blocks", [yv, p],
-                           [ca.densify(Hs), ca.densify(gs), ca.densify(As), fs - nxt,
-                            ca.densify(HN), ca.densify(gN)],
-                           ["y", "p"], ["H", "g", "J", "b", "HN", "gN"])
+        return yv, p, Y, zN, Hs, gs, As, fs, HN, gN
 
     def _minus_identity(self) -> tuple[list[int], list[int]]:
         """Column pointers and row indices (CCS) of the ``-I`` blocks of the gap rows."""
