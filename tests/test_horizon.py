@@ -54,8 +54,14 @@ def test_bench_horizon_runs_every_configuration_and_records_the_budget():
     assert (cond["n"] == 6 * cond["Nc"]).all() and (df["qp_bytes"] > 0).all()
     text = format_horizon(df, fit_exponents(df), crossovers(df), steps=4, cap=30.0)
     assert "Growth exponents" in text and "hpipm" in text
-    short = bench_horizon(["daqp"], horizons=(20,), steps=6, cap=1e-9, workers=1)
-    assert (short["status"] == "time_limit").all() and (short["steps_done"] == 1).all()
+    short = bench_horizon(["daqp"], horizons=(20, 50), steps=6, cap=1e-9, workers=1)
+    first, later = short[short.Np == 20], short[short.Np == 50]
+    assert (first["status"] == "time_limit").all() and (first["steps_done"] == 1).all()
+    # a larger horizon after one over the budget: recorded with the reason, not run, not dropped
+    assert len(later) == 4 and (later["steps_done"] == 0).all()
+    assert later["status"].str.fullmatch(r"skipped: N_p = 20 did not finish \(time_limit\)").all()
+    assert "n" not in later or later["n"].isna().all()
+    assert list(short.Np) == [20, 20, 50, 50] * 2  # the fixed order of the jobs
 
 
 def test_an_unknown_backend_is_recorded_not_dropped():
@@ -122,3 +128,8 @@ metrics = ["rmse_x"]
 """)
     keys = {warm_key(r) for r in study.runs()}
     assert len(keys) == 2 and all(k[:3] == ("mpc-smc", "tuned", "riccati") for k in keys)
+    # the warm-up flies each key at the preset's sizes, keeping the code-selecting settings
+    from mpcbench.study.runner import _warm_spec
+
+    warm = {tuple(sorted(_warm_spec(r).options.items())) for r in study.runs()}
+    assert warm == {(("formulation", "condensed"),), (("formulation", "sparse"),)}

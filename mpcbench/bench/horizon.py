@@ -9,9 +9,12 @@ warm, as the cascade does (one persistent backend, the previous solution shifted
 start); an MPC step's time is build + solve (the wall time the loop pays). Three untimed steps
 first (imports, compilation, first-call costs). Each configuration runs in a supervised worker
 process (2 by default) with a budget of ``cap`` seconds: a configuration that exhausts it stops
-(``time_limit``, with the steps it finished), one whose single step outlives the budget by a
-minute is ended (``killed``), one that runs out of memory is recorded (``memory``): nothing is
-dropped. A step counts as a failure when the backend gave no usable point or its point violates
+(``time_limit``, with the steps it finished), one whose single step outlives the budget by
+:data:`KILL_GRACE` is ended (``killed``), one that runs out of memory is recorded (``memory``).
+The horizons of one (backend, N_c, formulation) run in increasing order; after one that did not
+finish (time limit, killed, memory, error), the larger ones are recorded as ``skipped``, with
+the horizon that stopped them, not run (a QP that grows is not solved faster): nothing is
+dropped, and the budget is not spent on configurations known to exceed it. A step counts as a failure when the backend gave no usable point or its point violates
 the QP by more than :data:`~mpcbench.core.qp.VIOLATION_TOL`.
 
 **Outputs.** ``horizon.csv`` (one row per configuration: sizes, bytes of one QP's arrays, steps
@@ -56,7 +59,7 @@ def qp_bytes(qp) -> int:
 
 #: how long a configuration's worker may outlive its budget before it is ended (a single step
 #: does not return)
-KILL_GRACE = 60.0
+KILL_GRACE = 10.0
 
 
 def _row(backend: str, Np: int, nc_mode: str, formulation: str, steps: int) -> dict:
@@ -127,8 +130,8 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
                   steps: int = 50, cap: float = 5.0, workers: int = 2,
                   progress=None) -> pd.DataFrame:
     """Every configuration (see module doc); one row each, in a fixed order."""
+    import concurrent.futures as cf
     import multiprocessing as mp
-    from concurrent.futures import TimeoutError as FutureTimeout
 
     from pebble import ProcessPool
 
@@ -143,25 +146,55 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     inputs = record_qps(steps, "tuned").inputs
     jobs = [(b, Np, nc, f) for b in backends for nc in NC_MODES for Np in horizons
             for f in FORMULATIONS if not (nc == "Np" and Np == 5)]  # Nc = Np = 5 is Nc = 5
-    rows = []
+    # a chain: one (backend, N_c mode, formulation) over increasing N_p, run one after another
+    chains: dict[tuple, list[tuple]] = {}
+    for job in jobs:
+        chains.setdefault((job[0], job[2], job[3]), []).append(job)
+    for chain in chains.values():
+        chain.sort(key=lambda j: j[1])
+    done: dict[tuple, dict] = {}
     with worker_threads(workers), ProcessPool(max_workers=workers,
                                               context=mp.get_context("spawn")) as pool:
-        futures = [pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + KILL_GRACE)
-                   for job in jobs]
-        for job, fut in zip(jobs, futures, strict=True):
-            try:
-                row = fut.result()
-            except FutureTimeout:
-                row = {**_row(*job, steps), "steps_done": 0,
-                       "status": f"killed: one step outlived the {cap:g} s budget by "
-                                 f"{KILL_GRACE:g} s"}
-            except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
-                row = {**_row(*job, steps), "steps_done": 0,
-                       "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
-            rows.append(row)
-            if progress is not None:
-                progress(row)
-    return pd.DataFrame(rows)
+        def submit(job):
+            return pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + KILL_GRACE)
+
+        pending = {submit(chain[0]): (key, 0) for key, chain in chains.items()}
+        while pending:
+            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            for fut in finished:
+                key, i = pending.pop(fut)
+                job = chains[key][i]
+                row = _result(fut, job, steps, cap)
+                done[job] = row
+                if progress is not None:
+                    progress(row)
+                rest = chains[key][i + 1:]
+                if not rest:
+                    continue
+                if row.get("status") == "ok":
+                    pending[submit(rest[0])] = (key, i + 1)
+                    continue
+                for later in rest:  # a larger horizon is not cheaper: recorded, not run
+                    done[later] = {**_row(*later, steps), "steps_done": 0,
+                                   "status": f"skipped: N_p = {job[1]} did not finish "
+                                             f"({str(row.get('status')).split(':')[0]})"}
+                    if progress is not None:
+                        progress(done[later])
+    return pd.DataFrame([done[job] for job in jobs])
+
+
+def _result(fut, job: tuple, steps: int, cap: float) -> dict:
+    """A finished configuration's row, or the row of a worker that was ended or died."""
+    from concurrent.futures import TimeoutError as FutureTimeout
+
+    try:
+        return fut.result()
+    except FutureTimeout:
+        return {**_row(*job, steps), "steps_done": 0,
+                "status": f"killed: one step outlived the {cap:g} s budget by {KILL_GRACE:g} s"}
+    except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
+        return {**_row(*job, steps), "steps_done": 0,
+                "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
 
 
 def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFrame:

@@ -156,15 +156,32 @@ def warm_key(spec: RunSpec) -> tuple:
             tuple((k, str(spec.options[k])) for k in names if k in spec.options))
 
 
+def _warm_spec(spec: RunSpec) -> RunSpec:
+    """``spec`` with the controller's settings that only change sizes left at the preset's
+    values (a warm-up compiles code; at N_p = 400 with N_c = N_p its three steps took
+    minutes with a dense solver, in every worker that started after another was ended)."""
+    from mpcbench.control.registry import controller_type
+
+    try:
+        ct = controller_type(spec.controller)
+    except Exception:  # noqa: BLE001 - an unknown type fails in the run itself
+        return spec
+    keep = {k: v for k, v in spec.options.items()
+            if k not in ct.settings or k in ct.code_settings}
+    return dataclasses.replace(spec, options=keep)
+
+
 def warm_up(spec: RunSpec) -> None:
     """Fly ``spec``'s controller for :data:`WARM_UP_STEPS` steps, untimed, once per process and
     :func:`warm_key`: compiles (or loads from numba's cache) every kernel it uses and pays the
-    solver libraries' first-call costs outside the timed run. Failures are left to the timed run
+    solver libraries' first-call costs outside the timed run. Sizes (horizons) are the preset's
+    (:func:`_warm_spec`): the kernels do not depend on them. Failures are left to the timed run
     to record."""
     key = warm_key(spec)
     if key in _WARMED:
         return
     _WARMED.add(key)
+    spec = _warm_spec(spec)
     try:
         believed = _scenario_objects(spec)[3]
         period = build_controller(spec, believed).period
