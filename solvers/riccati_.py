@@ -1,24 +1,28 @@
-"""Backend ``riccati``: a stage QP's equality-constrained optimum by one Riccati recursion,
-kept when it satisfies the bounds, else HPIPM.
+"""Backend ``riccati``: a stage QP by Riccati recursions, the bounds by an interior-point method.
 
 For a QP that carries :attr:`mpcbench.QP.stages` (the MPC's sparse formulation) whose Hessian is
 block-diagonal by stage, the problem without its bounds is an LQ problem: one backward Riccati
-recursion and one forward pass solve it exactly in ``O(N (n_x + n_u)^3)``
-(:func:`mpcbench.backends.riccati.solve_lq`, compiled). A convex QP's minimiser without the
-inequality rows that satisfies them is the QP's minimiser, so that point is returned whenever it
-keeps within every bound (to 1e-9); otherwise, and for any QP without the stage structure, the
-QP goes to an exact solver (option ``fallback``, default ``hpipm``, the structure-exploiting
-interior-point method). ``extras["path"]`` says which ran (``"riccati"`` or the fallback's
-name), and the framework checks the answer against the QP's own violation either way. In the
-tracking MPC the bounds are inactive after the start transient, so the recursion is the whole
-solver on most steps; how often, is measured, not assumed (``mpcbench bench-horizon``, the
-``horizon`` study).
+recursion and one forward pass solve it exactly in ``O(N (n_x + n_u)^3)``. A convex QP's
+minimiser without the inequality rows that satisfies them is the QP's minimiser, so that point
+is returned whenever it keeps within every bound (to ``bound_tol``; ``extras["path"] =
+"riccati"``). Otherwise the bounded QP is solved by a primal-dual interior-point method whose
+Newton systems are LQ problems of the same structure (Mehrotra's predictor-corrector, one
+factorisation and two passes per iteration; :mod:`mpcbench.backends.stage_ipm`,
+``extras["path"] = "ipm"``): HPIPM's scheme, written here in numba because the HPIPM inside the
+casadi wheel takes 0.57 ms per iteration at N_p = 100, this one 0.21 ms). A QP
+without the stage structure, or one the interior-point method does not solve (iteration limit,
+a stage that is not strictly convex, numerical trouble), goes to an exact solver (option
+``fallback``, default ``hpipm``; ``extras["path"]`` its name). The framework checks the answer
+against the QP's own violation whichever path ran; how often each runs is measured, not assumed
+(``mpcbench bench-horizon``, the ``horizon`` study).
 
 Stages are read from the QP's arrays at every call (index maps built once per structure): the
 dynamics blocks ``A_k``, ``B_k`` from the stage's rows of ``A`` (whose ``x_{k+1}`` block must be
 ``-I``), the cost blocks from ``H``'s diagonal blocks, one-variable rows as bounds on their
 variable. Stages with fewer inputs than the largest are padded with inputs that have no effect
-(zero ``B`` columns, unit cost, fixed at zero): their optimum is exactly zero.
+(zero ``B`` columns, unit cost, unbounded): their optimum is exactly zero. A first stage with a
+state variable (an initial state that is a decision variable) is not an LQ stage structure here:
+such a QP goes to the fallback.
 """
 
 from __future__ import annotations
@@ -44,12 +48,18 @@ class RiccatiOptions:
     unconstrained optimum leaves a bound, or that has no LQ stage structure."""
     bound_tol: float = 1e-9
     """How far the unconstrained optimum may lie outside a bound and still be kept."""
+    tol: float = 1e-9
+    """The interior-point method's tolerance on every residual (dynamics, stationarity, bounds)
+    and on the mean complementarity."""
+    max_iter: int = 50
+    """Interior-point iterations before the QP goes to the fallback."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.fallback, str) or self.fallback == "riccati":
             raise ValueError(f"option 'fallback' must name another exact QP backend, got "
                              f"{self.fallback!r}")
-        check_ranges(self, non_negative=("bound_tol",))
+        check_ranges(self, non_negative=("bound_tol",), positive=("tol",),
+                     at_least_one=("max_iter",))
 
 
 class _Layout:
@@ -58,6 +68,8 @@ class _Layout:
     def __init__(self, qp) -> None:
         nx, nu = (list(v) for v in qp.stages)
         N = len(nu)
+        if nx[0] != 0:
+            raise ValueError("the first stage has state variables (an initial state to choose)")
         self.N, self.nz, self.nu = N, max(nx), max(nu) if nu else 0
         off_x, off_u, pos = [], [], 0
         for k in range(N + 1):
@@ -118,15 +130,40 @@ class _Layout:
         self.g_pos = np.concatenate([p for p, _ in gx + gu]).astype(np.int64)
         self.g_src = np.concatenate([q for _, q in gx + gu]).astype(np.int64)
         self.gN_src = off_x[N] + np.arange(nx[N])
-        self.u_pos = np.concatenate([k * nuu + np.arange(nu[k]) for k in range(N)]).astype(
-            np.int64)
-        self.u_src = np.concatenate([off_u[k] + np.arange(nu[k]) for k in range(N)]).astype(
-            np.int64)
-        self.x_src = np.concatenate([k * nz + np.arange(nx[k]) for k in range(N + 1)]).astype(
-            np.int64)
-        self.x_dst = np.concatenate([off_x[k] + np.arange(nx[k]) for k in range(N + 1)]).astype(
-            np.int64)
+        # one sparsity pattern of J_k = [A_k B_k] for every stage (the union of theirs), by rows
+        used = np.asarray((self.iJ > 0).any(axis=0), dtype=bool)
+        self.jptr = np.concatenate(([0], np.cumsum(used.sum(axis=1)))).astype(np.int64)
+        self.jcol = np.concatenate([np.flatnonzero(r) for r in used]).astype(np.int64)
+        # every variable's place in the (N+1, nz+nu) stage array z_k = [x_k; u_k]
+        zx = [(k * W + np.arange(nx[k]), off_x[k] + np.arange(nx[k])) for k in range(1, N + 1)]
+        zu = [(k * W + nz + np.arange(nu[k]), off_u[k] + np.arange(nu[k])) for k in range(N)]
+        self.z_pos = np.concatenate([p for p, _ in zx + zu]).astype(np.int64)
+        self.z_src = np.concatenate([q for _, q in zx + zu]).astype(np.int64)
         self.n = qp.n
+        self._H_of: Any = None
+        self._HH: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def box(self, lbx, ubx):
+        """Bounds of the stage array (``lo``, ``hi``, ``ml``, ``mu``; 0 where none)."""
+        shape = (self.N + 1, self.nz + self.nu)
+        lo, hi, ml, mu = (np.zeros(shape) for _ in range(4))
+        l, u = lbx[self.z_src], ubx[self.z_src]
+        fl, fu = np.isfinite(l), np.isfinite(u)
+        lo.flat[self.z_pos] = np.where(fl, l, 0.0)
+        hi.flat[self.z_pos] = np.where(fu, u, 0.0)
+        ml.flat[self.z_pos] = fl
+        mu.flat[self.z_pos] = fu
+        return lo, hi, ml, mu
+
+    def to_stages(self, x) -> np.ndarray:
+        Z = np.zeros((self.N + 1, self.nz + self.nu))
+        Z.reshape(-1)[self.z_pos] = x[self.z_src]
+        return Z
+
+    def from_stages(self, Z) -> np.ndarray:
+        x = np.empty(self.n)
+        x[self.z_src] = Z.reshape(-1)[self.z_pos]
+        return x
 
     @staticmethod
     def _check_minus_identity(qp, tags) -> None:
@@ -135,15 +172,19 @@ class _Layout:
             raise ValueError("a stage's next state does not enter its dynamics rows as -I")
 
     def arrays(self, qp):
-        """The recursion's arguments for ``qp`` and the bounds of every variable."""
+        """The recursion's arguments for ``qp`` and the bounds of every variable (the cost
+        blocks gathered again only when ``qp.H`` is another object: the sparse formulation
+        hands every step the same constant Hessian)."""
         a = np.concatenate(([0.0], qp.A_csc.data))
-        h = np.concatenate(([0.0], sp.csc_matrix(qp.H_csc).data))
         J = a[self.iJ]
-        H = h[self.iH]
-        HN = h[self.iHN]
+        if qp.H is not self._H_of:
+            h = np.concatenate(([0.0], sp.csc_matrix(qp.H_csc).data))
+            H = h[self.iH]
+            if self.pad.size:  # padded inputs: unit cost, no effect, unbounded
+                H[self.pad[:, 0], self.pad[:, 1], self.pad[:, 1]] = 1.0
+            self._H_of, self._HH = qp.H, (H, h[self.iHN])
+        H, HN = self._HH
         N, nz, nuu = self.N, self.nz, self.nu
-        if self.pad.size:  # padded inputs: unit cost, no effect, fixed at zero
-            H[self.pad[:, 0], self.pad[:, 1], self.pad[:, 1]] = 1.0
         b = np.zeros((N, nz))
         b.flat[self.b_pos] = -qp.lb[self.dyn]  # rows A_k x_k + B_k u_k - x_{k+1} = rhs
         g = np.zeros((N, nz + nuu))
@@ -151,24 +192,17 @@ class _Layout:
         gN = np.zeros(nz)
         gN[:self.gN_src.size] = qp.g[self.gN_src]
         lbx, ubx = self.brows.bounds(qp.lb, qp.ub, qp.n)
-        lu = np.zeros((N, nuu))
-        uu = np.zeros((N, nuu))
-        lu.flat[self.u_pos] = lbx[self.u_src]
-        uu.flat[self.u_pos] = ubx[self.u_src]
-        return H, g, J, b, HN, gN, lu, uu, lbx, ubx
-
-    def assemble(self, dz, du) -> np.ndarray:
-        x = np.empty(self.n)
-        x[self.x_dst] = dz.reshape(-1)[self.x_src]
-        x[self.u_src] = du.reshape(-1)[self.u_pos]
-        return x
+        return H, g, J, b, HN, gN, lbx, ubx
 
 
 class RiccatiBackend(Backend):
     name = "riccati"
     kind = Kind.EXACT_QP
-    warm_starts = False
-    warm_start_note = "none: a direct method (the fallback's own, if it has one)"
+    warm_starts = True
+    warm_start_note = ("the interior point starts from it (slacks and multipliers at least 0.1; "
+                       "else from the unconstrained optimum, at least 1: 7.4 against 8.2 "
+                       "iterations at N_c = N_p = 100); one on a bound skips the unconstrained "
+                       "recursion")
     requires = ("numba",)
     extra = None
     Options = RiccatiOptions
@@ -192,7 +226,7 @@ class RiccatiBackend(Backend):
         self._fallback.reset()
 
     def _solve(self, qp, warm_start):
-        from mpcbench.backends.riccati import solve_lq
+        from mpcbench.backends.stage_ipm import lq_factor, lq_solve, solve_box_qp
 
         t0 = time.perf_counter()
         if qp.stages is not None and qp.structure_key != self._key:
@@ -203,20 +237,53 @@ class RiccatiBackend(Backend):
                 self._layout, self._why = None, str(exc)
         if qp.stages is not None and self._layout is not None:
             L = self._layout
-            H, g, J, b, HN, gN, lu, uu, lbx, ubx = L.arrays(qp)
+            H, g, J, b, HN, gN, lbx, ubx = L.arrays(qp)
+            N, nz, nu = L.N, L.nz, L.nu
+            P, K, Mux = np.empty((N + 1, nz, nz)), np.empty((N, nu, nz)), np.empty((N, nu, nz))
+            Lc = np.zeros((N, nu, nu))
+            Z, lam = np.zeros((N + 1, nz + nu)), np.empty((N, nz))
             t1 = time.perf_counter()
-            tol = self.options.bound_tol
-            status, dz, du, _lam, _lam0 = solve_lq(H, g, J, b, HN, gN, np.zeros(L.nz), lu, uu,
-                                                   tol)
+            o = self.options
+            warm = warm_start is not None and np.shape(warm_start) == (qp.n,) \
+                and bool(np.all(np.isfinite(warm_start)))
+            # a warm start on a bound predicts a bounded optimum: straight to the interior point
+            if warm:
+                w = np.asarray(warm_start, dtype=np.float64)
+                near = 1e-7 * (1.0 + np.abs(w))  # (no bound: an infinite distance)
+                on_bound = bool(np.any(w - lbx <= near) or np.any(ubx - w <= near))
+            else:
+                on_bound = False
+            if not on_bound:
+                if lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, K, Mux, Lc, N):
+                    lq_solve(g, gN, b, J, P, K, Mux, Lc, Z, lam)
+                    x = L.from_stages(Z)
+                    tol = o.bound_tol
+                    if np.all(x >= lbx - tol) and np.all(x <= ubx + tol):
+                        return self._found(x, "riccati", 1, t0, t1)
+                else:  # a reduced Hessian is singular: the interior point starts from zero
+                    Z[:] = 0.0
+            floor = 1.0  # slacks and multipliers start at least here
+            if warm:
+                Z, floor = L.to_stages(w), 0.1
+            lo, hi, ml, mu = L.box(lbx, ubx)
+            status, iters = solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu, L.jptr, L.jcol, Z,
+                                         o.tol, o.max_iter, floor, floor)
             if status == 0:
-                x = L.assemble(dz, du)
-                if np.all(x >= lbx - tol) and np.all(x <= ubx + tol):
-                    t2 = time.perf_counter()
-                    return RawSolution(x, Status.OPTIMAL, 1, t1 - t0, t2 - t1,
-                                       extras={"raw_status": "riccati", "path": "riccati"})
+                return self._found(L.from_stages(Z), "ipm", iters, t0, t1)
+            self._why = _IPM_STATUS[status]
         t1 = time.perf_counter()
         res = self._fallback.solve(qp, warm_start=warm_start)
         t2 = time.perf_counter()
         return RawSolution(res.x, res.status, res.iterations, t1 - t0 + res.setup_time,
                            t2 - t1 - res.setup_time,
                            extras={**res.extras, "path": self.options.fallback})
+
+    @staticmethod
+    def _found(x, path: str, iterations: int, t0: float, t1: float) -> RawSolution:
+        return RawSolution(x, Status.OPTIMAL, iterations, t1 - t0, time.perf_counter() - t1,
+                           extras={"raw_status": f"{path}: converged", "path": path})
+
+
+_IPM_STATUS = {1: "interior point: iteration limit",
+               2: "a reduced Hessian is not positive definite",
+               3: "interior point: numerical trouble"}

@@ -178,8 +178,9 @@ def test_formulation_is_checked():
         make_mpc_smc("tuned", "daqp", formulation="sparse", coordinates="shifted")
 
 
-def test_riccati_is_exact_on_both_paths():
-    """The recursion's point where no bound is active, the fallback's where one is."""
+def test_riccati_is_exact_on_every_path():
+    """The recursion's point where no bound is active, the interior point's where one is, the
+    fallback's for a QP without stages or when the interior point stops short."""
     s = _settings(30, 30, "tuned")
     b = QPBuilder(s, formulation="sparse")
     rng = np.random.default_rng(11)
@@ -191,10 +192,44 @@ def test_riccati_is_exact_on_both_paths():
         assert r.ok and r.violation <= 1e-9
         assert r.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-12)
         paths.add(r.extras["path"])
-    assert paths == {"riccati", "hpipm"}
+        if r.extras["path"] == "ipm":
+            assert r.iterations >= 2
+            short = get_solver("riccati", max_iter=1).solve(qs)  # stops short: the fallback
+            assert short.extras["path"] == "hpipm" and short.ok
+            assert short.cost == pytest.approx(ref.cost, rel=1e-6)
+    assert paths == {"riccati", "ipm"}
     dense = QPBuilder(s).build(*_step(rng, scale=0.01))  # no stages: the fallback
     r = get_solver("riccati").solve(dense)
     assert r.ok and r.extras["path"] == "hpipm"
+
+
+@pytest.mark.parametrize("Np, Nc", [(5, 5), (20, 5), (20, 20), (60, 60)])
+def test_riccati_interior_point_matches_an_exact_solver_with_bounds_active(Np, Nc):
+    """States and inputs at their bounds, several horizons: the interior point's optimum is the
+    reference solver's (cost to 1e-8), within every bound. The first move is compared to 1e-3
+    only: the QP is flat along some directions at N_c = 60 (Clarabel's first move differs from
+    OSQP's at 1e-12 by 1.4e-4 there, at a cost equal to 2e-12)."""
+    s = _settings(Np, Nc, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    rng = np.random.default_rng(Np + Nc)
+    ipm = 0
+    for _ in range(6):
+        qs = b.build(*_step(rng, scale=4.0))
+        r = get_solver("riccati").solve(qs)
+        ref = _exact().solve(qs)
+        ipm += r.extras["path"] == "ipm"
+        assert r.ok and r.violation <= 1e-8
+        assert r.cost == pytest.approx(ref.cost, rel=1e-8, abs=1e-10)
+        assert np.abs(r.x[:6] - ref.x[:6]).max() <= 1e-3 * max(1.0, np.abs(ref.x[:6]).max())
+    assert ipm >= 3  # the bounds were active
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("option, value, needle", [("tol", 0.0, "'tol'"),
+                                                   ("max_iter", 0, "'max_iter'")])
+def test_riccati_interior_point_options_are_checked(option, value, needle):
+    with pytest.raises(Exception, match=needle):
+        get_solver("riccati", **{option: value})
 
 
 @pytest.mark.bad_input
@@ -203,3 +238,28 @@ def test_riccati_is_exact_on_both_paths():
 def test_riccati_fallback_is_checked(fallback, needle):
     with pytest.raises(Exception, match=needle):
         get_solver("riccati", fallback=fallback)
+
+
+def test_riccati_warm_start_changes_the_path_not_the_answer():
+    """From the shifted previous optimum (on its bounds) the interior point starts there and the
+    recursion is skipped; a warm start on a bound for a QP whose optimum has none active still
+    ends at that optimum; a warm start of the wrong size or not finite is ignored."""
+    s = _settings(40, 40, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    rng = np.random.default_rng(5)
+    args = _step(rng, scale=4.0)
+    first = b.build(*args)
+    x1 = get_solver("riccati").solve(first).x
+    nxt = b.build(*_step(rng, scale=3.0))
+    cold, warm = get_solver("riccati").solve(nxt), get_solver("riccati").solve(
+        nxt, warm_start=b.shift(x1))
+    assert warm.extras["path"] == "ipm"
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-8)
+    calm = b.build(*_step(rng, scale=0.01))  # no bound active at its optimum
+    ref = get_solver("riccati").solve(calm)
+    assert ref.extras["path"] == "riccati"
+    r = get_solver("riccati").solve(calm, warm_start=b.shift(x1))
+    assert r.extras["path"] == "ipm" and r.cost == pytest.approx(ref.cost, rel=1e-8, abs=1e-10)
+    for bad in (np.zeros(3), np.full(calm.n, np.nan)):
+        r = get_solver("riccati").solve(calm, warm_start=bad)
+        assert r.extras["path"] == "riccati" and r.cost == pytest.approx(ref.cost, rel=1e-12)

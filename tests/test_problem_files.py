@@ -109,3 +109,39 @@ def test_bench_on_a_problem_directory(tmp_path):
     # no point within the setting's residual tolerance beats the best such point
     feasible = per[per["violation"] <= per["setting"].map(lambda s: SETTINGS[s][0])]
     assert len(feasible) and (feasible["cost_error"] >= -1e-12).all()
+
+
+def test_bound_rows_intersect_every_row_of_a_variable():
+    """Rows with one entry become bounds on their variable: divided by the coefficient (sides
+    swapped when it is negative), several rows on one variable intersected, checked against a
+    plain loop over the rows."""
+    import scipy.sparse as sp
+
+    from mpcbench.core.conversions import BoundRows
+
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        n, rows = 7, []
+        for _ in range(12):
+            if rng.random() < 0.3:  # a general row
+                rows.append(rng.standard_normal(n) * (rng.random(n) < 0.5) + np.eye(n)[0])
+                rows[-1][1] = 1.0
+            else:
+                r = np.zeros(n)
+                r[rng.integers(n)] = rng.choice([-2.0, -1.0, 0.5, 3.0])
+                rows.append(r)
+        A = np.array(rows)
+        lb, ub = -rng.random(len(rows)) * 5, rng.random(len(rows)) * 5
+        lb[rng.random(len(rows)) < 0.2] = -np.inf
+        br = BoundRows(sp.csc_matrix(A))
+        lbx, ubx = br.bounds(lb, ub, n)
+        want_lo, want_hi = np.full(n, -np.inf), np.full(n, np.inf)
+        for i, r in enumerate(A):
+            nz = np.flatnonzero(r)
+            if len(nz) != 1:
+                continue
+            j, a = nz[0], r[nz[0]]
+            lo, hi = sorted((lb[i] / a, ub[i] / a))
+            want_lo[j], want_hi[j] = max(want_lo[j], lo), min(want_hi[j], hi)
+        assert np.array_equal(lbx, want_lo) and np.array_equal(ubx, want_hi), trial
+        assert set(br.general) == {i for i, r in enumerate(A) if np.count_nonzero(r) > 1}

@@ -14,8 +14,9 @@ process (2 by default) with a budget of ``cap`` seconds: a configuration that ex
 The horizons of one (backend, N_c, formulation) run in increasing order; after one that did not
 finish (time limit, killed, memory, error), the larger ones are recorded as ``skipped``, with
 the horizon that stopped them, not run (a QP that grows is not solved faster): nothing is
-dropped, and the budget is not spent on configurations known to exceed it. A step counts as a failure when the backend gave no usable point or its point violates
-the QP by more than :data:`~mpcbench.core.qp.VIOLATION_TOL`.
+dropped, and the budget is not spent on configurations known to exceed it. A step counts as a
+failure when the backend gave no usable point or its point violates the QP by more than
+:data:`~mpcbench.core.qp.VIOLATION_TOL`.
 
 **Outputs.** ``horizon.csv`` (one row per configuration: sizes, bytes of one QP's arrays, steps
 done, status, failures, median/p95 build, solve and step time), ``horizon_fit.csv`` (the growth
@@ -147,12 +148,12 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     jobs = [(b, Np, nc, f) for b in backends for nc in NC_MODES for Np in horizons
             for f in FORMULATIONS if not (nc == "Np" and Np == 5)]  # Nc = Np = 5 is Nc = 5
     # a chain: one (backend, N_c mode, formulation) over increasing N_p, run one after another
-    chains: dict[tuple, list[tuple]] = {}
+    chains: dict[tuple[str, str, str], list[tuple[str, int, str, str]]] = {}
     for job in jobs:
         chains.setdefault((job[0], job[2], job[3]), []).append(job)
     for chain in chains.values():
         chain.sort(key=lambda j: j[1])
-    done: dict[tuple, dict] = {}
+    done: dict[tuple[str, int, str, str], dict] = {}
     with worker_threads(workers), ProcessPool(max_workers=workers,
                                               context=mp.get_context("spawn")) as pool:
         def submit(job):
@@ -183,7 +184,7 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     return pd.DataFrame([done[job] for job in jobs])
 
 
-def _result(fut, job: tuple, steps: int, cap: float) -> dict:
+def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float) -> dict:
     """A finished configuration's row, or the row of a worker that was ended or died."""
     from concurrent.futures import TimeoutError as FutureTimeout
 

@@ -66,6 +66,16 @@ class BoundRows:
         self.general = np.flatnonzero(count > 1)
         self.cols = A.indices[A.indptr[self.rows]]
         self.coef = A.data[A.indptr[self.rows]]
+        self._neg = self.coef < 0
+        # the bound rows grouped by variable, for one reduction per group (``np.maximum.at``
+        # took 100 us for the 2400 bound rows of a sparse N_p = 100 QP; this, 10 us)
+        self._order = np.argsort(self.cols, kind="stable")
+        c = self.cols[self._order]
+        first = np.ones(c.size, dtype=bool)
+        first[1:] = c[1:] != c[:-1]
+        self._starts = np.flatnonzero(first)
+        self._vars = c[self._starts]
+        self._single = self._starts.size == c.size
 
     def bounds(self, lb: np.ndarray, ub: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``(lbx, ubx)`` of the ``n`` variables: ``lb <= a x_j <= ub`` divided by ``a`` (sides
@@ -74,10 +84,15 @@ class BoundRows:
         ubx = np.full(n, np.inf)
         lo = lb[self.rows] / self.coef
         hi = ub[self.rows] / self.coef
-        neg = self.coef < 0
+        neg = self._neg
         lo[neg], hi[neg] = hi[neg], lo[neg]
-        np.maximum.at(lbx, self.cols, lo)
-        np.minimum.at(ubx, self.cols, hi)
+        if self.rows.size:
+            lo, hi = lo[self._order], hi[self._order]
+            if not self._single:
+                lo = np.maximum.reduceat(lo, self._starts)
+                hi = np.minimum.reduceat(hi, self._starts)
+            lbx[self._vars] = lo
+            ubx[self._vars] = hi
         return lbx, ubx
 
 

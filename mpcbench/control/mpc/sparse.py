@@ -112,6 +112,8 @@ class SparseFormulation:
         self.g = np.zeros(self.n)
         self.stages = (tuple([0] + [12] * Np), tuple([6] * Nc + [0] * (Np - Nc)))
         self._structure_key: tuple | None = None
+        self._shift_src: np.ndarray | None = None
+        self._shift_zero = np.zeros(0, dtype=np.int64)
         self._lb_template = np.zeros(self.m)
         self._ub_template = np.zeros(self.m)
 
@@ -156,12 +158,15 @@ class SparseFormulation:
 
     def shift(self, z: np.ndarray) -> np.ndarray:
         """``z`` moved one stage on (the last move and state repeated): a warm start."""
-        out = np.empty(self.n)
-        Np, Nc, ou, ox = self.Np, self.Nc, self._off_u, self._off_x
-        for k in range(Nc):
-            src = ou[min(k + 1, Nc - 1)]
-            out[ou[k]:ou[k] + 6] = z[src:src + 6] if k + 1 < Nc else 0.0
-        for k in range(1, Np + 1):
-            src = ox[min(k + 1, Np)]
-            out[ox[k]:ox[k] + 12] = z[src:src + 12]
+        if self._shift_src is None:  # one gather map per formulation
+            src = np.full(self.n, -1, dtype=np.int64)
+            Np, Nc, ou, ox = self.Np, self.Nc, self._off_u, self._off_x
+            for k in range(Nc - 1):
+                src[ou[k]:ou[k] + 6] = np.arange(ou[k + 1], ou[k + 1] + 6)
+            for k in range(1, Np + 1):
+                s = ox[min(k + 1, Np)]
+                src[ox[k]:ox[k] + 12] = np.arange(s, s + 12)
+            self._shift_src, self._shift_zero = np.maximum(src, 0), np.flatnonzero(src < 0)
+        out = np.asarray(z, dtype=np.float64)[self._shift_src]
+        out[self._shift_zero] = 0.0
         return out

@@ -1,0 +1,392 @@
+"""A bounded stage QP solved by a primal-dual interior-point method on a Riccati recursion.
+
+The QP (the ``riccati`` backend's, :mod:`solvers.riccati_`; the MPC's sparse formulation)::
+
+    min  sum_{k<N} ( z_k' H_k z_k / 2 + g_k' z_k ) + x_N' H_N x_N / 2 + g_N' x_N
+    s.t. x_0 = 0,   x_{k+1} = J_k z_k + b_k,   lo_k <= z_k <= hi_k,   lo_N <= x_N <= hi_N
+
+with ``z_k = [x_k; u_k]`` (``n_z`` states, ``n_u`` inputs; ``J_k = [A_k B_k]``). The method is
+Mehrotra's predictor-corrector on the bounds (slacks and multipliers per finite bound; the
+dynamics' multipliers are the recursion's costates), the structure-exploiting scheme of HPIPM
+(Frison & Diehl 2020): every Newton system is an LQ problem whose stage Hessians are
+``H_k + D_k`` (``D_k`` diagonal, the bounds' barrier), solved by one backward Riccati
+factorisation (``O(N (n_z + n_u)^3)``) and, for the predictor and the corrector, one backward
+and forward pass each. The residuals are linear in the iterate, so a step of length ``a``
+scales them by ``1 - a``: they are computed once and then only to confirm convergence. The
+residuals' products with ``J_k`` skip its structural zeros (``jptr``/``jcol``, one pattern for
+every stage).
+
+Why by hand: HPIPM itself is the library for this, but the build inside the casadi wheel (the
+only one installable here) takes 0.57 ms per iteration at ``N = 100`` (``n_z = 12``,
+``n_u = 6``) and 11-12 iterations per MPC step; this one 0.21 ms per iteration (factorisation
+0.11 ms, each pass 0.03 ms) and 7-10 iterations. Status codes: 0 converged, 1 iteration
+limit, 2 a reduced Hessian not positive definite (a non-convex or singular stage), 3 a step
+that left the interior (numerical trouble): the caller then solves the QP elsewhere.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["lq_factor", "lq_solve", "solve_box_qp"]
+
+
+@numba.njit(cache=True, fastmath=True, boundscheck=False)
+def lq_factor(H, D, J, HN, DN, P, K, Mux, L, k_from):  # pragma: no cover - compiled
+    """Backward Riccati factorisation of the LQ problem with stage Hessians ``H_k + diag(D_k)``.
+
+    Writes ``P`` (N+1, nz, nz), ``K`` (N, nu, nz), ``Mux`` (N, nu, nz), ``L`` (N, nu, nu, the
+    Cholesky factors of the reduced Hessians); returns False when one is not positive definite.
+    ``k_from``: the stages ``k < k_from`` are factorised again, the later ones kept (a stage's
+    factors depend only on the stages after it: after a change of stages ``< k_from`` only);
+    ``k_from = N`` (or more) factorises all, the terminal stage included.
+    The three products per stage go to BLAS (``np.dot`` into preallocated arrays: 115 us at
+    N = 100 against 155 us for the best loops written here).
+    """
+    N, nz, ny = J.shape
+    nu = ny - nz
+    PJ = np.empty((nz, ny))
+    M = np.empty((ny, ny))
+    if k_from >= N:
+        k_from = N
+        P[N] = HN
+        for i in range(nz):
+            P[N, i, i] += DN[i]
+    for k in range(k_from - 1, -1, -1):
+        np.dot(P[k + 1], J[k], PJ)  # M = H_k + D_k + J_k' P_{k+1} J_k
+        np.dot(J[k].T, PJ, M)
+        M += H[k]
+        for a in range(ny):
+            M[a, a] += D[k, a]
+        Lk = L[k]
+        for j in range(nu):  # Cholesky of M_uu
+            s = M[nz + j, nz + j]
+            for m in range(j):
+                s -= Lk[j, m] * Lk[j, m]
+            if not s > 1e-13 * max(1.0, abs(M[nz + j, nz + j])):
+                return False
+            Lk[j, j] = np.sqrt(s)
+            for i in range(j + 1, nu):
+                s = M[nz + i, nz + j]
+                for m in range(j):
+                    s -= Lk[i, m] * Lk[j, m]
+                Lk[i, j] = s / Lk[j, j]
+        Kk = K[k]
+        for i in range(nu):  # K = -M_uu^{-1} M_ux, forward then backward substitution
+            for c in range(nz):
+                Mux[k, i, c] = M[nz + i, c]
+                Kk[i, c] = -M[nz + i, c]
+            for m in range(i):
+                v = Lk[i, m]
+                for c in range(nz):
+                    Kk[i, c] -= v * Kk[m, c]
+            v = 1.0 / Lk[i, i]
+            for c in range(nz):
+                Kk[i, c] *= v
+        for i in range(nu - 1, -1, -1):
+            for m in range(i + 1, nu):
+                v = Lk[m, i]
+                for c in range(nz):
+                    Kk[i, c] -= v * Kk[m, c]
+            v = 1.0 / Lk[i, i]
+            for c in range(nz):
+                Kk[i, c] *= v
+        np.dot(Mux[k].T, Kk, P[k])  # P_k = M_xx + M_ux' K
+        P[k] += M[:nz, :nz]
+    return True
+
+
+@numba.njit(cache=True, fastmath=True, boundscheck=False)
+def lq_solve(q, qN, c, J, P, K, Mux, L, Z, nu_dyn):  # pragma: no cover - compiled
+    """Solve the factorised LQ problem for the linear terms ``q`` (N, ny), ``qN`` (nz) and the
+    dynamics offsets ``c`` (N, nz) (``x_{k+1} = J_k z_k + c_k``, ``x_0 = 0``): writes ``Z``
+    (N+1, ny; stage N's inputs zero) and the dynamics' multipliers ``nu_dyn`` (N, nz).
+    Products as sums of rows (``P`` is symmetric): contiguous inner loops, vectorised."""
+    N, nz, ny = J.shape
+    nu = ny - nz
+    p = np.empty((N + 1, nz))
+    kff = np.empty((N, nu))
+    s = np.empty(nz)
+    m = np.empty(ny)
+    for i in range(nz):
+        p[N, i] = qN[i]
+    for k in range(N - 1, -1, -1):
+        Pn = P[k + 1]
+        Jk = J[k]
+        for i in range(nz):
+            s[i] = p[k + 1, i]
+        for j in range(nz):  # s = p_{k+1} + P_{k+1} c_k
+            v = c[k, j]
+            if v != 0.0:
+                for i in range(nz):
+                    s[i] += Pn[j, i] * v
+        for a in range(ny):
+            m[a] = q[k, a]
+        for j in range(nz):  # m = q_k + J_k' s
+            v = s[j]
+            for a in range(ny):
+                m[a] += Jk[j, a] * v
+        Lk = L[k]
+        for i in range(nu):
+            v = -m[nz + i]
+            for j in range(i):
+                v -= Lk[i, j] * kff[k, j]
+            kff[k, i] = v / Lk[i, i]
+        for i in range(nu - 1, -1, -1):
+            v = kff[k, i]
+            for j in range(i + 1, nu):
+                v -= Lk[j, i] * kff[k, j]
+            kff[k, i] = v / Lk[i, i]
+        for i in range(nz):
+            p[k, i] = m[i]
+        for j in range(nu):  # p_k = m_x + M_ux' kff
+            v = kff[k, j]
+            for i in range(nz):
+                p[k, i] += Mux[k, j, i] * v
+    for i in range(ny):
+        Z[0, i] = 0.0
+    for k in range(N):
+        Jk = J[k]
+        for i in range(nu):
+            v = kff[k, i]
+            for j in range(nz):
+                v += K[k, i, j] * Z[k, j]
+            Z[k, nz + i] = v
+        for j in range(nz):
+            v = c[k, j]
+            for a in range(ny):
+                v += Jk[j, a] * Z[k, a]
+            Z[k + 1, j] = v
+        Pn = P[k + 1]
+        for i in range(nz):
+            nu_dyn[k, i] = p[k + 1, i]
+        for j in range(nz):  # nu_k = p_{k+1} + P_{k+1} x_{k+1}
+            v = Z[k + 1, j]
+            for i in range(nz):
+                nu_dyn[k, i] += Pn[j, i] * v
+    for i in range(nu):
+        Z[N, nz + i] = 0.0
+
+
+@numba.njit(cache=True, boundscheck=False)
+def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pragma: no cover
+    """Dynamics residuals ``rp`` (N, nz) and stationarity residuals ``rd`` (N+1, ny)."""
+    N, nz, ny = J.shape
+    for k in range(N):
+        Jk = J[k]
+        for i in range(nz):
+            rp[k, i] = b[k, i] - Z[k + 1, i]
+        for j in range(nz):
+            for t in range(jptr[j], jptr[j + 1]):
+                a = jcol[t]
+                rp[k, j] += Jk[j, a] * Z[k, a]
+        for a in range(ny):
+            v = g[k, a] - ll[k, a] + lu[k, a]
+            for c in range(ny):
+                v += H[k, a, c] * Z[k, c]
+            rd[k, a] = v
+        for j in range(nz):
+            for t in range(jptr[j], jptr[j + 1]):
+                a = jcol[t]
+                rd[k, a] += Jk[j, a] * nu_dyn[k, j]
+        if k > 0:
+            for i in range(nz):
+                rd[k, i] -= nu_dyn[k - 1, i]
+    for i in range(nz):
+        rd[0, i] = 0.0  # x_0 is data
+    for i in range(ny):
+        rd[N, i] = 0.0
+    for i in range(nz):
+        v = gN[i] - ll[N, i] + lu[N, i] - nu_dyn[N - 1, i]
+        for j in range(nz):
+            v += HN[i, j] * Z[N, j]
+        rd[N, i] = v
+
+
+@numba.njit(cache=True, boundscheck=False)
+def _step_to_boundary(v, dv, mask, tau):  # pragma: no cover - compiled
+    """The largest step in (0, 1] keeping ``v + a dv >= (1 - tau) v`` where ``mask``."""
+    a = 1.0
+    for k in range(v.shape[0]):
+        for i in range(v.shape[1]):
+            if mask[k, i] and dv[k, i] < 0.0:
+                a = min(a, -tau * v[k, i] / dv[k, i])
+    return a
+
+
+@numba.njit(cache=True, boundscheck=False)
+def _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, dsl_a, dsu_a, dll_a, dlu_a, q,
+                rlc, ruc):  # pragma: no cover - compiled
+    """The Newton system's linear term ``q`` and complementarity residuals ``rlc``/``ruc``
+    (``sig_mu`` the centring target; the ``d*_a`` the predictor's step: Mehrotra's term)."""
+    for k in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            v = rd[k, i]
+            a = 0.0
+            if ml[k, i] != 0.0:
+                a = sig_mu - sl[k, i] * ll[k, i] - dsl_a[k, i] * dll_a[k, i]
+                v -= (a - ll[k, i] * rlp[k, i]) / sl[k, i]
+            rlc[k, i] = a
+            a = 0.0
+            if mu_[k, i] != 0.0:
+                a = sig_mu - su[k, i] * lu[k, i] - dsu_a[k, i] * dlu_a[k, i]
+                v += (a - lu[k, i] * rup[k, i]) / su[k, i]
+            ruc[k, i] = a
+            q[k, i] = v
+
+
+@numba.njit(cache=True, boundscheck=False)
+def _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll,
+                 dlu, tau):  # pragma: no cover - compiled
+    """The slacks' and bound multipliers' steps from ``dZ``; the largest step length in (0, 1]
+    that keeps them above ``1 - tau`` of their values."""
+    a = 1.0
+    for k in range(dZ.shape[0]):
+        for i in range(dZ.shape[1]):
+            if ml[k, i] != 0.0:
+                d = dZ[k, i] + rlp[k, i]
+                e = (rlc[k, i] - ll[k, i] * d) / sl[k, i]
+                dsl[k, i], dll[k, i] = d, e
+                if d < 0.0:
+                    a = min(a, -tau * sl[k, i] / d)
+                if e < 0.0:
+                    a = min(a, -tau * ll[k, i] / e)
+            if mu_[k, i] != 0.0:
+                d = rup[k, i] - dZ[k, i]
+                e = (ruc[k, i] - lu[k, i] * d) / su[k, i]
+                dsu[k, i], dlu[k, i] = d, e
+                if d < 0.0:
+                    a = min(a, -tau * su[k, i] / d)
+                if e < 0.0:
+                    a = min(a, -tau * lu[k, i] / e)
+    return a
+
+
+@numba.njit(cache=True)
+def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
+                 max_iter, s0=1.0, l0=1.0):  # pragma: no cover - compiled
+    """The QP of the module doc from the start ``Z`` (N+1, ny; overwritten with the solution),
+    slacks from the bounds' distances and multipliers, at least ``s0`` and ``l0``.
+
+    ``lo``/``hi`` (N+1, ny) the bounds of ``z_k`` (stage N: ``x_N`` then unused inputs), with
+    ``ml``/``mu_`` 1.0 where a lower/upper bound exists (0.0: none; the bound's value is then
+    ignored). Returns ``(status, iterations)``: 0 converged (every residual and the mean
+    complementarity within ``tol``), 1 ``max_iter`` reached, 2 a reduced Hessian not positive
+    definite, 3 numerical trouble (a non-finite step).
+    """
+    N, nz, ny = J.shape
+    nu = ny - nz
+    nb = ml.sum() + mu_.sum()
+    P = np.empty((N + 1, nz, nz))
+    K = np.empty((N, nu, nz))
+    Mux = np.empty((N, nu, nz))
+    L = np.zeros((N, nu, nu))
+    nu_dyn = np.zeros((N, nz))
+    rp = np.empty((N, nz))
+    shape = (N + 1, ny)
+    rd, dZ, q, D = np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape)
+    rlp, rup, rlc, ruc = np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    dsl, dsu, dll, dlu = np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    asl, asu, all_, alu = np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    dnu = np.empty((N, nz))
+    # slacks and multipliers: 1 and 0 where there is no bound (every product below vanishes)
+    sl, su, ll, lu = np.ones(shape), np.ones(shape), ml * l0, mu_ * l0
+    for k in range(N + 1):
+        for i in range(ny):
+            if ml[k, i] != 0.0:
+                sl[k, i] = max(Z[k, i] - lo[k, i], s0)
+            if mu_[k, i] != 0.0:
+                su[k, i] = max(hi[k, i] - Z[k, i], s0)
+    fresh = True  # the residuals below are computed (not scaled from the last ones)
+    a = 0.0
+    for it in range(max_iter + 1):
+        # The residuals are linear in the iterate and the Newton step zeroes their
+        # linearisation: a step of length a scales them by (1 - a) exactly, so they are
+        # recomputed only when that estimate says converged (then checked on the real ones).
+        if fresh:
+            _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd)
+        else:
+            rp *= 1.0 - a
+            rd *= 1.0 - a
+        res = np.abs(rp).max()
+        comp = 0.0
+        for k in range(N + 1):
+            for i in range(ny):
+                res = max(res, abs(rd[k, i]))
+                D[k, i] = 0.0
+                if ml[k, i] != 0.0:
+                    if fresh:
+                        rlp[k, i] = Z[k, i] - lo[k, i] - sl[k, i]
+                    else:
+                        rlp[k, i] *= 1.0 - a
+                    res = max(res, abs(rlp[k, i]))
+                    comp += sl[k, i] * ll[k, i]
+                    D[k, i] += ll[k, i] / sl[k, i]
+                if mu_[k, i] != 0.0:
+                    if fresh:
+                        rup[k, i] = hi[k, i] - Z[k, i] - su[k, i]
+                    else:
+                        rup[k, i] *= 1.0 - a
+                    res = max(res, abs(rup[k, i]))
+                    comp += su[k, i] * lu[k, i]
+                    D[k, i] += lu[k, i] / su[k, i]
+        mu = comp / nb
+        if not (np.isfinite(res) and np.isfinite(mu)):
+            return 3, it
+        if res <= tol and mu <= tol:
+            if fresh:
+                return 0, it
+            fresh = True  # check on the computed residuals
+            _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd)
+            res = np.abs(rp).max()
+            for k in range(N + 1):
+                for i in range(ny):
+                    res = max(res, abs(rd[k, i]))
+                    if ml[k, i] != 0.0:
+                        rlp[k, i] = Z[k, i] - lo[k, i] - sl[k, i]
+                        res = max(res, abs(rlp[k, i]))
+                    if mu_[k, i] != 0.0:
+                        rup[k, i] = hi[k, i] - Z[k, i] - su[k, i]
+                        res = max(res, abs(rup[k, i]))
+            if res <= tol:
+                return 0, it
+        if it == max_iter:
+            break
+        fresh = False
+        if not lq_factor(H, D, J, HN, D[N, :nz], P, K, Mux, L, N):
+            return 2, it
+        # predictor (affine scaling), then Mehrotra's corrector with the same factorisation
+        asl[:], asu[:], all_[:], alu[:] = 0.0, 0.0, 0.0, 0.0
+        _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, 0.0, asl, asu, all_, alu, q, rlc,
+                    ruc)
+        lq_solve(q, q[N, :nz].copy(), rp, J, P, K, Mux, L, dZ, dnu)
+        a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, asl, asu, all_, alu,
+                         1.0)
+        mu_aff = 0.0
+        for k in range(N + 1):
+            for i in range(ny):
+                if ml[k, i] != 0.0:
+                    mu_aff += (sl[k, i] + a * asl[k, i]) * (ll[k, i] + a * all_[k, i])
+                if mu_[k, i] != 0.0:
+                    mu_aff += (su[k, i] + a * asu[k, i]) * (lu[k, i] + a * alu[k, i])
+        sig_mu = (mu_aff / nb / mu) ** 3 * mu
+        _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
+                    ruc)
+        lq_solve(q, q[N, :nz].copy(), rp, J, P, K, Mux, L, dZ, dnu)
+        a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll, dlu,
+                         max(0.99, 1.0 - mu))
+        a = min(a, 1.0)
+        if not np.isfinite(a) or a <= 0.0:
+            return 3, it
+        for k in range(N + 1):
+            for i in range(ny):
+                Z[k, i] += a * dZ[k, i]
+                sl[k, i] += a * dsl[k, i]
+                su[k, i] += a * dsu[k, i]
+                ll[k, i] += a * dll[k, i]
+                lu[k, i] += a * dlu[k, i]
+        for k in range(N):
+            for i in range(nz):
+                nu_dyn[k, i] += a * dnu[k, i]
+    return 1, max_iter
