@@ -128,8 +128,9 @@ metrics = ["rmse_x"]
 """)
     keys = {warm_key(r) for r in study.runs()}
     assert len(keys) == 2 and all(k[:3] == ("mpc-smc", "tuned", "riccati") for k in keys)
-    # the warm-up flies each key at the preset's sizes, keeping the code-selecting settings
+    # the warm-up flies each key at the smallest sizes, keeping the code-selecting settings
     from mpcbench.study.runner import _warm_spec
 
     warm = {tuple(sorted(_warm_spec(r).options.items())) for r in study.runs()}
-    assert warm == {(("formulation", "condensed"),), (("formulation", "sparse"),)}
+    assert warm == {(("control_horizon", 5), ("formulation", f), ("prediction_horizon", 5))
+                    for f in ("condensed", "sparse")}

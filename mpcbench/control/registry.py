@@ -97,6 +97,9 @@ class ControllerType:
     code_settings: tuple[str, ...] = ()
     """The settings whose values select other code (compiled kernels, another solver path): a
     study warms a controller up once per value, untimed (the others only change sizes)."""
+    warm_settings: Mapping[str, Any] = field(default_factory=dict)
+    """The size settings a warm-up flies with (the smallest: the code is the same at any size,
+    and a dense solver on a long horizon takes minutes per step)."""
     period: Callable[[str, str, Mapping[str, Any]], float] | None = None
     """``period(preset, backend, options)``: the outer-loop period (s) of the controller a run
     with this preset, backend and backend options builds, without building it (a study's ``dt``
@@ -276,6 +279,7 @@ def _builtin_types() -> list[ControllerType]:
                                                 Kind.BASELINE}),
                        step_info=_CASCADE_INFO, settings=_CASCADE_SETTINGS,
                        check_settings=_check_cascade, code_settings=("formulation",),
+                       warm_settings={"prediction_horizon": 5, "control_horizon": 5},
                        period=_cascade_period),
         ControllerType("nmpc",
                        "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",

@@ -157,9 +157,10 @@ def warm_key(spec: RunSpec) -> tuple:
 
 
 def _warm_spec(spec: RunSpec) -> RunSpec:
-    """``spec`` with the controller's settings that only change sizes left at the preset's
-    values (a warm-up compiles code; at N_p = 400 with N_c = N_p its three steps took
-    minutes with a dense solver, in every worker that started after another was ended)."""
+    """``spec`` with the controller's settings that only change sizes set to its type's
+    ``warm_settings`` (the smallest sizes; a warm-up compiles code: at N_p = 400 with
+    N_c = N_p, or on the sparse form at N_p = 100, its three steps took minutes with a dense
+    solver)."""
     from mpcbench.control.registry import controller_type
 
     try:
@@ -168,13 +169,13 @@ def _warm_spec(spec: RunSpec) -> RunSpec:
         return spec
     keep = {k: v for k, v in spec.options.items()
             if k not in ct.settings or k in ct.code_settings}
-    return dataclasses.replace(spec, options=keep)
+    return dataclasses.replace(spec, options={**keep, **ct.warm_settings})
 
 
 def warm_up(spec: RunSpec) -> None:
     """Fly ``spec``'s controller for :data:`WARM_UP_STEPS` steps, untimed, once per process and
     :func:`warm_key`: compiles (or loads from numba's cache) every kernel it uses and pays the
-    solver libraries' first-call costs outside the timed run. Sizes (horizons) are the preset's
+    solver libraries' first-call costs outside the timed run. Sizes (horizons) are the smallest
     (:func:`_warm_spec`): the kernels do not depend on them. Failures are left to the timed run
     to record."""
     key = warm_key(spec)
