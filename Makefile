@@ -29,7 +29,7 @@ test: $(STAMP)
 
 bench: benchmarks
 
-# Regenerate every committed table, figure and trace under results/ (about 17 minutes on 2 cores, 10 of them the budgets sweep).
+# Regenerate every committed table, figure and trace under results/ (about 32 minutes on 2 cores, 10 of them the budgets sweep).
 studies: $(STAMP)
 	for s in default optimisers disturbance robustness switching presets smoke budgets horizon realism; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
