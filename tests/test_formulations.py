@@ -263,3 +263,25 @@ def test_riccati_warm_start_changes_the_path_not_the_answer():
     for bad in (np.zeros(3), np.full(calm.n, np.nan)):
         r = get_solver("riccati").solve(calm, warm_start=bad)
         assert r.extras["path"] == "riccati" and r.cost == pytest.approx(ref.cost, rel=1e-12)
+
+
+def test_riccati_never_reports_an_infeasible_stage_qp_solved():
+    """The first increment held at zero and the next state's velocities bounded away from the
+    previous command: no point satisfies the QP. The interior point does not converge, the
+    fallback gets it, and no usable point is claimed."""
+    from mpcbench.core.conversions import BoundRows
+    from mpcbench.core.qp import QP
+
+    b = QPBuilder(_settings(20, 20, "tuned"), formulation="sparse")
+    qp = b.build(*_step(np.random.default_rng(1)))
+    lb, ub = qp.lb.copy(), qp.ub.copy()
+    br = BoundRows(qp.A_csc)
+    for r, c, a in zip(br.rows, br.cols, br.coef, strict=True):
+        if c < 6:  # u_0 = 0
+            lb[r] = ub[r] = 0.0
+        elif 12 <= c < 18:  # x_1's velocities in [10, 11], the previous command near zero
+            lb[r], ub[r] = sorted((10.0 * a, 11.0 * a))
+    bad = QP(qp.H, qp.g, qp.A, lb, ub)
+    bad.__dict__["stages"] = qp.stages
+    r = get_solver("riccati").solve(bad)
+    assert not r.ok and r.extras["path"] == "hpipm"
