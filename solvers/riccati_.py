@@ -226,7 +226,8 @@ class RiccatiBackend(Backend):
         self._fallback.reset()
 
     def _solve(self, qp, warm_start):
-        from mpcbench.backends.stage_ipm import lq_factor, lq_solve, solve_box_qp
+        from mpcbench.backends.riccati import lq_factor, lq_solve
+        from mpcbench.backends.stage_ipm import solve_box_qp
 
         t0 = time.perf_counter()
         if qp.stages is not None and qp.structure_key != self._key:
@@ -254,8 +255,8 @@ class RiccatiBackend(Backend):
             else:
                 on_bound = False
             if not on_bound:
-                if lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, K, Mux, Lc, N):
-                    lq_solve(g, gN, b, J, P, K, Mux, Lc, Z, lam)
+                if lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, K, Mux, Lc):
+                    lq_solve(g, gN, b, np.zeros(nz), J, P, K, Mux, Lc, Z, lam, np.empty(nz))
                     x = L.from_stages(Z)
                     tol = o.bound_tol
                     if np.all(x >= lbx - tol) and np.all(x <= ubx + tol):

@@ -16,6 +16,12 @@ says so and the caller solves the bounded QP with HPIPM. The multipliers are ret
 CasADi's signs (``grad f + A' lam_a + lam_x = 0``): the gap multipliers are the value
 function's gradients ``P_{k+1} dz_{k+1} + p_{k+1}``, the initial state's
 ``-(P_0 dz_0 + p_0)``.
+
+:func:`lq_factor` (the backward factorisation, with an optional diagonal added to the stage
+Hessians) and :func:`lq_solve` (the backward pass of the linear terms and the forward pass)
+are its two halves, also the Newton step of the ``riccati`` backend's interior-point method
+(:mod:`mpcbench.backends.stage_ipm`), which refactorises with new diagonals and solves twice
+per factorisation.
 """
 
 from __future__ import annotations
@@ -23,46 +29,145 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["solve_lq"]
+__all__ = ["lq_factor", "lq_solve", "solve_lq"]
 
 
-@numba.njit(cache=True)
-def _chol_solve(L, b):
-    """Solve ``L L' x = b`` (``L`` lower triangular) for the columns of ``b``."""
-    n, m = b.shape
-    x = b.copy()
-    for c in range(m):
-        for i in range(n):
-            s = x[i, c]
+@numba.njit(cache=True, fastmath=True, boundscheck=False)
+def lq_factor(H, D, J, HN, DN, P, K, Mux, L):  # pragma: no cover - compiled
+    """Backward Riccati factorisation of the LQ problem with stage Hessians ``H_k + diag(D_k)``.
+
+    Writes ``P`` (N+1, nz, nz), ``K`` (N, nu, nz), ``Mux`` (N, nu, nz), ``L`` (N, nu, nu, the
+    Cholesky factors of the reduced Hessians); returns False when one is not positive definite.
+    The three products per stage go to BLAS (``np.dot`` into preallocated arrays: 115 us at
+    N = 100 against 155 us for the best loops written here).
+    """
+    N, nz, ny = J.shape
+    nu = ny - nz
+    PJ = np.empty((nz, ny))
+    M = np.empty((ny, ny))
+    P[N] = HN
+    for i in range(nz):
+        P[N, i, i] += DN[i]
+    for k in range(N - 1, -1, -1):
+        np.dot(P[k + 1], J[k], PJ)  # M = H_k + D_k + J_k' P_{k+1} J_k
+        np.dot(J[k].T, PJ, M)
+        M += H[k]
+        for a in range(ny):
+            M[a, a] += D[k, a]
+        Lk = L[k]
+        for j in range(nu):  # Cholesky of M_uu
+            s = M[nz + j, nz + j]
+            for m in range(j):
+                s -= Lk[j, m] * Lk[j, m]
+            if not s > 1e-13 * max(1.0, abs(M[nz + j, nz + j])):
+                return False
+            Lk[j, j] = np.sqrt(s)
+            for i in range(j + 1, nu):
+                s = M[nz + i, nz + j]
+                for m in range(j):
+                    s -= Lk[i, m] * Lk[j, m]
+                Lk[i, j] = s / Lk[j, j]
+        Kk = K[k]
+        for i in range(nu):  # K = -M_uu^{-1} M_ux, forward then backward substitution
+            for c in range(nz):
+                Mux[k, i, c] = M[nz + i, c]
+                Kk[i, c] = -M[nz + i, c]
+            for m in range(i):
+                v = Lk[i, m]
+                for c in range(nz):
+                    Kk[i, c] -= v * Kk[m, c]
+            v = 1.0 / Lk[i, i]
+            for c in range(nz):
+                Kk[i, c] *= v
+        for i in range(nu - 1, -1, -1):
+            for m in range(i + 1, nu):
+                v = Lk[m, i]
+                for c in range(nz):
+                    Kk[i, c] -= v * Kk[m, c]
+            v = 1.0 / Lk[i, i]
+            for c in range(nz):
+                Kk[i, c] *= v
+        np.dot(Mux[k].T, Kk, P[k])  # P_k = M_xx + M_ux' K
+        P[k] += M[:nz, :nz]
+    return True
+
+
+@numba.njit(cache=True, fastmath=True, boundscheck=False)
+def lq_solve(q, qN, c, x0, J, P, K, Mux, L, Z, nu_dyn, nu0):  # pragma: no cover - compiled
+    """Solve the factorised LQ problem for the linear terms ``q`` (N, ny), ``qN`` (nz), the
+    dynamics offsets ``c`` (N, nz) (``x_{k+1} = J_k z_k + c_k``) and the initial state ``x0``:
+    writes ``Z`` (N+1, ny; stage N's inputs zero), the dynamics' multipliers ``nu_dyn`` (N, nz;
+    ``P_{k+1} x_{k+1} + p_{k+1}``) and the value function's gradient at the initial state
+    ``nu0`` (``P_0 x_0 + p_0``). Products as sums of rows (``P`` is symmetric): contiguous
+    inner loops, vectorised."""
+    N, nz, ny = J.shape
+    nu = ny - nz
+    p = np.empty((N + 1, nz))
+    kff = np.empty((N, nu))
+    s = np.empty(nz)
+    m = np.empty(ny)
+    for i in range(nz):
+        p[N, i] = qN[i]
+    for k in range(N - 1, -1, -1):
+        Pn = P[k + 1]
+        Jk = J[k]
+        for i in range(nz):
+            s[i] = p[k + 1, i]
+        for j in range(nz):  # s = p_{k+1} + P_{k+1} c_k
+            v = c[k, j]
+            if v != 0.0:
+                for i in range(nz):
+                    s[i] += Pn[j, i] * v
+        for a in range(ny):
+            m[a] = q[k, a]
+        for j in range(nz):  # m = q_k + J_k' s
+            v = s[j]
+            for a in range(ny):
+                m[a] += Jk[j, a] * v
+        Lk = L[k]
+        for i in range(nu):
+            v = -m[nz + i]
             for j in range(i):
-                s -= L[i, j] * x[j, c]
-            x[i, c] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = x[i, c]
-            for j in range(i + 1, n):
-                s -= L[j, i] * x[j, c]
-            x[i, c] = s / L[i, i]
-    return x
-
-
-@numba.njit(cache=True)
-def _cholesky(M):
-    """Lower Cholesky factor of ``M``, or an empty array when ``M`` is not positive definite."""
-    n = M.shape[0]
-    L = np.zeros((n, n))
-    for j in range(n):
-        s = M[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 1e-14 * max(1.0, abs(M[j, j])):
-            return np.zeros((0, 0))
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            t = M[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
-    return L
+                v -= Lk[i, j] * kff[k, j]
+            kff[k, i] = v / Lk[i, i]
+        for i in range(nu - 1, -1, -1):
+            v = kff[k, i]
+            for j in range(i + 1, nu):
+                v -= Lk[j, i] * kff[k, j]
+            kff[k, i] = v / Lk[i, i]
+        for i in range(nz):
+            p[k, i] = m[i]
+        for j in range(nu):  # p_k = m_x + M_ux' kff
+            v = kff[k, j]
+            for i in range(nz):
+                p[k, i] += Mux[k, j, i] * v
+    for i in range(nz):
+        Z[0, i] = x0[i]
+        v = p[0, i]
+        for j in range(nz):
+            v += P[0, i, j] * x0[j]
+        nu0[i] = v
+    for k in range(N):
+        Jk = J[k]
+        for i in range(nu):
+            v = kff[k, i]
+            for j in range(nz):
+                v += K[k, i, j] * Z[k, j]
+            Z[k, nz + i] = v
+        for j in range(nz):
+            v = c[k, j]
+            for a in range(ny):
+                v += Jk[j, a] * Z[k, a]
+            Z[k + 1, j] = v
+        Pn = P[k + 1]
+        for i in range(nz):
+            nu_dyn[k, i] = p[k + 1, i]
+        for j in range(nz):  # nu_k = p_{k+1} + P_{k+1} x_{k+1}
+            v = Z[k + 1, j]
+            for i in range(nz):
+                nu_dyn[k, i] += Pn[j, i] * v
+    for i in range(nu):
+        Z[N, nz + i] = 0.0
 
 
 @numba.njit(cache=True)
@@ -73,99 +178,28 @@ def solve_lq(H, g, J, b, HN, gN, e0, lb, ub, tol):
     ``b`` (N, nz), ``HN`` (nz, nz), ``gN`` (nz,), ``e0`` (nz,), ``lb``/``ub`` (N, nu) the
     bounds on ``du``. ``status`` 0: the solution, within the bounds up to ``tol``; 1: a bound
     is violated (the arrays are the unconstrained minimiser); 2: a reduced Hessian is not
-    positive definite (the arrays are zeros). Written as loops over preallocated arrays (small
-    matrix products through NumPy allocate and call BLAS: three times slower here).
+    positive definite (the arrays are zeros).
     """
     N, ny = g.shape
     nz = b.shape[1]
     nu = ny - nz
+    Hc, Jc = np.ascontiguousarray(H), np.ascontiguousarray(J)  # BLAS takes contiguous blocks
     P = np.empty((N + 1, nz, nz))
-    p = np.empty((N + 1, nz))
     K = np.empty((N, nu, nz))
-    kff = np.empty((N, nu))
-    P[N] = HN
-    p[N] = gN
-    dz = np.zeros((N + 1, nz))
-    du = np.zeros((N, nu))
+    Mux = np.empty((N, nu, nz))
+    L = np.zeros((N, nu, nu))
+    Z = np.zeros((N + 1, ny))
     lam = np.zeros((N, nz))
     lam0 = np.zeros(nz)
-    PJ = np.empty((nz, ny))       # P_{k+1} [A B]
-    M = np.empty((ny, ny))        # H_k + [A B]' P [A B]
-    s = np.empty(nz)
-    m = np.empty(ny)
-    rhs = np.empty((nu, nz + 1))
-    for k in range(N - 1, -1, -1):
-        Pn = P[k + 1]
-        Jk = J[k]
-        for i in range(nz):
-            t = p[k + 1, i]
-            for j in range(nz):
-                t += Pn[i, j] * b[k, j]
-            s[i] = t
-        for i in range(nz):
-            for c in range(ny):
-                t = 0.0
-                for j in range(nz):
-                    t += Pn[i, j] * Jk[j, c]
-                PJ[i, c] = t
-        for r in range(ny):
-            t = g[k, r]
-            for j in range(nz):
-                t += Jk[j, r] * s[j]
-            m[r] = t
-            for c in range(r, ny):
-                t = H[k, r, c]
-                for j in range(nz):
-                    t += Jk[j, r] * PJ[j, c]
-                M[r, c] = t
-                M[c, r] = t
-        L = _cholesky(np.ascontiguousarray(M[nz:, nz:]))
-        if L.shape[0] == 0:
-            return 2, dz, du, lam, lam0
-        rhs[:, :nz] = M[nz:, :nz]
-        rhs[:, nz] = m[nz:]
-        X = _chol_solve(L, rhs)
-        for i in range(nu):
-            kff[k, i] = -X[i, nz]
-            for j in range(nz):
-                K[k, i, j] = -X[i, j]
-        for i in range(nz):
-            t = m[i]
-            for q in range(nu):
-                t += M[nz + q, i] * kff[k, q]
-            p[k, i] = t
-            for j in range(i, nz):
-                t = M[i, j]
-                for q in range(nu):
-                    t += M[nz + q, i] * K[k, q, j]
-                P[k, i, j] = t
-                P[k, j, i] = t
-    dz[0] = e0
+    if not lq_factor(Hc, np.zeros((N, ny)), Jc, np.ascontiguousarray(HN), np.zeros(nz), P, K,
+                     Mux, L):
+        return 2, np.zeros((N + 1, nz)), np.zeros((N, nu)), lam, lam0
+    lq_solve(np.ascontiguousarray(g), np.ascontiguousarray(gN), np.ascontiguousarray(b),
+             np.ascontiguousarray(e0), Jc, P, K, Mux, L, Z, lam, lam0)
+    du = Z[:N, nz:].copy()
     status = 0
     for k in range(N):
-        Jk = J[k]
         for i in range(nu):
-            t = kff[k, i]
-            for j in range(nz):
-                t += K[k, i, j] * dz[k, j]
-            du[k, i] = t
-            if t < lb[k, i] - tol or t > ub[k, i] + tol:
+            if du[k, i] < lb[k, i] - tol or du[k, i] > ub[k, i] + tol:
                 status = 1
-        for i in range(nz):
-            t = b[k, i]
-            for j in range(nz):
-                t += Jk[i, j] * dz[k, j]
-            for j in range(nu):
-                t += Jk[i, nz + j] * du[k, j]
-            dz[k + 1, i] = t
-        for i in range(nz):
-            t = p[k + 1, i]
-            for j in range(nz):
-                t += P[k + 1, i, j] * dz[k + 1, j]
-            lam[k, i] = t
-    for i in range(nz):
-        t = p[0, i]
-        for j in range(nz):
-            t += P[0, i, j] * dz[0, j]
-        lam0[i] = -t
-    return status, dz, du, lam, lam0
+    return status, Z[:, :nz].copy(), du, lam, -lam0

@@ -10,11 +10,12 @@ Mehrotra's predictor-corrector on the bounds (slacks and multipliers per finite 
 dynamics' multipliers are the recursion's costates), the structure-exploiting scheme of HPIPM
 (Frison & Diehl 2020): every Newton system is an LQ problem whose stage Hessians are
 ``H_k + D_k`` (``D_k`` diagonal, the bounds' barrier), solved by one backward Riccati
-factorisation (``O(N (n_z + n_u)^3)``) and, for the predictor and the corrector, one backward
-and forward pass each. The residuals are linear in the iterate, so a step of length ``a``
-scales them by ``1 - a``: they are computed once and then only to confirm convergence. The
-residuals' products with ``J_k`` skip its structural zeros (``jptr``/``jcol``, one pattern for
-every stage).
+factorisation (``O(N (n_z + n_u)^3)``, :func:`mpcbench.backends.riccati.lq_factor`) and, for
+the predictor and the corrector, one backward and forward pass each
+(:func:`~mpcbench.backends.riccati.lq_solve`). The residuals are linear in the iterate, so a
+step of length ``a`` scales them by ``1 - a``: they are computed once and then only to confirm
+convergence. The residuals' products with ``J_k`` skip its structural zeros
+(``jptr``/``jcol``, one pattern for every stage).
 
 Why by hand: HPIPM itself is the library for this, but the build inside the casadi wheel (the
 only one installable here) takes 0.57 ms per iteration at ``N = 100`` (``n_z = 12``,
@@ -29,144 +30,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["lq_factor", "lq_solve", "solve_box_qp"]
+from mpcbench.backends.riccati import lq_factor, lq_solve
 
-
-@numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_factor(H, D, J, HN, DN, P, K, Mux, L, k_from):  # pragma: no cover - compiled
-    """Backward Riccati factorisation of the LQ problem with stage Hessians ``H_k + diag(D_k)``.
-
-    Writes ``P`` (N+1, nz, nz), ``K`` (N, nu, nz), ``Mux`` (N, nu, nz), ``L`` (N, nu, nu, the
-    Cholesky factors of the reduced Hessians); returns False when one is not positive definite.
-    ``k_from``: the stages ``k < k_from`` are factorised again, the later ones kept (a stage's
-    factors depend only on the stages after it: after a change of stages ``< k_from`` only);
-    ``k_from = N`` (or more) factorises all, the terminal stage included.
-    The three products per stage go to BLAS (``np.dot`` into preallocated arrays: 115 us at
-    N = 100 against 155 us for the best loops written here).
-    """
-    N, nz, ny = J.shape
-    nu = ny - nz
-    PJ = np.empty((nz, ny))
-    M = np.empty((ny, ny))
-    if k_from >= N:
-        k_from = N
-        P[N] = HN
-        for i in range(nz):
-            P[N, i, i] += DN[i]
-    for k in range(k_from - 1, -1, -1):
-        np.dot(P[k + 1], J[k], PJ)  # M = H_k + D_k + J_k' P_{k+1} J_k
-        np.dot(J[k].T, PJ, M)
-        M += H[k]
-        for a in range(ny):
-            M[a, a] += D[k, a]
-        Lk = L[k]
-        for j in range(nu):  # Cholesky of M_uu
-            s = M[nz + j, nz + j]
-            for m in range(j):
-                s -= Lk[j, m] * Lk[j, m]
-            if not s > 1e-13 * max(1.0, abs(M[nz + j, nz + j])):
-                return False
-            Lk[j, j] = np.sqrt(s)
-            for i in range(j + 1, nu):
-                s = M[nz + i, nz + j]
-                for m in range(j):
-                    s -= Lk[i, m] * Lk[j, m]
-                Lk[i, j] = s / Lk[j, j]
-        Kk = K[k]
-        for i in range(nu):  # K = -M_uu^{-1} M_ux, forward then backward substitution
-            for c in range(nz):
-                Mux[k, i, c] = M[nz + i, c]
-                Kk[i, c] = -M[nz + i, c]
-            for m in range(i):
-                v = Lk[i, m]
-                for c in range(nz):
-                    Kk[i, c] -= v * Kk[m, c]
-            v = 1.0 / Lk[i, i]
-            for c in range(nz):
-                Kk[i, c] *= v
-        for i in range(nu - 1, -1, -1):
-            for m in range(i + 1, nu):
-                v = Lk[m, i]
-                for c in range(nz):
-                    Kk[i, c] -= v * Kk[m, c]
-            v = 1.0 / Lk[i, i]
-            for c in range(nz):
-                Kk[i, c] *= v
-        np.dot(Mux[k].T, Kk, P[k])  # P_k = M_xx + M_ux' K
-        P[k] += M[:nz, :nz]
-    return True
-
-
-@numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_solve(q, qN, c, J, P, K, Mux, L, Z, nu_dyn):  # pragma: no cover - compiled
-    """Solve the factorised LQ problem for the linear terms ``q`` (N, ny), ``qN`` (nz) and the
-    dynamics offsets ``c`` (N, nz) (``x_{k+1} = J_k z_k + c_k``, ``x_0 = 0``): writes ``Z``
-    (N+1, ny; stage N's inputs zero) and the dynamics' multipliers ``nu_dyn`` (N, nz).
-    Products as sums of rows (``P`` is symmetric): contiguous inner loops, vectorised."""
-    N, nz, ny = J.shape
-    nu = ny - nz
-    p = np.empty((N + 1, nz))
-    kff = np.empty((N, nu))
-    s = np.empty(nz)
-    m = np.empty(ny)
-    for i in range(nz):
-        p[N, i] = qN[i]
-    for k in range(N - 1, -1, -1):
-        Pn = P[k + 1]
-        Jk = J[k]
-        for i in range(nz):
-            s[i] = p[k + 1, i]
-        for j in range(nz):  # s = p_{k+1} + P_{k+1} c_k
-            v = c[k, j]
-            if v != 0.0:
-                for i in range(nz):
-                    s[i] += Pn[j, i] * v
-        for a in range(ny):
-            m[a] = q[k, a]
-        for j in range(nz):  # m = q_k + J_k' s
-            v = s[j]
-            for a in range(ny):
-                m[a] += Jk[j, a] * v
-        Lk = L[k]
-        for i in range(nu):
-            v = -m[nz + i]
-            for j in range(i):
-                v -= Lk[i, j] * kff[k, j]
-            kff[k, i] = v / Lk[i, i]
-        for i in range(nu - 1, -1, -1):
-            v = kff[k, i]
-            for j in range(i + 1, nu):
-                v -= Lk[j, i] * kff[k, j]
-            kff[k, i] = v / Lk[i, i]
-        for i in range(nz):
-            p[k, i] = m[i]
-        for j in range(nu):  # p_k = m_x + M_ux' kff
-            v = kff[k, j]
-            for i in range(nz):
-                p[k, i] += Mux[k, j, i] * v
-    for i in range(ny):
-        Z[0, i] = 0.0
-    for k in range(N):
-        Jk = J[k]
-        for i in range(nu):
-            v = kff[k, i]
-            for j in range(nz):
-                v += K[k, i, j] * Z[k, j]
-            Z[k, nz + i] = v
-        for j in range(nz):
-            v = c[k, j]
-            for a in range(ny):
-                v += Jk[j, a] * Z[k, a]
-            Z[k + 1, j] = v
-        Pn = P[k + 1]
-        for i in range(nz):
-            nu_dyn[k, i] = p[k + 1, i]
-        for j in range(nz):  # nu_k = p_{k+1} + P_{k+1} x_{k+1}
-            v = Z[k + 1, j]
-            for i in range(nz):
-                nu_dyn[k, i] += Pn[j, i] * v
-    for i in range(nu):
-        Z[N, nz + i] = 0.0
+__all__ = ["solve_box_qp"]
 
 
 @numba.njit(cache=True, boundscheck=False)
@@ -290,6 +156,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
     dsl, dsu, dll, dlu = np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)
     asl, asu, all_, alu = np.zeros(shape), np.zeros(shape), np.zeros(shape), np.zeros(shape)
     dnu = np.empty((N, nz))
+    x0, nu0 = np.zeros(nz), np.empty(nz)  # x_0 = 0 is data
     # slacks and multipliers: 1 and 0 where there is no bound (every product below vanishes)
     sl, su, ll, lu = np.ones(shape), np.ones(shape), ml * l0, mu_ * l0
     for k in range(N + 1):
@@ -300,7 +167,8 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
                 su[k, i] = max(hi[k, i] - Z[k, i], s0)
     fresh = True  # the residuals below are computed (not scaled from the last ones)
     a = 0.0
-    for it in range(max_iter + 1):
+    it = 0
+    while True:
         # The residuals are linear in the iterate and the Newton step zeroes their
         # linearisation: a step of length a scales them by (1 - a) exactly, so they are
         # recomputed only when that estimate says converged (then checked on the real ones).
@@ -337,30 +205,18 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         if res <= tol and mu <= tol:
             if fresh:
                 return 0, it
-            fresh = True  # check on the computed residuals
-            _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd)
-            res = np.abs(rp).max()
-            for k in range(N + 1):
-                for i in range(ny):
-                    res = max(res, abs(rd[k, i]))
-                    if ml[k, i] != 0.0:
-                        rlp[k, i] = Z[k, i] - lo[k, i] - sl[k, i]
-                        res = max(res, abs(rlp[k, i]))
-                    if mu_[k, i] != 0.0:
-                        rup[k, i] = hi[k, i] - Z[k, i] - su[k, i]
-                        res = max(res, abs(rup[k, i]))
-            if res <= tol:
-                return 0, it
+            fresh = True  # confirm on the computed residuals, at the same iterate
+            continue
         if it == max_iter:
-            break
+            return 1, it
         fresh = False
-        if not lq_factor(H, D, J, HN, D[N, :nz], P, K, Mux, L, N):
+        if not lq_factor(H, D, J, HN, D[N, :nz], P, K, Mux, L):
             return 2, it
         # predictor (affine scaling), then Mehrotra's corrector with the same factorisation
         asl[:], asu[:], all_[:], alu[:] = 0.0, 0.0, 0.0, 0.0
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, 0.0, asl, asu, all_, alu, q, rlc,
                     ruc)
-        lq_solve(q, q[N, :nz].copy(), rp, J, P, K, Mux, L, dZ, dnu)
+        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, K, Mux, L, dZ, dnu, nu0)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, asl, asu, all_, alu,
                          1.0)
         mu_aff = 0.0
@@ -373,10 +229,9 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         sig_mu = (mu_aff / nb / mu) ** 3 * mu
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
                     ruc)
-        lq_solve(q, q[N, :nz].copy(), rp, J, P, K, Mux, L, dZ, dnu)
+        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, K, Mux, L, dZ, dnu, nu0)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll, dlu,
                          max(0.99, 1.0 - mu))
-        a = min(a, 1.0)
         if not np.isfinite(a) or a <= 0.0:
             return 3, it
         for k in range(N + 1):
@@ -389,4 +244,4 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         for k in range(N):
             for i in range(nz):
                 nu_dyn[k, i] += a * dnu[k, i]
-    return 1, max_iter
+        it += 1
