@@ -69,8 +69,9 @@ disturbance estimation on. On the seed's helix from rest they pitch up to about
 3e-6 m after 5 s (2.5e-4 m without estimation); a 1 m step in x, y, z overshoots
 by under 1 %. Measured on the 2-core development machine
 (``python -m mpcbench.bench.nmpc``): IPOPT about 6-12 ms per solve (1.3 iterations
-on average), the RTI about 0.23 ms (median, on the stage-structured form:
-``structured``, ``riccati``; 1.7 ms with qrqp on the original form) with the same tracking.
+on average), the RTI about 0.16 ms (median, on the stage-structured form:
+``structured``, ``riccati``; 0.21-0.25 ms before its factorisation went through BLAS; 1.5-1.7 ms
+with qrqp on the original form) with the same tracking.
 At 100 Hz with the same 1 s horizon (``step=0.01, horizon_time=1.0``, N = 100) the RTI takes
 about 0.9 ms per step.
 """
