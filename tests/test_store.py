@@ -252,3 +252,32 @@ def test_damaged_files_are_named_left_out_and_rerun(stored, tmp_path):
     assert not list(out.glob(".*.tmp")) and not list((out / "runs").glob(".*.tmp"))
     assert load_store(out)[1] == []
     pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
+
+
+# ------------------------------------------------------------ a signal mid-store
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_while_a_run_is_stored_stops_the_study_after_the_store(tmp_path, monkeypatch,
+                                                                         sig):
+    """The record, then runs.csv: a signal arriving between them (as in a CI run where SIGTERM
+    came right after the first record appeared) is raised once runs.csv shows that run."""
+    import signal
+
+    from mpcbench.study import storage
+
+    path = _write(tmp_path / "store.toml", STUDY)
+    out = tmp_path / "out"
+    real = storage.atomic_write
+    sent = []
+
+    def write(target: Path, data: bytes) -> None:
+        real(target, data)
+        if target.suffix == ".json" and target.parent.name == "runs" and not sent:
+            sent.append(target.stem)
+            os.kill(os.getpid(), getattr(signal, sig))  # handled before this returns
+
+    monkeypatch.setattr(storage, "atomic_write", write)
+    with pytest.raises(KeyboardInterrupt, match=sig):
+        run_study(load_study(path), out, executor="inline", progress=False)
+    assert pd.read_csv(out / "runs.csv")["run_id"].tolist() == sent
+    assert not (out / LOCK_FILE).exists()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are put back

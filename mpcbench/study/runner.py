@@ -3,7 +3,8 @@
 Runs go to supervised local worker processes (default), a Dask cluster or the calling process
 (:mod:`mpcbench.study.executors`). As soon as a run ends, its record is written atomically
 (``runs/<id>.json`` by write-then-rename) and ``runs.csv`` is rewritten from all records, so an
-interrupted study (Ctrl-C, SIGTERM, kill -9) loses nothing finished. A run that diverges, whose
+interrupted study (Ctrl-C, SIGTERM, kill -9) loses nothing finished (a signal while a run is
+being stored is raised once its record and runs.csv are written: :mod:`.interrupts`). A run that diverges, whose
 backend fails, raises or crashes its process, or that exceeds its time limit is recorded with its
 status and reason, and the study goes on.
 
@@ -24,14 +25,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import signal
 import sys
-import threading
 import time
 import tomllib
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +37,7 @@ import numpy as np
 import pandas as pd
 
 from mpcbench.errors import MpcbenchError, StudyError
+from mpcbench.study.interrupts import Interrupts
 from mpcbench.study.provenance import provenance
 from mpcbench.study.schema import RunSpec, Study
 from mpcbench.study.storage import (
@@ -291,24 +290,6 @@ def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None
         executors.run_local(todo, workers, handle)
 
 
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """While the block runs (in the main thread), SIGTERM stops the study as Ctrl-C does: the
-    workers stopped, every finished run kept, the lock released."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt("SIGTERM")
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
               scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = True, on_result: Callable[[dict], None] | None = None
@@ -353,12 +334,14 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
         atomic_write(out / "provenance.json", json.dumps(prov, indent=1).encode())
         bar = _progress(len(specs), len(specs) - len(todo), progress)
         failures = 0
+        interrupts = Interrupts()
 
         def handle(result):
             nonlocal failures
             if not study.traces:  # records only (the study's choice)
                 result = {**result, "trace": {}}
-            store_result(out, result, rows)
+            with interrupts.held():  # a signal now is raised once the run is stored
+                store_result(out, result, rows)
             if result["row"].get("status") != "completed":
                 failures += 1
             bar.update(1)
@@ -367,7 +350,7 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
                 on_result(result)
 
         try:
-            with _sigterm_as_interrupt():
+            with interrupts.installed():
                 _run(todo, executor, workers, scheduler, handle)
         finally:
             bar.close()
