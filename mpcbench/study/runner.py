@@ -4,9 +4,9 @@ Runs go to supervised local worker processes (default), a Dask cluster or the ca
 (:mod:`mpcbench.study.executors`). As soon as a run ends, its record is written atomically
 (``runs/<id>.json`` by write-then-rename) and ``runs.csv`` is rewritten from all records, so an
 interrupted study (Ctrl-C, SIGTERM, kill -9) loses nothing finished (a signal while a run is
-being stored is raised once its record and runs.csv are written: :mod:`.interrupts`). A run that diverges, whose
-backend fails, raises or crashes its process, or that exceeds its time limit is recorded with its
-status and reason, and the study goes on.
+being stored is raised once its record and runs.csv are written: :mod:`.interrupts`). A run that
+diverges, whose backend fails, raises or crashes its process, or that exceeds its time limit is
+recorded with its status and reason, and the study goes on.
 
 What a directory holds is never lost or reused without being asked: a directory with stored
 runs is refused unless ``resume`` (run only the missing ones) or ``overwrite`` (delete them and
