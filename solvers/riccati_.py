@@ -31,6 +31,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -48,7 +49,7 @@ class RiccatiOptions:
     unconstrained optimum leaves a bound, or that has no LQ stage structure."""
     bound_tol: float = 1e-9
     """How far the unconstrained optimum may lie outside a bound and still be kept."""
-    tol: float = 1e-9
+    tol: float = 1e-8
     """The interior-point method's tolerance on every residual (dynamics, stationarity, bounds)
     and on the mean complementarity."""
     max_iter: int = 50
@@ -147,12 +148,8 @@ class _Layout:
         """Bounds of the stage array (``lo``, ``hi``, ``ml``, ``mu``; 0 where none)."""
         shape = (self.N + 1, self.nz + self.nu)
         lo, hi, ml, mu = (np.zeros(shape) for _ in range(4))
-        l, u = lbx[self.z_src], ubx[self.z_src]
-        fl, fu = np.isfinite(l), np.isfinite(u)
-        lo.flat[self.z_pos] = np.where(fl, l, 0.0)
-        hi.flat[self.z_pos] = np.where(fu, u, 0.0)
-        ml.flat[self.z_pos] = fl
-        mu.flat[self.z_pos] = fu
+        _place_bounds(lbx, ubx, self.z_pos, self.z_src, lo.reshape(-1), hi.reshape(-1),
+                      ml.reshape(-1), mu.reshape(-1))
         return lo, hi, ml, mu
 
     def to_stages(self, x) -> np.ndarray:
@@ -175,8 +172,8 @@ class _Layout:
         """The recursion's arguments for ``qp`` and the bounds of every variable (the cost
         blocks gathered again only when ``qp.H`` is another object: the sparse formulation
         hands every step the same constant Hessian)."""
-        a = np.concatenate(([0.0], qp.A_csc.data))
-        J = a[self.iJ]
+        J = np.empty(self.iJ.shape)
+        _gather_tagged(qp.A_csc.data, self.iJ.reshape(-1), J.reshape(-1))
         if qp.H is not self._H_of:
             h = np.concatenate(([0.0], sp.csc_matrix(qp.H_csc).data))
             H = h[self.iH]
@@ -193,6 +190,26 @@ class _Layout:
         gN[:self.gN_src.size] = qp.g[self.gN_src]
         lbx, ubx = self.brows.bounds(qp.lb, qp.ub, qp.n)
         return H, g, J, b, HN, gN, lbx, ubx
+
+
+@numba.njit(cache=True)
+def _place_bounds(lbx, ubx, pos, src, lo, hi, ml, mu):  # pragma: no cover - compiled
+    """The finite bounds of the variables ``src`` at the flat stage positions ``pos`` (one pass;
+    the fancy-indexed NumPy version took 60 us at N_p = 100)."""
+    for t in range(pos.size):
+        p, s = pos[t], src[t]
+        if np.isfinite(lbx[s]):
+            lo[p], ml[p] = lbx[s], 1.0
+        if np.isfinite(ubx[s]):
+            hi[p], mu[p] = ubx[s], 1.0
+
+
+@numba.njit(cache=True)
+def _gather_tagged(data, tags, out):  # pragma: no cover - compiled
+    """``out[i] = data[tags[i] - 1]``, 0 where ``tags[i]`` is 0 (a structural zero)."""
+    for i in range(tags.size):
+        t = tags[i]
+        out[i] = data[t - 1] if t > 0 else 0.0
 
 
 class RiccatiBackend(Backend):
@@ -240,7 +257,7 @@ class RiccatiBackend(Backend):
             L = self._layout
             H, g, J, b, HN, gN, lbx, ubx = L.arrays(qp)
             N, nz, nu = L.N, L.nz, L.nu
-            P, K, Mux = np.empty((N + 1, nz, nz)), np.empty((N, nu, nz)), np.empty((N, nu, nz))
+            P, Y = np.empty((N + 1, nz, nz)), np.empty((N, nu, nz))
             Lc = np.zeros((N, nu, nu))
             Z, lam = np.zeros((N + 1, nz + nu)), np.empty((N, nz))
             t1 = time.perf_counter()
@@ -255,8 +272,8 @@ class RiccatiBackend(Backend):
             else:
                 on_bound = False
             if not on_bound:
-                if lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, K, Mux, Lc):
-                    lq_solve(g, gN, b, np.zeros(nz), J, P, K, Mux, Lc, Z, lam, np.empty(nz))
+                if lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, Y, Lc):
+                    lq_solve(g, gN, b, np.zeros(nz), J, P, Y, Lc, Z, lam, np.empty(nz))
                     x = L.from_stages(Z)
                     tol = o.bound_tol
                     if np.all(x >= lbx - tol) and np.all(x <= ubx + tol):

@@ -33,13 +33,15 @@ __all__ = ["lq_factor", "lq_solve", "solve_lq"]
 
 
 @numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_factor(H, D, J, HN, DN, P, K, Mux, L):  # pragma: no cover - compiled
+def lq_factor(H, D, J, HN, DN, P, Y, L):  # pragma: no cover - compiled
     """Backward Riccati factorisation of the LQ problem with stage Hessians ``H_k + diag(D_k)``.
 
-    Writes ``P`` (N+1, nz, nz), ``K`` (N, nu, nz), ``Mux`` (N, nu, nz), ``L`` (N, nu, nu, the
-    Cholesky factors of the reduced Hessians); returns False when one is not positive definite.
-    The three products per stage go to BLAS (``np.dot`` into preallocated arrays: 115 us at
-    N = 100 against 155 us for the best loops written here).
+    With ``M_k = H_k + D_k + J_k' P_{k+1} J_k`` and ``M_uu = L_k L_k'`` (Cholesky), writes
+    ``L`` (N, nu, nu), ``Y`` (N, nu, nz) ``= L_k^{-1} M_ux`` and ``P`` (N+1, nz, nz),
+    ``P_k = M_xx - Y_k' Y_k`` (the feedback ``K_k = -L_k^{-T} Y_k`` is never formed: one
+    triangular solve per stage instead of two); returns False when an ``M_uu`` is not positive
+    definite. The three products per stage go to BLAS (``np.dot`` into preallocated arrays:
+    115 us at N = 100 against 155 us for the best loops written here).
     """
     N, nz, ny = J.shape
     nu = ny - nz
@@ -67,45 +69,40 @@ def lq_factor(H, D, J, HN, DN, P, K, Mux, L):  # pragma: no cover - compiled
                 for m in range(j):
                     s -= Lk[i, m] * Lk[j, m]
                 Lk[i, j] = s / Lk[j, j]
-        Kk = K[k]
-        for i in range(nu):  # K = -M_uu^{-1} M_ux, forward then backward substitution
+        Yk = Y[k]
+        for i in range(nu):  # Y = L^{-1} M_ux, forward substitution
             for c in range(nz):
-                Mux[k, i, c] = M[nz + i, c]
-                Kk[i, c] = -M[nz + i, c]
+                Yk[i, c] = M[nz + i, c]
             for m in range(i):
                 v = Lk[i, m]
                 for c in range(nz):
-                    Kk[i, c] -= v * Kk[m, c]
+                    Yk[i, c] -= v * Yk[m, c]
             v = 1.0 / Lk[i, i]
             for c in range(nz):
-                Kk[i, c] *= v
-        for i in range(nu - 1, -1, -1):
-            for m in range(i + 1, nu):
-                v = Lk[m, i]
-                for c in range(nz):
-                    Kk[i, c] -= v * Kk[m, c]
-            v = 1.0 / Lk[i, i]
+                Yk[i, c] *= v
+        np.dot(Yk.T, Yk, P[k])  # P_k = M_xx - Y' Y
+        for i in range(nz):
             for c in range(nz):
-                Kk[i, c] *= v
-        np.dot(Mux[k].T, Kk, P[k])  # P_k = M_xx + M_ux' K
-        P[k] += M[:nz, :nz]
+                P[k, i, c] = M[i, c] - P[k, i, c]
     return True
 
 
 @numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_solve(q, qN, c, x0, J, P, K, Mux, L, Z, nu_dyn, nu0):  # pragma: no cover - compiled
+def lq_solve(q, qN, c, x0, J, P, Y, L, Z, nu_dyn, nu0):  # pragma: no cover - compiled
     """Solve the factorised LQ problem for the linear terms ``q`` (N, ny), ``qN`` (nz), the
     dynamics offsets ``c`` (N, nz) (``x_{k+1} = J_k z_k + c_k``) and the initial state ``x0``:
     writes ``Z`` (N+1, ny; stage N's inputs zero), the dynamics' multipliers ``nu_dyn`` (N, nz;
     ``P_{k+1} x_{k+1} + p_{k+1}``) and the value function's gradient at the initial state
-    ``nu0`` (``P_0 x_0 + p_0``). Products as sums of rows (``P`` is symmetric): contiguous
-    inner loops, vectorised."""
+    ``nu0`` (``P_0 x_0 + p_0``). With ``m_k = q_k + J_k' (p_{k+1} + P_{k+1} c_k)`` and
+    ``w_k = L_k^{-1} m_u``: ``p_k = m_x - Y_k' w_k`` and ``u_k = -L_k^{-T} (w_k + Y_k x_k)``.
+    Products as sums of rows (``P`` is symmetric): contiguous inner loops, vectorised."""
     N, nz, ny = J.shape
     nu = ny - nz
     p = np.empty((N + 1, nz))
-    kff = np.empty((N, nu))
+    w = np.empty((N, nu))
     s = np.empty(nz)
     m = np.empty(ny)
+    t = np.empty(nu)
     for i in range(nz):
         p[N, i] = qN[i]
     for k in range(N - 1, -1, -1):
@@ -125,22 +122,17 @@ def lq_solve(q, qN, c, x0, J, P, K, Mux, L, Z, nu_dyn, nu0):  # pragma: no cover
             for a in range(ny):
                 m[a] += Jk[j, a] * v
         Lk = L[k]
-        for i in range(nu):
-            v = -m[nz + i]
+        for i in range(nu):  # w = L^{-1} m_u
+            v = m[nz + i]
             for j in range(i):
-                v -= Lk[i, j] * kff[k, j]
-            kff[k, i] = v / Lk[i, i]
-        for i in range(nu - 1, -1, -1):
-            v = kff[k, i]
-            for j in range(i + 1, nu):
-                v -= Lk[j, i] * kff[k, j]
-            kff[k, i] = v / Lk[i, i]
+                v -= Lk[i, j] * w[k, j]
+            w[k, i] = v / Lk[i, i]
         for i in range(nz):
             p[k, i] = m[i]
-        for j in range(nu):  # p_k = m_x + M_ux' kff
-            v = kff[k, j]
+        for j in range(nu):  # p_k = m_x - Y' w
+            v = w[k, j]
             for i in range(nz):
-                p[k, i] += Mux[k, j, i] * v
+                p[k, i] -= Y[k, j, i] * v
     for i in range(nz):
         Z[0, i] = x0[i]
         v = p[0, i]
@@ -149,11 +141,17 @@ def lq_solve(q, qN, c, x0, J, P, K, Mux, L, Z, nu_dyn, nu0):  # pragma: no cover
         nu0[i] = v
     for k in range(N):
         Jk = J[k]
-        for i in range(nu):
-            v = kff[k, i]
+        Lk = L[k]
+        for i in range(nu):  # t = w + Y x
+            v = w[k, i]
             for j in range(nz):
-                v += K[k, i, j] * Z[k, j]
-            Z[k, nz + i] = v
+                v += Y[k, i, j] * Z[k, j]
+            t[i] = v
+        for i in range(nu - 1, -1, -1):  # u = -L^{-T} t
+            v = -t[i]
+            for j in range(i + 1, nu):
+                v -= Lk[j, i] * Z[k, nz + j]
+            Z[k, nz + i] = v / Lk[i, i]
         for j in range(nz):
             v = c[k, j]
             for a in range(ny):
@@ -185,17 +183,16 @@ def solve_lq(H, g, J, b, HN, gN, e0, lb, ub, tol):
     nu = ny - nz
     Hc, Jc = np.ascontiguousarray(H), np.ascontiguousarray(J)  # BLAS takes contiguous blocks
     P = np.empty((N + 1, nz, nz))
-    K = np.empty((N, nu, nz))
-    Mux = np.empty((N, nu, nz))
+    Y = np.empty((N, nu, nz))
     L = np.zeros((N, nu, nu))
     Z = np.zeros((N + 1, ny))
     lam = np.zeros((N, nz))
     lam0 = np.zeros(nz)
-    if not lq_factor(Hc, np.zeros((N, ny)), Jc, np.ascontiguousarray(HN), np.zeros(nz), P, K,
-                     Mux, L):
+    if not lq_factor(Hc, np.zeros((N, ny)), Jc, np.ascontiguousarray(HN), np.zeros(nz), P, Y,
+                     L):
         return 2, np.zeros((N + 1, nz)), np.zeros((N, nu)), lam, lam0
     lq_solve(np.ascontiguousarray(g), np.ascontiguousarray(gN), np.ascontiguousarray(b),
-             np.ascontiguousarray(e0), Jc, P, K, Mux, L, Z, lam, lam0)
+             np.ascontiguousarray(e0), Jc, P, Y, L, Z, lam, lam0)
     du = Z[:N, nz:].copy()
     status = 0
     for k in range(N):

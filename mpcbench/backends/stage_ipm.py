@@ -145,8 +145,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
     nu = ny - nz
     nb = ml.sum() + mu_.sum()
     P = np.empty((N + 1, nz, nz))
-    K = np.empty((N, nu, nz))
-    Mux = np.empty((N, nu, nz))
+    Y = np.empty((N, nu, nz))
     L = np.zeros((N, nu, nu))
     nu_dyn = np.zeros((N, nz))
     rp = np.empty((N, nz))
@@ -210,13 +209,13 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         if it == max_iter:
             return 1, it
         fresh = False
-        if not lq_factor(H, D, J, HN, D[N, :nz], P, K, Mux, L):
+        if not lq_factor(H, D, J, HN, D[N, :nz], P, Y, L):
             return 2, it
         # predictor (affine scaling), then Mehrotra's corrector with the same factorisation
         asl[:], asu[:], all_[:], alu[:] = 0.0, 0.0, 0.0, 0.0
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, 0.0, asl, asu, all_, alu, q, rlc,
                     ruc)
-        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, K, Mux, L, dZ, dnu, nu0)
+        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, Y, L, dZ, dnu, nu0)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, asl, asu, all_, alu,
                          1.0)
         mu_aff = 0.0
@@ -229,7 +228,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         sig_mu = (mu_aff / nb / mu) ** 3 * mu
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
                     ruc)
-        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, K, Mux, L, dZ, dnu, nu0)
+        lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, Y, L, dZ, dnu, nu0)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll, dlu,
                          max(0.99, 1.0 - mu))
         if not np.isfinite(a) or a <= 0.0:
