@@ -9,7 +9,9 @@ is returned whenever it keeps within every bound (to ``bound_tol``; ``extras["pa
 Newton systems are LQ problems of the same structure (Mehrotra's predictor-corrector, one
 factorisation and two passes per iteration; :mod:`mpcbench.backends.stage_ipm`,
 ``extras["path"] = "ipm"``): HPIPM's scheme, written here in numba because the HPIPM inside the
-casadi wheel takes 0.57 ms per iteration at N_p = 100, this one 0.21 ms). A QP
+casadi wheel takes 0.57 ms per iteration at N_p = 100, this one 0.22 ms). With a warm start the
+interior point also starts from the multipliers of the last QP it solved (kept between calls,
+as OSQP keeps its dual iterate; forgotten by ``reset()`` and when the structure changes). A QP
 without the stage structure, or one the interior-point method does not solve (iteration limit,
 a stage that is not strictly convex, numerical trouble), goes to an exact solver (option
 ``fallback``, default ``hpipm``; ``extras["path"]`` its name). The framework checks the answer
@@ -216,9 +218,10 @@ class RiccatiBackend(Backend):
     name = "riccati"
     kind = Kind.EXACT_QP
     warm_starts = True
-    warm_start_note = ("the interior point starts from it (slacks and multipliers at least 0.1; "
-                       "else from the unconstrained optimum, at least 1: 7.4 against 8.2 "
-                       "iterations at N_c = N_p = 100); one on a bound skips the unconstrained "
+    warm_start_note = ("the interior point starts from it (slacks at least 0.1) and from the "
+                       "last solve's multipliers (at least 1e-3): 5.6 iterations per step "
+                       "against 8.3 from the point alone and 8.9 cold in the tuned-attitude "
+                       "loop at N_c = N_p = 100; one on a bound skips the unconstrained "
                        "recursion")
     requires = ("numba",)
     extra = None
@@ -239,6 +242,7 @@ class RiccatiBackend(Backend):
     def reset(self) -> None:
         self._layout = None
         self._key = None
+        self._duals: tuple[np.ndarray, np.ndarray] | None = None
         self._why = ""
         self._fallback.reset()
 
@@ -248,7 +252,7 @@ class RiccatiBackend(Backend):
 
         t0 = time.perf_counter()
         if qp.stages is not None and qp.structure_key != self._key:
-            self._key = qp.structure_key
+            self._key, self._duals = qp.structure_key, None
             try:
                 self._layout = _Layout(qp)
             except ValueError as exc:  # not an LQ stage structure: always the fallback
@@ -277,15 +281,22 @@ class RiccatiBackend(Backend):
                     x = L.from_stages(Z)
                     tol = o.bound_tol
                     if np.all(x >= lbx - tol) and np.all(x <= ubx + tol):
+                        self._duals = None  # no bound active: no multipliers to keep
                         return self._found(x, "riccati", 1, t0, t1)
                 else:  # a reduced Hessian is singular: the interior point starts from zero
                     Z[:] = 0.0
-            floor = 1.0  # slacks and multipliers start at least here
+            s0 = l0 = 1.0  # slacks and multipliers start at least here
+            ll, lu = np.zeros(Z.shape), np.zeros(Z.shape)
+            dual = warm and self._duals is not None
             if warm:
-                Z, floor = L.to_stages(w), 0.1
+                Z, s0, l0 = L.to_stages(w), 0.1, 0.1
+            if dual:  # the last solve's multipliers, as OSQP keeps its dual iterate
+                ll[:], lu[:] = self._duals
+                l0 = 1e-3
             lo, hi, ml, mu = L.box(lbx, ubx)
             status, iters = solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu, L.jptr, L.jcol, Z,
-                                         o.tol, o.max_iter, floor, floor)
+                                         o.tol, o.max_iter, s0, l0, ll, lu, dual)
+            self._duals = (ll, lu) if status == 0 else None
             if status == 0:
                 return self._found(L.from_stages(Z), "ipm", iters, t0, t1)
             self._why = _IPM_STATUS[status]

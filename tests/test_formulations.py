@@ -265,6 +265,37 @@ def test_riccati_warm_start_changes_the_path_not_the_answer():
         assert r.extras["path"] == "riccati" and r.cost == pytest.approx(ref.cost, rel=1e-12)
 
 
+def test_riccati_keeps_its_multipliers_for_the_next_warm_started_step():
+    """Along a drifting sequence of bounded QPs (each warm-started from the previous optimum,
+    shifted), one backend starts its interior point from its last multipliers too: the same
+    optima, fewer iterations than fresh backends given the same primal warm starts; reset()
+    forgets them."""
+    s = _settings(30, 30, "tuned")
+    b = QPBuilder(s, formulation="sparse")
+    rng = np.random.default_rng(8)
+    eta_e, u_prev, eta_d, vd = _step(rng, scale=4.0)
+    drift = rng.normal(size=6) * 0.02
+    kept = get_solver("riccati")
+    x = None
+    iters = {"kept": 0, "fresh": 0}
+    for t in range(8):
+        qp = b.build(eta_e + t * drift, u_prev, eta_d, vd)
+        warm = None if x is None else b.shift(x)
+        r, f = kept.solve(qp, warm_start=warm), get_solver("riccati").solve(qp, warm_start=warm)
+        ref = _exact().solve(qp)
+        for res in (r, f):
+            assert res.ok and res.extras["path"] == "ipm"
+            assert res.cost == pytest.approx(ref.cost, rel=1e-8, abs=1e-10)
+        if t:
+            iters["kept"] += r.iterations
+            iters["fresh"] += f.iterations
+        x = r.x
+    assert iters["kept"] < iters["fresh"], iters
+    kept.reset()
+    assert kept.solve(qp, warm_start=b.shift(x)).iterations == \
+        get_solver("riccati").solve(qp, warm_start=b.shift(x)).iterations
+
+
 def test_riccati_never_reports_an_infeasible_stage_qp_solved():
     """The first increment held at zero and the next state's velocities bounded away from the
     previous command: no point satisfies the QP. The interior point does not converge, the

@@ -17,12 +17,13 @@ step of length ``a`` scales them by ``1 - a``: they are computed once and then o
 convergence. The residuals' products with ``J_k`` skip its structural zeros
 (``jptr``/``jcol``, one pattern for every stage).
 
-Why by hand: HPIPM itself is the library for this, but the build inside the casadi wheel (the
-only one installable here) takes 0.57 ms per iteration at ``N = 100`` (``n_z = 12``,
-``n_u = 6``) and 11-12 iterations per MPC step; this one 0.21 ms per iteration (factorisation
-0.11 ms, each pass 0.03 ms) and 7-10 iterations. Status codes: 0 converged, 1 iteration
-limit, 2 a reduced Hessian not positive definite (a non-convex or singular stage), 3 a step
-that left the interior (numerical trouble): the caller then solves the QP elsewhere.
+Why by hand: HPIPM itself is the library for this, but the build inside the casadi wheel takes
+0.57 ms per iteration at ``N = 100`` (``n_z = 12``, ``n_u = 6``) and 11-12 iterations per MPC
+step (the one native build on PyPI, inside ``comma-deps-acados``, installs its own casadi over
+the project's: not used); this one 0.22 ms per iteration (factorisation 0.10 ms, each pass
+0.03 ms) and, warm-started in primal and dual, 5-6 iterations. Status codes: 0 converged,
+1 iteration limit, 2 a reduced Hessian not positive definite (a non-convex or singular stage),
+3 a step that left the interior (numerical trouble): the caller then solves the QP elsewhere.
 """
 
 from __future__ import annotations
@@ -131,9 +132,11 @@ def _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll,
 
 @numba.njit(cache=True)
 def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
-                 max_iter, s0=1.0, l0=1.0):  # pragma: no cover - compiled
+                 max_iter, s0, l0, ll, lu, dual):  # pragma: no cover - compiled
     """The QP of the module doc from the start ``Z`` (N+1, ny; overwritten with the solution),
-    slacks from the bounds' distances and multipliers, at least ``s0`` and ``l0``.
+    slacks from the bounds' distances, at least ``s0``; the bounds' multipliers ``ll``/``lu``
+    (N+1, ny; overwritten with the solution's) start at ``l0``, or with ``dual`` at their given
+    values, at least ``l0`` (a warm start of the duals).
 
     ``lo``/``hi`` (N+1, ny) the bounds of ``z_k`` (stage N: ``x_N`` then unused inputs), with
     ``ml``/``mu_`` 1.0 where a lower/upper bound exists (0.0: none; the bound's value is then
@@ -157,13 +160,19 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
     dnu = np.empty((N, nz))
     x0, nu0 = np.zeros(nz), np.empty(nz)  # x_0 = 0 is data
     # slacks and multipliers: 1 and 0 where there is no bound (every product below vanishes)
-    sl, su, ll, lu = np.ones(shape), np.ones(shape), ml * l0, mu_ * l0
+    sl, su = np.ones(shape), np.ones(shape)
     for k in range(N + 1):
         for i in range(ny):
             if ml[k, i] != 0.0:
                 sl[k, i] = max(Z[k, i] - lo[k, i], s0)
+                ll[k, i] = max(ll[k, i], l0) if dual else l0
+            else:
+                ll[k, i] = 0.0
             if mu_[k, i] != 0.0:
                 su[k, i] = max(hi[k, i] - Z[k, i], s0)
+                lu[k, i] = max(lu[k, i], l0) if dual else l0
+            else:
+                lu[k, i] = 0.0
     fresh = True  # the residuals below are computed (not scaled from the last ones)
     a = 0.0
     it = 0
@@ -198,7 +207,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
                     res = max(res, abs(rup[k, i]))
                     comp += su[k, i] * lu[k, i]
                     D[k, i] += lu[k, i] / su[k, i]
-        mu = comp / nb
+        mu = comp / nb if nb > 0 else 0.0
         if not (np.isfinite(res) and np.isfinite(mu)):
             return 3, it
         if res <= tol and mu <= tol:
@@ -225,7 +234,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
                     mu_aff += (sl[k, i] + a * asl[k, i]) * (ll[k, i] + a * all_[k, i])
                 if mu_[k, i] != 0.0:
                     mu_aff += (su[k, i] + a * asu[k, i]) * (lu[k, i] + a * alu[k, i])
-        sig_mu = (mu_aff / nb / mu) ** 3 * mu
+        sig_mu = (mu_aff / nb / mu) ** 3 * mu if mu > 0.0 else 0.0
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
                     ruc)
         lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, Y, L, dZ, dnu, nu0)
