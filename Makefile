@@ -43,8 +43,8 @@ benchmarks: $(STAMP)
 	mkdir -p results/bench
 	{ $(BIN)/mpcbench bench sim && \
 	  $(BIN)/mpcbench bench sim --controller mpc-smc --backend daqp && \
-	  $(BIN)/mpcbench bench sim --controller mpc-smc --backend riccati --formulation sparse --prediction-horizon 100 --control-horizon full --duration 10 --repeat 1 && \
-	  $(BIN)/mpcbench bench sim --controller mpc-smc --preset tuned-attitude --backend riccati --formulation sparse --prediction-horizon 100 --control-horizon full --duration 10 --repeat 1 && \
+	  $(BIN)/mpcbench bench sim --controller mpc-smc --backend riccati --formulation sparse --prediction-horizon 100 --control-horizon full --duration 10 --repeat 3 && \
+	  $(BIN)/mpcbench bench sim --controller mpc-smc --preset tuned-attitude --backend riccati --formulation sparse --prediction-horizon 100 --control-horizon full --duration 10 --repeat 3 && \
 	  $(BIN)/mpcbench bench sim --plant rotorpy --duration 20 --dt 0.005 --repeat 1 && \
 	  $(BIN)/mpcbench bench runner && \
 	  $(BIN)/mpcbench bench meta --out results/bench && \
