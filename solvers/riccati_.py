@@ -214,6 +214,40 @@ def _gather_tagged(data, tags, out):  # pragma: no cover - compiled
         out[i] = data[t - 1] if t > 0 else 0.0
 
 
+_PRIMED = False
+
+
+def _prime() -> None:
+    """Compile (or load from numba's cache) every kernel of the backend, once per process, when
+    a backend is made: the warm-up of a study flies the smallest horizons, whose QPs may never
+    need the interior point, and its first compilation (about a second with an empty cache)
+    then fell inside a timed step of the run. A one-stage QP with bounds, the argument types of
+    :meth:`RiccatiBackend._solve`."""
+    global _PRIMED
+    if _PRIMED:
+        return
+    from mpcbench.backends.riccati import lq_factor, lq_solve
+    from mpcbench.backends.stage_ipm import solve_box_qp
+
+    N, nz, nu = 1, 1, 1
+    shape = (N + 1, nz + nu)
+    H, J = np.eye(nz + nu)[None].copy(), np.ones((N, nz, nz + nu))
+    g, b, HN, gN = np.ones((N, nz + nu)), np.zeros((N, nz)), np.eye(nz), np.zeros(nz)
+    P, Y, Lc = np.empty((N + 1, nz, nz)), np.empty((N, nu, nz)), np.zeros((N, nu, nu))
+    lq_factor(H, np.zeros((N, nz + nu)), J, HN, np.zeros(nz), P, Y, Lc)
+    lq_solve(g, gN, b, np.zeros(nz), J, P, Y, Lc, np.zeros(shape), np.empty((N, nz)),
+             np.empty(nz))
+    lo, hi = np.full(shape, -0.1), np.full(shape, 0.1)
+    solve_box_qp(H, g, J, b, HN, gN, lo, hi, np.ones(shape), np.ones(shape),
+                 np.array([0, 2], dtype=np.int64), np.array([0, 1], dtype=np.int64),
+                 np.zeros(shape), 1e-8, 20, 1.0, 1.0, np.zeros(shape), np.zeros(shape), False)
+    flat = np.zeros(4)
+    _place_bounds(np.zeros(2), np.zeros(2), np.arange(2), np.arange(2), flat, flat.copy(),
+                  flat.copy(), flat.copy())
+    _gather_tagged(np.ones(2), np.arange(2), flat)
+    _PRIMED = True
+
+
 class RiccatiBackend(Backend):
     name = "riccati"
     kind = Kind.EXACT_QP
@@ -228,11 +262,13 @@ class RiccatiBackend(Backend):
     Options = RiccatiOptions
 
     _layout: Any
+    _duals: tuple[np.ndarray, np.ndarray] | None
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
         from mpcbench.backends.registry import get_solver
 
+        _prime()
         self._fallback = get_solver(self.options.fallback)
         if self._fallback.kind is not Kind.EXACT_QP:
             raise ValueError(f"option 'fallback' must name an exact QP backend, got "
@@ -242,7 +278,7 @@ class RiccatiBackend(Backend):
     def reset(self) -> None:
         self._layout = None
         self._key = None
-        self._duals: tuple[np.ndarray, np.ndarray] | None = None
+        self._duals = None
         self._why = ""
         self._fallback.reset()
 
@@ -287,11 +323,12 @@ class RiccatiBackend(Backend):
                     Z[:] = 0.0
             s0 = l0 = 1.0  # slacks and multipliers start at least here
             ll, lu = np.zeros(Z.shape), np.zeros(Z.shape)
-            dual = warm and self._duals is not None
+            duals = self._duals if warm else None
+            dual = duals is not None
             if warm:
                 Z, s0, l0 = L.to_stages(w), 0.1, 0.1
-            if dual:  # the last solve's multipliers, as OSQP keeps its dual iterate
-                ll[:], lu[:] = self._duals
+            if duals is not None:  # the last solve's multipliers, as OSQP keeps its duals
+                ll[:], lu[:] = duals
                 l0 = 1e-3
             lo, hi, ml, mu = L.box(lbx, ubx)
             status, iters = solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu, L.jptr, L.jcol, Z,

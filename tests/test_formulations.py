@@ -296,6 +296,50 @@ def test_riccati_keeps_its_multipliers_for_the_next_warm_started_step():
         get_solver("riccati").solve(qp, warm_start=b.shift(x)).iterations
 
 
+def test_riccati_flies_a_long_horizon_without_a_failed_solve():
+    """The tuned cascade at N_c = N_p = 200 on the sparse form, 2 s of the helix: no step's solve
+    fails. Here the interior point once stepped exactly onto the boundary (its fraction to the
+    boundary 1 - mu rounded to 1.0 at mu below 1e-16), a slack became 0 and it divided by
+    zero."""
+    ctrl = make_mpc_smc("tuned", "riccati", formulation="sparse",
+                        settings=_settings(200, 200, "tuned"))
+    log = simulate(ctrl, make_reference("helix"), duration=2.0, dt=0.001)
+    assert log.failure_messages == []
+
+
+def test_riccati_compiles_its_kernels_when_made_not_in_a_step():
+    """Making the backend compiles (or loads) every kernel for the argument types its solves
+    use, so that a closed loop adds no compilation inside a timed step (a study's warm-up at
+    the smallest horizon may never reach the interior point). In a fresh process: in this one
+    earlier tests have compiled them already."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import sys
+        from mpcbench import get_solver
+        from mpcbench.backends.riccati import lq_factor, lq_solve
+        from mpcbench.backends.stage_ipm import solve_box_qp
+        from mpcbench.control.cascade import make_mpc_smc
+        from mpcbench.control.mpc.settings import MPCSettings
+        from mpcbench.model.references import make_reference
+        from mpcbench.simulation.simulate import simulate
+
+        backend = get_solver("riccati")
+        mod = sys.modules[type(backend).__module__]
+        kernels = (solve_box_qp, lq_factor, lq_solve, mod._place_bounds, mod._gather_tagged)
+        before = [len(k.signatures) for k in kernels]
+        s = MPCSettings.tuned(prediction_horizon=30, control_horizon=30)
+        ctrl = make_mpc_smc("tuned", backend, formulation="sparse", settings=s)
+        simulate(ctrl, make_reference("helix"), duration=0.3, dt=0.001)
+        print(before, [len(k.signatures) for k in kernels])
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split("\n")[-2] == "[1, 1, 1, 1, 1] [1, 1, 1, 1, 1]", r.stdout
+
+
 def test_riccati_never_reports_an_infeasible_stage_qp_solved():
     """The first increment held at zero and the next state's velocities bounded away from the
     previous command: no point satisfies the QP. The interior point does not converge, the

@@ -238,10 +238,13 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
                     ruc)
         lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, Y, L, dZ, dnu, nu0)
+        # fraction to the boundary: 1 - mu once mu is small, but never the boundary itself (at
+        # mu below 1e-16, 1 - mu is 1.0 and a slack became exactly 0: a division by zero)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll, dlu,
-                         max(0.99, 1.0 - mu))
+                         min(max(0.99, 1.0 - mu), 1.0 - 1e-8))
         if not np.isfinite(a) or a <= 0.0:
             return 3, it
+        smallest = np.inf
         for k in range(N + 1):
             for i in range(ny):
                 Z[k, i] += a * dZ[k, i]
@@ -249,6 +252,13 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
                 su[k, i] += a * dsu[k, i]
                 ll[k, i] += a * dll[k, i]
                 lu[k, i] += a * dlu[k, i]
+                smallest = min(smallest, sl[k, i], su[k, i])
+                if ml[k, i] != 0.0:
+                    smallest = min(smallest, ll[k, i])
+                if mu_[k, i] != 0.0:
+                    smallest = min(smallest, lu[k, i])
+        if not smallest > 0.0:  # left the interior (round-off): numerical trouble
+            return 3, it
         for k in range(N):
             for i in range(nz):
                 nu_dyn[k, i] += a * dnu[k, i]
