@@ -52,8 +52,9 @@ class RiccatiOptions:
     bound_tol: float = 1e-9
     """How far the unconstrained optimum may lie outside a bound and still be kept."""
     tol: float = 1e-8
-    """The interior-point method's tolerance on every residual (dynamics, stationarity, bounds)
-    and on the mean complementarity."""
+    """The interior-point method's tolerance on every residual (dynamics, stationarity, bounds;
+    relative to the largest term the residuals sum, at least 1: their round-off) and on the mean
+    complementarity."""
     max_iter: int = 50
     """Interior-point iterations before the QP goes to the fallback."""
 
@@ -87,17 +88,18 @@ class _Layout:
         if dyn.size != sum(nx[1:]):
             raise ValueError("rows other than the dynamics touch several variables")
         self.dyn = dyn
-        # positions of A's and H's entries in their CSC data (+1; 0: a structural zero)
-        tagA = sp.csc_matrix((np.arange(1.0, qp.A_csc.nnz + 1), qp.A_csc.indices,
-                              qp.A_csc.indptr), shape=qp.A_csc.shape).toarray()
-        Hc = sp.csc_matrix(qp.H_csc)
+        # positions of A's and H's entries in their CSC data (+1; 0: a structural zero), kept
+        # sparse and sliced by stage (a dense copy is m x n: 0.7 s and 140 MB at N_p = 200)
+        Ac, Hc = qp.A_csc, sp.csc_matrix(qp.H_csc)
+        tagA = sp.csc_matrix((np.arange(1.0, Ac.nnz + 1), Ac.indices, Ac.indptr),
+                             shape=Ac.shape).tocsr()
         tagH = sp.csc_matrix((np.arange(1.0, Hc.nnz + 1), Hc.indices, Hc.indptr),
-                             shape=Hc.shape).toarray()
+                             shape=Hc.shape).tocsr()
         nz, nuu = self.nz, self.nu
         self.iJ = np.zeros((N, nz, nz + nuu), dtype=np.int64)
         self.iH = np.zeros((N, nz + nuu, nz + nuu), dtype=np.int64)
         self.iHN = np.zeros((nz, nz), dtype=np.int64)
-        covered = np.zeros(Hc.shape, dtype=bool)
+        in_blocks = 0  # entries of H inside the stage blocks
         row = 0
         for k in range(N):
             rows = dyn[row:row + nx[k + 1]]
@@ -105,23 +107,23 @@ class _Layout:
             xs = np.arange(off_x[k], off_x[k] + nx[k])
             us = np.arange(off_u[k], off_u[k] + nu[k])
             xn = np.arange(off_x[k + 1], off_x[k + 1] + nx[k + 1])
-            block = tagA[np.ix_(rows, np.r_[xs, us])]
-            self.iJ[k, :nx[k + 1], :nx[k]] = block[:, :nx[k]]
-            self.iJ[k, :nx[k + 1], nz:nz + nu[k]] = block[:, nx[k]:]
-            self._check_minus_identity(qp, tagA[np.ix_(rows, xn)])
-            other = np.ones(qp.n, dtype=bool)
-            other[np.r_[xs, us, xn]] = False
-            if tagA[np.ix_(rows, np.flatnonzero(other))].any():
+            stage_rows = tagA[rows]
+            block = stage_rows[:, np.r_[xs, us, xn]].toarray()
+            if np.count_nonzero(block) != stage_rows.nnz:
                 raise ValueError(f"stage {k}'s dynamics rows touch another stage")
+            self.iJ[k, :nx[k + 1], :nx[k]] = block[:, :nx[k]]
+            self.iJ[k, :nx[k + 1], nz:nz + nu[k]] = block[:, nx[k]:nx[k] + nu[k]]
+            self._check_minus_identity(qp, block[:, nx[k] + nu[k]:])
             idx = np.r_[xs, us]
-            hb = tagH[np.ix_(idx, idx)]
+            hb = tagH[idx][:, idx].toarray()
+            in_blocks += int(np.count_nonzero(hb))
             place = np.r_[np.arange(nx[k]), nz + np.arange(nu[k])]
             self.iH[k][np.ix_(place, place)] = hb
-            covered[np.ix_(idx, idx)] = True
         xN = np.arange(off_x[N], off_x[N] + nx[N])
-        self.iHN[:nx[N], :nx[N]] = tagH[np.ix_(xN, xN)]
-        covered[np.ix_(xN, xN)] = True
-        if tagH[~covered].any():
+        hN = tagH[xN][:, xN].toarray()
+        in_blocks += int(np.count_nonzero(hN))
+        self.iHN[:nx[N], :nx[N]] = hN
+        if in_blocks != Hc.nnz:
             raise ValueError("H couples different stages")
         # flat positions in the stage arrays of every vector entry (filled without Python loops)
         W = nz + nuu
@@ -279,7 +281,7 @@ class RiccatiBackend(Backend):
         self._layout = None
         self._key = None
         self._duals = None
-        self._why = ""
+        self._structure_error = ""
         self._fallback.reset()
 
     def _solve(self, qp, warm_start):
@@ -290,9 +292,10 @@ class RiccatiBackend(Backend):
         if qp.stages is not None and qp.structure_key != self._key:
             self._key, self._duals = qp.structure_key, None
             try:
-                self._layout = _Layout(qp)
+                self._layout, self._structure_error = _Layout(qp), ""
             except ValueError as exc:  # not an LQ stage structure: always the fallback
-                self._layout, self._why = None, str(exc)
+                self._layout, self._structure_error = None, str(exc)
+        why = "the QP has no stages" if qp.stages is None else self._structure_error
         if qp.stages is not None and self._layout is not None:
             L = self._layout
             H, g, J, b, HN, gN, lbx, ubx = L.arrays(qp)
@@ -336,13 +339,14 @@ class RiccatiBackend(Backend):
             self._duals = (ll, lu) if status == 0 else None
             if status == 0:
                 return self._found(L.from_stages(Z), "ipm", iters, t0, t1)
-            self._why = _IPM_STATUS[status]
+            why = _IPM_STATUS[status]
         t1 = time.perf_counter()
         res = self._fallback.solve(qp, warm_start=warm_start)
         t2 = time.perf_counter()
         return RawSolution(res.x, res.status, res.iterations, t1 - t0 + res.setup_time,
                            t2 - t1 - res.setup_time,
-                           extras={**res.extras, "path": self.options.fallback})
+                           extras={**res.extras, "path": self.options.fallback,
+                                   "fallback_reason": why})
 
     @staticmethod
     def _found(x, path: str, iterations: int, t0: float, t1: float) -> RawSolution:

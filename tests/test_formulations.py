@@ -340,6 +340,35 @@ def test_riccati_compiles_its_kernels_when_made_not_in_a_step():
     assert r.stdout.split("\n")[-2] == "[1, 1, 1, 1, 1] [1, 1, 1, 1, 1]", r.stdout
 
 
+@pytest.mark.parametrize("change, reason", [
+    ("H", "H couples different stages"),
+    ("A", "dynamics rows touch another stage"),
+    ("I", "does not enter its dynamics rows as -I"),
+])
+def test_riccati_hands_a_qp_without_lq_stages_to_its_fallback(change, reason):
+    """Stages that are not an LQ problem: a cost coupling two stages, a dynamics row reaching
+    another stage, a next state that does not enter as -I. The fallback solves the QP and the
+    answer says why (here Clarabel: the default, HPIPM, needs the stage structure too)."""
+    from mpcbench.core.qp import QP
+
+    qs = QPBuilder(_settings(4, 4, "tuned"), formulation="sparse").build(
+        *_step(np.random.default_rng(3), scale=0.01))
+    H, A = sp.lil_matrix(qs.H_csc), sp.lil_matrix(qs.A_csc)
+    x1, x2 = 6, 6 + 18  # a state of stage 1 and one of stage 2
+    row0 = int(np.flatnonzero(np.abs(qs.A_csc[:, x1].toarray().ravel()) == 1.0)[0])
+    if change == "H":
+        H[x1, x2] = H[x2, x1] = 1e-3
+    elif change == "A":
+        A[row0, x2] = 0.5
+    else:
+        A[row0, x1] = -2.0
+    qp = QP(sp.csc_matrix(H), qs.g, sp.csc_matrix(A), qs.lb, qs.ub)
+    qp.__dict__["stages"] = qs.stages
+    r = get_solver("riccati", fallback="clarabel").solve(qp)
+    assert r.extras["path"] == "clarabel" and reason in r.extras["fallback_reason"]
+    assert r.ok and r.cost == pytest.approx(_exact().solve(qp).cost, rel=1e-6, abs=1e-9)
+
+
 def test_riccati_never_reports_an_infeasible_stage_qp_solved():
     """The first increment held at zero and the next state's velocities bounded away from the
     previous command: no point satisfies the QP. The interior point does not converge, the

@@ -38,25 +38,35 @@ __all__ = ["solve_box_qp"]
 
 @numba.njit(cache=True, boundscheck=False)
 def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pragma: no cover
-    """Dynamics residuals ``rp`` (N, nz) and stationarity residuals ``rd`` (N+1, ny)."""
+    """Dynamics residuals ``rp`` (N, nz) and stationarity residuals ``rd`` (N+1, ny); returns the
+    largest magnitude of the terms they sum (the scale of their round-off)."""
     N, nz, ny = J.shape
+    scale = 0.0
+    jn = np.empty(ny)
     for k in range(N):
         Jk = J[k]
         for i in range(nz):
             rp[k, i] = b[k, i] - Z[k + 1, i]
+            scale = max(scale, abs(b[k, i]), abs(Z[k + 1, i]))
         for j in range(nz):
             for t in range(jptr[j], jptr[j + 1]):
                 a = jcol[t]
                 rp[k, j] += Jk[j, a] * Z[k, a]
         for a in range(ny):
-            v = g[k, a] - ll[k, a] + lu[k, a]
+            v = 0.0
             for c in range(ny):
                 v += H[k, a, c] * Z[k, c]
-            rd[k, a] = v
+            scale = max(scale, abs(v), abs(g[k, a]), ll[k, a], lu[k, a])
+            rd[k, a] = v + g[k, a] - ll[k, a] + lu[k, a]
+            jn[a] = 0.0
         for j in range(nz):
+            scale = max(scale, abs(nu_dyn[k, j]))
             for t in range(jptr[j], jptr[j + 1]):
                 a = jcol[t]
-                rd[k, a] += Jk[j, a] * nu_dyn[k, j]
+                jn[a] += Jk[j, a] * nu_dyn[k, j]
+        for a in range(ny):
+            rd[k, a] += jn[a]
+            scale = max(scale, abs(jn[a]))
         if k > 0:
             for i in range(nz):
                 rd[k, i] -= nu_dyn[k - 1, i]
@@ -65,10 +75,12 @@ def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pr
     for i in range(ny):
         rd[N, i] = 0.0
     for i in range(nz):
-        v = gN[i] - ll[N, i] + lu[N, i] - nu_dyn[N - 1, i]
+        v = 0.0
         for j in range(nz):
             v += HN[i, j] * Z[N, j]
-        rd[N, i] = v
+        scale = max(scale, abs(v), abs(gN[i]), ll[N, i], lu[N, i])
+        rd[N, i] = v + gN[i] - ll[N, i] + lu[N, i] - nu_dyn[N - 1, i]
+    return scale
 
 
 @numba.njit(cache=True, boundscheck=False)
@@ -140,9 +152,10 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
 
     ``lo``/``hi`` (N+1, ny) the bounds of ``z_k`` (stage N: ``x_N`` then unused inputs), with
     ``ml``/``mu_`` 1.0 where a lower/upper bound exists (0.0: none; the bound's value is then
-    ignored). Returns ``(status, iterations)``: 0 converged (every residual and the mean
-    complementarity within ``tol``), 1 ``max_iter`` reached, 2 a reduced Hessian not positive
-    definite, 3 numerical trouble (a non-finite step).
+    ignored). Returns ``(status, iterations)``: 0 converged (every residual within ``tol``
+    times the largest term it sums, at least 1, and the mean complementarity within ``tol``),
+    1 ``max_iter`` reached, 2 a reduced Hessian not positive definite, 3 numerical trouble (a
+    non-finite step, or a slack or multiplier that reached 0).
     """
     N, nz, ny = J.shape
     nu = ny - nz
@@ -174,14 +187,16 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
             else:
                 lu[k, i] = 0.0
     fresh = True  # the residuals below are computed (not scaled from the last ones)
+    tol_r = tol
     a = 0.0
     it = 0
     while True:
         # The residuals are linear in the iterate and the Newton step zeroes their
         # linearisation: a step of length a scales them by (1 - a) exactly, so they are
         # recomputed only when that estimate says converged (then checked on the real ones).
-        if fresh:
-            _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd)
+        if fresh:  # the tolerance is relative to the terms' scale: the residuals' round-off
+            tol_r = tol * max(1.0, _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu,
+                                              rp, rd))
         else:
             rp *= 1.0 - a
             rd *= 1.0 - a
@@ -210,7 +225,7 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         mu = comp / nb if nb > 0 else 0.0
         if not (np.isfinite(res) and np.isfinite(mu)):
             return 3, it
-        if res <= tol and mu <= tol:
+        if res <= tol_r and mu <= tol:
             if fresh:
                 return 0, it
             fresh = True  # confirm on the computed residuals, at the same iterate
