@@ -255,8 +255,8 @@ class RiccatiBackend(Backend):
     kind = Kind.EXACT_QP
     warm_starts = True
     warm_start_note = ("the interior point starts from it (slacks at least 0.1) and from the "
-                       "last solve's multipliers (at least 1e-3): 5.6 iterations per step "
-                       "against 8.3 from the point alone and 8.9 cold in the tuned-attitude "
+                       "last solve's multipliers (at least 1e-3): 5.4 iterations per step "
+                       "against 8.2 from the point alone and 8.9 cold in the tuned-attitude "
                        "loop at N_c = N_p = 100; one on a bound skips the unconstrained "
                        "recursion")
     requires = ("numba",)
