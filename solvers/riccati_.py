@@ -305,11 +305,11 @@ class RiccatiBackend(Backend):
             Z, lam = np.zeros((N + 1, nz + nu)), np.empty((N, nz))
             t1 = time.perf_counter()
             o = self.options
-            warm = warm_start is not None and np.shape(warm_start) == (qp.n,) \
-                and bool(np.all(np.isfinite(warm_start)))
+            # Backend.solve passes a warm start only as a finite float64 array of shape (n,)
+            warm = warm_start is not None
             # a warm start on a bound predicts a bounded optimum: straight to the interior point
             if warm:
-                w = np.asarray(warm_start, dtype=np.float64)
+                w = warm_start
                 near = 1e-7 * (1.0 + np.abs(w))  # (no bound: an infinite distance)
                 on_bound = bool(np.any(w - lbx <= near) or np.any(ubx - w <= near))
             else:
@@ -325,16 +325,17 @@ class RiccatiBackend(Backend):
                 else:  # a reduced Hessian is singular: the interior point starts from zero
                     Z[:] = 0.0
             s0 = l0 = 1.0  # slacks and multipliers start at least here
-            ll, lu = np.zeros(Z.shape), np.zeros(Z.shape)
-            duals = self._duals if warm else None
-            dual = duals is not None
             if warm:
                 Z, s0, l0 = L.to_stages(w), 0.1, 0.1
-            if duals is not None:  # the last solve's multipliers, as OSQP keeps its duals; not
-                # shifted by a stage as the primal point is (the bounds active at the end of
-                # the horizon stay there: 5.6 against 6.7 iterations on 983 recorded steps)
-                ll[:], lu[:] = duals
-                l0 = 1e-3
+            # the last solve's multipliers, as OSQP keeps its duals (overwritten in place); not
+            # shifted by a stage as the primal point is (the bounds active at the end of the
+            # horizon stay there: 5.6 against 6.7 iterations on 983 recorded steps)
+            kept = self._duals if warm else None
+            dual = kept is not None
+            if kept is not None:
+                (ll, lu), l0 = kept, 1e-3
+            else:
+                ll, lu = np.zeros(Z.shape), np.zeros(Z.shape)
             lo, hi, ml, mu = L.box(lbx, ubx)
             status, iters = solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu, L.jptr, L.jcol, Z,
                                          o.tol, o.max_iter, s0, l0, ll, lu, dual)

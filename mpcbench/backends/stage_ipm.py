@@ -84,17 +84,6 @@ def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pr
 
 
 @numba.njit(cache=True, boundscheck=False)
-def _step_to_boundary(v, dv, mask, tau):  # pragma: no cover - compiled
-    """The largest step in (0, 1] keeping ``v + a dv >= (1 - tau) v`` where ``mask``."""
-    a = 1.0
-    for k in range(v.shape[0]):
-        for i in range(v.shape[1]):
-            if mask[k, i] and dv[k, i] < 0.0:
-                a = min(a, -tau * v[k, i] / dv[k, i])
-    return a
-
-
-@numba.njit(cache=True, boundscheck=False)
 def _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, dsl_a, dsu_a, dll_a, dlu_a, q,
                 rlc, ruc):  # pragma: no cover - compiled
     """The Newton system's linear term ``q`` and complementarity residuals ``rlc``/``ruc``
