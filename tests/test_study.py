@@ -81,6 +81,27 @@ def test_tiny_study_whole_path(tmp_path):
     assert list(csv["run_id"]) == sorted(csv["run_id"])
 
 
+def test_report_keeps_the_figures_of_traces_that_are_not_there(tmp_path):
+    """A clone of the repository has records and figures but no traces (results/.gitignore):
+    rebuilding the report there keeps the figures the study drew. A study that stores no
+    traces (traces = false) leaves no figure from before."""
+    study = load_study(_write(tmp_path, TINY))
+    out = tmp_path / "out"
+    run_study(study, out, progress=False)
+    write_report(out, study)
+    fig = out / "figures" / "trajectory_helix.png"
+    drawn = fig.read_bytes()
+    for p in (out / "runs").glob("*.npz"):
+        p.unlink()
+    write_report(out, study)
+    assert fig.read_bytes() == drawn
+    no_traces = load_study(_write(tmp_path, TINY.replace('name = "tiny"',
+                                                         'name = "tiny"\ntraces = false')))
+    assert not no_traces.traces
+    write_report(out, no_traces)
+    assert not fig.exists()
+
+
 def test_report_rebuilds_without_rerunning(tmp_path):
     study = load_study(_write(tmp_path, TINY))
     out = tmp_path / "out"

@@ -219,7 +219,7 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     parts += _store_section(out, study, runs, corrupt)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
-        _figures(out, runs)
+        _figures(out, runs, study)
         for t in study.tables:  # the steps toward a baseline: each controller across scenarios
             if t.baseline is not None and len(summary):
                 from mpcbench.study.figures import plot_by_scenario
@@ -292,7 +292,7 @@ def _label(r) -> str:
         else f"{r['controller']}:{r['backend']}"
 
 
-def _figures(out: Path, runs: pd.DataFrame) -> None:
+def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
     if runs.empty:
         return
     from mpcbench.study.figures import Trace, plot_position_error, plot_trajectory_3d, pyplot, save
@@ -305,9 +305,12 @@ def _figures(out: Path, runs: pd.DataFrame) -> None:
         loaded = [(r, load_trace(out, r["run_id"])) for _, r in first.iterrows()]
         traces = [(r, tr) for r, tr in loaded if tr is not None and tr["t"].size > 1]
         traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
-        if not traces:  # no trace stored (traces = false): no figure, and none left from before
-            for kind in ("trajectory", "position_error", "solve_time", "cost_gap"):
-                (fig_dir / f"{kind}_{scenario}.png").unlink(missing_ok=True)
+        if not traces:
+            if not study.traces:  # the study stores none: no figure, and none left from before
+                for kind in ("trajectory", "position_error", "solve_time", "cost_gap"):
+                    (fig_dir / f"{kind}_{scenario}.png").unlink(missing_ok=True)
+            # else the traces are not here (a clone: results/.gitignore keeps them out of git):
+            # the figures drawn from them when the study ran stay as they are
             continue
         named = {f"{_label(r)} [{r['preset']}]"
                  + ("" if r["status"] == "completed" else f" ({r['status']})"):
