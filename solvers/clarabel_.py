@@ -27,9 +27,10 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
-from mpcbench.core.conversions import DensePattern, canonical_csc, row_kinds
+from mpcbench.core.conversions import DensePattern, canonical_csc, row_gather, row_kinds
 
 
 @dataclass(frozen=True)
@@ -53,9 +54,10 @@ class ClarabelOptions:
 
     def __post_init__(self) -> None:
         check_ranges(self,
-                     positive=("tol_gap_abs", "tol_gap_rel", "tol_feas"),
-                     non_negative=("time_limit",),
+                     positive=("tol_gap_abs", "tol_feas"),
+                     non_negative=("tol_gap_rel",),
                      at_least_one=("max_iter",))
+        check_ranges(self, non_negative=("time_limit",))
 
 
 class ClarabelBackend(Backend):
@@ -76,6 +78,19 @@ class ClarabelBackend(Backend):
     _solver: Any  # a clarabel.DefaultSolver, or None
     _key: tuple | None
     _pat: tuple[DensePattern, Callable[[Any], bool]] | None
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: feasibility and absolute gap tolerances at the profile's, the
+        relative gap tolerance 0."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"tol_feas": eps, "tol_gap_abs": eps, "tol_gap_rel": 0.0}
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"time_limit": float(seconds)}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -106,12 +121,8 @@ class ClarabelBackend(Backend):
         k, n = rows.size, qp.n
         self._pat = None
         if qp.is_sparse:
-            A = canonical_csc(qp.A_csc)
-            # the selected rows of A, each entry tagged by its place in A.data: a gather map
-            tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
-            tag = tag.tocsr()[rows].tocsc()
-            tag.sort_indices()
-            amap, asign = tag.data.astype(np.int64) - 1, sign[tag.indices]
+            amap, tag = row_gather(canonical_csc(qp.A_csc), rows)
+            asign = sign[tag.indices]
             P = qp.H_upper_csc.copy()
             self._pdata = lambda q: q.H_upper_csc.data
             self._adata = lambda q: canonical_csc(q.A_csc).data[amap] * asign
@@ -167,6 +178,12 @@ class ClarabelBackend(Backend):
         t2 = time.perf_counter()
         raw = str(res.status)
         status = self._STATUS.get(raw, Status.ERROR)
-        x = np.array(res.x) if status.has_solution else None  # res.x is a list
+        x = y = None
+        if status.has_solution:  # res.x and res.z are lists
+            x = np.array(res.x)
+            # the cone rows' multipliers z (P x + q + A'z = 0, z >= 0 on the nonnegative cone)
+            # back on mpcbench's rows, with the sign each row was passed with
+            y = np.zeros(qp.m)
+            np.add.at(y, self._rows, self._sign * np.array(res.z))
         return RawSolution(x, status, int(res.iterations), t1 - t0, t2 - t1,
-                           extras={"raw_status": raw})
+                           extras={"raw_status": raw}, y=y)

@@ -32,6 +32,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 
@@ -77,6 +78,18 @@ class DAQPBackend(Backend):
     _EXITS: ClassVar[dict[int, tuple[str, Status, bool]]] = {
         f: (f"{r} ({f})", st, st.has_solution) for f, (r, st) in _EXIT.items()}
 
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: primal and dual tolerances at the profile's."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"primal_tol": eps, "dual_tol": eps}
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"time_limit": float(seconds)}
+
     def __init__(self, **options) -> None:
         super().__init__(**options)
         o = self.options
@@ -96,7 +109,7 @@ class DAQPBackend(Backend):
     def _raw(self, flag, iterations, setup, solve, lam=None, x=None) -> RawSolution:
         raw, status, has_x = self._EXITS.get(flag) or (f"exit flag {flag}", Status.ERROR, False)
         return RawSolution(x if has_x else None, status, iterations, setup, solve, 0,
-                           {"raw_status": raw, "lam": lam})
+                           {"raw_status": raw}, lam if has_x else None)
 
     def _sense_at(self, x, A, lb, ub, tol=1e-7):
         """DAQP's constraint flags with the rows (nearly) active at ``x`` as working set: the
@@ -142,7 +155,7 @@ class DAQPBackend(Backend):
                 exit_ = self._EXITS.get(flag)
                 if exit_ is not None and exit_[2]:  # _raw, inlined on the MPC step's path
                     return RawSolution(x, exit_[1], info["iterations"], t1 - t0, t2 - t1, 0,
-                                       {"raw_status": exit_[0], "lam": info["lam"]})
+                                       {"raw_status": exit_[0]}, info["lam"])
                 return self._raw(flag, info["iterations"], t1 - t0, t2 - t1, info["lam"], x)
             self.reset()
             return self._raw(flag, 0, _clock() - t0, 0.0)

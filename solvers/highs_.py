@@ -36,6 +36,7 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.backends.silence import silenced_stdout
@@ -94,6 +95,19 @@ class HiGHSBackend(Backend):
     _h: Any  # a highspy.Highs, or None
     _x: np.ndarray | None  # the last optimal point and its basis (hot_start only)
     _basis: Any
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: primal and dual feasibility tolerances at the profile's (HiGHS
+        keeps primal feasibility rather than reaching it, so the first matters little)."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"primal_feasibility_tolerance": eps, "dual_feasibility_tolerance": eps}
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"time_limit": float(seconds)}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -187,12 +201,15 @@ class HiGHSBackend(Backend):
         raw = h.getModelStatus().name
         status = self._STATUS.get(raw, Status.ERROR)
         info = h.getInfo()
-        x = None
+        x = y = None
         if status.has_solution and info.primal_solution_status == 2:  # a feasible point
-            x = np.array(h.getSolution().col_value)
+            sol = h.getSolution()
+            x = np.array(sol.col_value)
+            if info.dual_solution_status == 2 and qp.m:  # HiGHS: Q x + c - A'row_dual = 0
+                y = -np.array(sol.row_dual)
         if status is Status.OPTIMAL:
             self._x, self._basis = x, h.getBasis()
         else:
             self._x = self._basis = None
         return RawSolution(x, status, max(0, int(info.qp_iteration_count)), t1 - t0, t2 - t1,
-                           extras={"raw_status": raw})
+                           extras={"raw_status": raw}, y=y if qp.m else np.zeros(0))

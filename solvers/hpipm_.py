@@ -32,10 +32,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.backends.results import HPIPM_STATUS
-from mpcbench.core.conversions import BoundRows
+from mpcbench.core.conversions import BoundRows, row_gather
 
 _MODES = ("speed_abs", "speed", "balance", "robust")
 
@@ -80,6 +81,7 @@ class HPIPMBackend(Backend):
     name = "hpipm"
     kind = Kind.EXACT_QP
     warm_starts = False
+    takes_stages = True
     warm_start_note = "none (interior point); uses a sparse QP's stage structure (Riccati)"
     requires = ("casadi",)
     distribution = "casadi"
@@ -89,7 +91,18 @@ class HPIPMBackend(Backend):
     _solver: Any
     _key: tuple | None
     _brows: BoundRows | None  # the one-variable rows of a sparse QP (None: a dense one)
+    _amap: np.ndarray | None  # where the general rows' entries sit in A_csc.data (None: dense)
     _h: Any  # H's values in the setup's sparsity, or None
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """Every residual tolerance (stationarity, equalities, inequalities, complementarity;
+        HPIPM's are absolute) at the profile's; the ``robust`` mode at ``high``."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"res_g_max": eps, "res_b_max": eps, "res_d_max": eps, "res_m_max": eps,
+                **({"mode": "robust"} if profile == "high" else {})}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -109,12 +122,7 @@ class HPIPMBackend(Backend):
         if qp.is_sparse:
             self._brows = BoundRows(qp.A_csc)
             general = self._brows.general
-            # the general rows' entries, tagged by their place in A_csc.data: a gather map
-            C = qp.A_csc
-            tag = sp.csc_matrix((np.arange(1.0, C.nnz + 1), C.indices, C.indptr), shape=C.shape)
-            tag = tag.tocsr()[general].tocsc()
-            tag.sort_indices()
-            self._amap = tag.data.astype(np.int64) - 1
+            self._amap, tag = row_gather(qp.A_csc, general)
             self._Asp = _casadi_sparsity(tag)
             Hc = sp.csc_matrix(qp.H_csc)
             Hc.sort_indices()
@@ -206,10 +214,17 @@ class HPIPMBackend(Backend):
             status = Status.ERROR
         x = self._x if status.has_solution else None
         extras = {}
+        y = None
         if x is not None and np.any(np.abs(x) >= 0.5 * self.options.inf):
             x, status = None, Status.ERROR
             extras["error"] = (f"a variable reached half of the value infinite bounds are passed "
                                f"as (inf = {self.options.inf:g})")
+        elif x is not None:  # CasADi's multipliers: grad + A'lam_a + lam_x = 0
+            y = np.zeros(qp.m)
+            y[g] = self._out[2]
+            if self._brows is not None and self._brows.rows.size:
+                y[self._brows.rows] = self._brows.row_multipliers(self._out[3], qp.lb, qp.ub)
         return RawSolution(x, status, iters, t1 - t0, t2 - t1,
                            extras={**extras, "raw_status": f"{raw} ({HPIPM_STATUS[raw]})"
-                                   if raw in HPIPM_STATUS else str(raw), "library_time": library})
+                                   if raw in HPIPM_STATUS else str(raw), "library_time": library},
+                           y=y)

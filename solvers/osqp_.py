@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.backends.silence import silenced_stdout
@@ -78,6 +79,19 @@ class OSQPBackend(Backend):
 
     _solver: Any  # an osqp.OSQP, or None
     _pat: tuple[DensePattern, DensePattern] | None
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping (eps_abs = the profile's tolerance, eps_rel = 0); polishing
+        on except at ``low``."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"eps_abs": eps, "eps_rel": 0.0, "polishing": profile != "low"}
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"time_limit": float(seconds)}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -141,5 +155,7 @@ class OSQPBackend(Backend):
         info = res.info
         status = self._STATUS.get(int(info.status_val), Status.ERROR)
         x = res.x if status.has_solution else None  # a fresh array on every access
-        extras = {"raw_status": info.status, "y": res.y if x is not None else None}
-        return RawSolution(x, status, int(info.iter), t1 - t0, t2 - t1, extras=extras)
+        # OSQP's y is mpcbench's convention (P x + q + A'y = 0, y > 0 at an upper side)
+        return RawSolution(x, status, int(info.iter), t1 - t0, t2 - t1,
+                           extras={"raw_status": info.status},
+                           y=res.y if x is not None else None)

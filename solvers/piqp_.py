@@ -25,9 +25,10 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
-from mpcbench.core.conversions import canonical_csc, row_kinds
+from mpcbench.core.conversions import canonical_csc, row_gather, row_kinds
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,12 @@ class PIQPOptions:
     """Absolute tolerance on residuals and duality gap."""
     eps_rel: float = 1e-9
     """Relative tolerance on residuals and duality gap."""
+    check_duality_gap: bool = True
+    """Also require the duality gap within ``eps_duality_gap_abs/rel`` to stop."""
+    eps_duality_gap_abs: float = 1e-8
+    """Absolute duality-gap tolerance."""
+    eps_duality_gap_rel: float = 1e-9
+    """Relative duality-gap tolerance."""
     max_iter: int = 250
     """Interior-point iteration budget."""
     verbose: bool = False
@@ -45,7 +52,8 @@ class PIQPOptions:
 
     def __post_init__(self) -> None:
         check_ranges(self,
-                     non_negative=("eps_abs", "eps_rel"),
+                     non_negative=("eps_abs", "eps_rel", "eps_duality_gap_abs",
+                                   "eps_duality_gap_rel"),
                      at_least_one=("max_iter",))
 
 
@@ -64,6 +72,16 @@ class PIQPBackend(Backend):
 
     _solver: Any  # a piqp solver, or None
     _key: tuple | None
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: absolute residual and duality-gap tolerances at the profile's,
+        the relative ones 0, the gap checked."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"eps_abs": eps, "eps_rel": 0.0, "check_duality_gap": True,
+                "eps_duality_gap_abs": eps, "eps_duality_gap_rel": 0.0}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -84,12 +102,8 @@ class PIQPBackend(Backend):
             return lambda q: None
         if not qp.is_sparse:
             return lambda q: np.asfortranarray(q.A[rows])
-        A = canonical_csc(qp.A_csc)
-        # the selected rows of A, each entry tagged by its place in A.data: a gather map
-        tag = sp.csc_matrix((np.arange(1.0, A.nnz + 1), A.indices, A.indptr), shape=A.shape)
-        tag = tag.tocsr()[rows].tocsc()
-        tag.sort_indices()
-        amap, ind, ptr, shape = tag.data.astype(np.int64) - 1, tag.indices, tag.indptr, tag.shape
+        amap, tag = row_gather(canonical_csc(qp.A_csc), rows)
+        ind, ptr, shape = tag.indices, tag.indptr, tag.shape
         return lambda q: sp.csc_matrix((canonical_csc(q.A_csc).data[amap], ind, ptr), shape=shape)
 
     @staticmethod
@@ -113,6 +127,8 @@ class PIQPBackend(Backend):
         solver = piqp.SparseSolver() if qp.is_sparse else piqp.DenseSolver()
         s, o = solver.settings, self.options
         s.eps_abs, s.eps_rel, s.max_iter, s.verbose = o.eps_abs, o.eps_rel, o.max_iter, o.verbose
+        s.check_duality_gap = o.check_duality_gap
+        s.eps_duality_gap_abs, s.eps_duality_gap_rel = o.eps_duality_gap_abs, o.eps_duality_gap_rel
         self._eq = np.flatnonzero(eq)
         self._in = None if ineq.size and ineq.all() else np.flatnonzero(ineq)
         self._rowsA = self._row_selector(qp, self._eq)
@@ -142,6 +158,16 @@ class PIQPBackend(Backend):
         t2 = time.perf_counter()
         res = self._solver.result
         status = self._STATUS.get(st.name, Status.ERROR)
-        x = res.x.copy() if status.has_solution else None  # res.x is a view of the solver's memory
+        x = y = None
+        if status.has_solution:  # res.x, res.y, ... are views of the solver's memory
+            x = res.x.copy()
+            # P x + c + A'y + G'(z_u - z_l) = 0 (z_l, z_u >= 0): mpcbench's y on every row
+            y = np.zeros(qp.m)
+            if self._eq.size:
+                y[self._eq] = res.y
+            if self._in is None:
+                y[:] = res.z_u - res.z_l
+            elif self._in.size:
+                y[self._in] = res.z_u - res.z_l
         return RawSolution(x, status, int(res.info.iter), t1 - t0, t2 - t1,
-                           extras={"raw_status": st.name})
+                           extras={"raw_status": st.name}, y=y)

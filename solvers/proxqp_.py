@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.core.conversions import canonical_csc
@@ -87,6 +88,16 @@ class ProxQPBackend(Backend):
         "PROXQP_SOLVED": Status.OPTIMAL, "PROXQP_MAX_ITER_REACHED": Status.ITERATION_LIMIT,
         "PROXQP_PRIMAL_INFEASIBLE": Status.INFEASIBLE, "PROXQP_DUAL_INFEASIBLE": Status.INFEASIBLE,
         "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.INFEASIBLE}
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: absolute residual and duality-gap tolerances at the profile's,
+        the relative ones 0, the gap checked."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"eps_abs": eps, "eps_rel": 0.0, "check_duality_gap": True,
+                "eps_duality_gap_abs": eps, "eps_duality_gap_rel": 0.0}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -150,6 +161,9 @@ class ProxQPBackend(Backend):
         t2 = time.perf_counter()
         res = model.results
         status = self._STATUS.get(raw, Status.ERROR)
-        x = res.x.copy() if status.has_solution else None  # res.x is a view of the solver's memory
+        x = y = None
+        if status.has_solution:  # res.x and res.z are views of the solver's memory
+            # every row is a row of C: its z is mpcbench's y (H x + g + C'z = 0, z > 0 at u)
+            x, y = res.x.copy(), res.z.copy()
         return RawSolution(x, status, int(res.info.iter), t1 - t0, t2 - t1,
-                           extras={"raw_status": raw})
+                           extras={"raw_status": raw}, y=y)

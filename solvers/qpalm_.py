@@ -32,6 +32,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.core.conversions import DensePattern, canonical_csc
@@ -92,6 +93,18 @@ class QPALMBackend(Backend):
     _pat: tuple[DensePattern, DensePattern] | None
     _x: np.ndarray | None  # the last solved primal-dual pair (the default warm start)
     _y: np.ndarray | None
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """qpbenchmark's mapping: the absolute tolerance at the profile's, the relative one 0."""
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"eps_abs": eps, "eps_rel": 0.0}
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"time_limit": float(seconds)}
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -161,6 +174,7 @@ class QPALMBackend(Backend):
             x, y = np.array(self._solver.solution.x), np.array(self._solver.solution.y)
         # the next solve starts from this one only if it was solved
         self._x, self._y = (x, y) if status is Status.OPTIMAL else (None, None)
-        extras = {"raw_status": str(info.status), "y": y, "outer_iterations": int(info.iter_out),
+        extras = {"raw_status": str(info.status), "outer_iterations": int(info.iter_out),
                   "library_time": float(info.solve_time)}
-        return RawSolution(x, status, int(info.iter), t1 - t0, t2 - t1, extras=extras)
+        # QPALM's y is mpcbench's convention (Q x + q + A'y = 0, y > 0 at bmax)
+        return RawSolution(x, status, int(info.iter), t1 - t0, t2 - t1, extras=extras, y=y)

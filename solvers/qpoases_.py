@@ -48,10 +48,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from mpcbench.backends.accuracy import PROFILES
 from mpcbench.backends.base import Backend, Kind, RawSolution, Status
 from mpcbench.backends.options import check_ranges
 from mpcbench.backends.silence import silenced_stdout
-from mpcbench.core.conversions import canonical_csc
+from mpcbench.core.conversions import BoundRows, canonical_csc, csc_positions, row_gather
 
 _HESSIAN_TYPES = ("unknown", "posdef", "semidef", "zero", "identity")
 
@@ -86,19 +87,10 @@ class QPOASESOptions:
                              f"got {self.hessian_type!r}")
 
 
-def _gather(M: sp.csc_matrix, rows: np.ndarray):
-    """The submatrix of rows ``rows`` of a canonical CSC ``M``: its pattern and, for each of
-    its entries (CSC order), the position of that entry in ``M.data``."""
-    tag = sp.csc_matrix((np.arange(1.0, M.nnz + 1), M.indices, M.indptr), shape=M.shape)
-    tag = tag.tocsr()[rows].tocsc()
-    tag.sort_indices()
-    return tag.data.astype(np.int64) - 1, tag
-
-
 def _symmetric_gather(U: sp.csc_matrix):
     """The full symmetric pattern of a canonical upper-triangular CSC ``U`` and, for each of its
     entries, the position in ``U.data`` that holds its value."""
-    tag = sp.csc_matrix((np.arange(1.0, U.nnz + 1), U.indices, U.indptr), shape=U.shape)
+    tag = csc_positions(U)
     full = (tag + sp.triu(tag, k=1).T).tocsc()
     full.sort_indices()
     return full.data.astype(np.int64) - 1, full
@@ -119,7 +111,7 @@ class QPOASESBackend(Backend):
     _trigger: Any
     _bmask: Any  # bound rows of the current layout (bool array), or None
     _a: Any  # values of the general rows of A, casadi's order, or None
-    _bcol: Any  # column of every bound row, or None
+    _brows: BoundRows | None  # the bound rows of the current A (None: not computed yet)
 
     def __init__(self, **options) -> None:
         super().__init__(**options)
@@ -136,20 +128,36 @@ class QPOASESBackend(Backend):
             self._opts["terminationTolerance"] = o.termination_tolerance
         self.reset()
 
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """Nothing to set at any profile: qpOASES is an exact active-set method whose one
+        accuracy knob, the relative termination tolerance of its homotopy (about 1.1e-9), does
+        not make it more accurate when lowered (1e-12: the same certificates, within 1e-15, on
+        the 62 exported seed QPs and 30 random ones) and makes it stop short when raised (1e-3:
+        one of those 30 random QPs then fails even the low profile's 1e-3, a dual residual of
+        4e-4 relative)."""
+        return {} if profile in PROFILES else None
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any]:
+        return {"cpu_time_limit": float(seconds)}
+
     def reset(self) -> None:
         self._fn = self._buf = self._trigger = None
-        self._key = self._H = self._A = self._bmask = None
+        self._key = self._H = self._A = self._bmask = self._brows = None
         self._t_solver = 0.0
 
     # ----------------------------------------------------------------- rows
-    def _bound_mask(self, qp) -> np.ndarray:
-        """Rows with exactly one nonzero value (all False with ``bound_rows`` off)."""
+    def _bound_mask(self, qp) -> tuple[np.ndarray, BoundRows | None]:
+        """Rows with one entry (:class:`~mpcbench.core.conversions.BoundRows`: one nonzero of a
+        dense A, one stored entry of a sparse one; all False with ``bound_rows`` off) and
+        those rows."""
         if not self.options.bound_rows or qp.m == 0:
-            return np.zeros(qp.m, dtype=bool)
-        if qp.is_sparse:
-            A = qp.A_csc
-            return np.bincount(A.indices[A.data != 0], minlength=qp.m) == 1
-        return np.count_nonzero(qp.A, axis=1) == 1
+            return np.zeros(qp.m, dtype=bool), None
+        brows = BoundRows(qp.A_csc if qp.is_sparse else qp.A)
+        mask = np.zeros(qp.m, dtype=bool)
+        mask[brows.rows] = True
+        return mask, brows
 
     def _layout(self, qp, bmask):
         """Fix the rows' layout for this structure: bound rows (column, coefficient source)
@@ -157,31 +165,19 @@ class QPOASESBackend(Backend):
         import casadi as ca
 
         n = qp.n
-        self._brows = np.flatnonzero(bmask)
+        self._bound = np.flatnonzero(bmask)
         self._grows = np.flatnonzero(~bmask)
         self._all_general = self._grows.size == qp.m
         ng = self._grows.size
         if qp.is_sparse:
             U = canonical_csc(qp.H_upper_csc)
             self._hmap, full = _symmetric_gather(U)
-            A = canonical_csc(qp.A_csc)
-            self._amap, sub = _gather(A, self._grows)
+            self._amap, sub = row_gather(canonical_csc(qp.A_csc), self._grows)
             sph = ca.Sparsity(n, n, full.indptr.tolist(), full.indices.tolist())
             spa = ca.Sparsity(ng, n, sub.indptr.tolist(), sub.indices.tolist())
         else:
             sph, spa = ca.Sparsity.dense(n, n), ca.Sparsity.dense(ng, n)
         return sph, spa
-
-    def _bound_columns(self, qp):
-        """Column and coefficient of every bound row (a new A object only)."""
-        if qp.is_sparse:
-            A = canonical_csc(qp.A_csc).tocsr()
-            A.eliminate_zeros()
-            sub = A[self._brows]
-            return sub.indices.copy(), sub.data.copy()
-        sub = qp.A[self._brows]
-        col = np.argmax(sub != 0, axis=1)
-        return col, sub[np.arange(col.size), col]
 
     def _matrices(self, qp) -> None:
         """h and a values in casadi's (column-major) order; bound-row columns."""
@@ -194,9 +190,6 @@ class QPOASESBackend(Backend):
             if qp.A is not self._A or self._a is None:
                 G = qp.A if self._all_general else qp.A[self._grows]
                 self._a = np.ravel(G, order="F")
-        if self._brows.size and (qp.A is not self._A or self._bcol is None):
-            self._bcol, self._bcoef = self._bound_columns(qp)
-            self._bunique = np.unique(self._bcol).size == self._bcol.size
 
     def _vectors(self, qp) -> None:
         n = qp.n
@@ -205,16 +198,10 @@ class QPOASESBackend(Backend):
         else:
             self._lba = np.ascontiguousarray(qp.lb[self._grows])
             self._uba = np.ascontiguousarray(qp.ub[self._grows])
-        self._lbx, self._ubx = np.full(n, -np.inf), np.full(n, np.inf)
-        if self._brows.size:
-            a = self._bcoef
-            lo, hi = qp.lb[self._brows] / a, qp.ub[self._brows] / a
-            lo, hi = np.where(a > 0, lo, hi), np.where(a > 0, hi, lo)
-            if self._bunique:
-                self._lbx[self._bcol], self._ubx[self._bcol] = lo, hi
-            else:
-                np.maximum.at(self._lbx, self._bcol, lo)
-                np.minimum.at(self._ubx, self._bcol, hi)
+        if self._bound.size and self._brows is not None:
+            self._lbx, self._ubx = self._brows.bounds(qp.lb, qp.ub, n)
+        else:
+            self._lbx, self._ubx = np.full(n, -np.inf), np.full(n, np.inf)
         self._g = np.ascontiguousarray(qp.g)
 
     # ----------------------------------------------------------------- casadi
@@ -228,7 +215,10 @@ class QPOASESBackend(Backend):
             self._fn = ca.conic("qpoases", "qpoases", {"h": sph, "a": spa}, opts)
             self._buf, self._trigger = self._fn.buffer()
         self._x = np.zeros(n)
-        self._buf.set_res(0, self._x.data)
+        self._lam_a = np.zeros(spa.size1())
+        self._lam_x = np.zeros(n)
+        for i, arr in ((0, self._x), (2, self._lam_a), (3, self._lam_x)):
+            self._buf.set_res(i, arr.data)
         self._t_solver = 0.0
 
     def _call(self):
@@ -258,16 +248,19 @@ class QPOASESBackend(Backend):
 
     def _solve(self, qp, warm_start):
         t0 = time.perf_counter()
-        new_A = qp.A is not self._A
-        bmask = self._bound_mask(qp) if (new_A or self._bmask is None) else self._bmask
+        if qp.A is not self._A or self._bmask is None:
+            bmask, brows = self._bound_mask(qp)
+        else:
+            bmask, brows = self._bmask, self._brows
         hot = not (self._fn is None or qp.structure_key != self._key
                    or not np.array_equal(bmask, self._bmask))
         if not hot:
             self.reset()  # a failing setup must not leave half of the new state
             sph, spa = self._layout(qp, bmask)
-            self._a = self._bcol = None
+            self._a = None
             self._build(sph, spa, qp.n)
             self._key, self._bmask = qp.structure_key, bmask
+        self._brows = brows
         self._matrices(qp)
         self._vectors(qp)
         self._H, self._A = qp.H, qp.A
@@ -290,5 +283,12 @@ class QPOASESBackend(Backend):
         if status is not Status.OPTIMAL:
             self._fn = None  # qpOASES cannot hot-start from a failed solve: set up again
         extras["library_time"] = library
-        x = self._x.copy() if status.has_solution else None
-        return RawSolution(x, status, iterations, setup, solve, extras=extras)
+        x = y = None
+        if status.has_solution:
+            x = self._x.copy()
+            # CasADi's multipliers: grad + A'lam_a + lam_x = 0, positive at an upper side
+            y = np.zeros(qp.m)
+            y[self._grows] = self._lam_a
+            if self._bound.size and self._brows is not None:
+                y[self._bound] = self._brows.row_multipliers(self._lam_x, qp.lb, qp.ub)
+        return RawSolution(x, status, iterations, setup, solve, extras=extras, y=y)

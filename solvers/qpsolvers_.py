@@ -31,11 +31,14 @@ from typing import Any
 
 import numpy as np
 
+from mpcbench.backends.accuracy import field_tolerance
 from mpcbench.backends.base import Backend, BackendFamily, Kind, RawSolution, Status
+from mpcbench.backends.options import check_ranges
 from mpcbench.backends.silence import silenced_stdout
-from mpcbench.core.conversions import to_qpsolvers_problem
+from mpcbench.core.conversions import qpsolvers_multipliers, to_qpsolvers_problem
 
-# High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact solver).
+# High-accuracy settings for solvers whose defaults are loose (1e-6 agreement with an exact
+# solver): the `default` accuracy profile.
 _ACCURATE: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "check_duality_gap": True,
@@ -46,6 +49,28 @@ _ACCURATE: dict[str, dict[str, Any]] = {
     # tuned QPs
     "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
 }
+# The knobs an absolute tolerance eps (the profiles low, mid, high) sets, per solver: qpbenchmark's
+# mapping (its SolverSettings.set_eps_abs and set_eps_rel(0)), plus CVXOPT's gap tolerances abstol
+# (= eps) and reltol (= 0), which qpbenchmark leaves at 1e-7 and 1e-6: its CVXOPT then stops on a
+# relative gap of 1e-6 and fails the absolute 1e-6 and 1e-9 gaps on most MPC QPs (measured on the
+# 62 exported seed QPs: mid 40 %, high 0 %, against 100 % with these), and OSQP's polishing off at
+# low. Members not listed have no mapping.
+_TOLERANCE: dict[str, Any] = {
+    "clarabel": lambda e: {"tol_feas": e, "tol_gap_abs": e, "tol_gap_rel": 0.0},
+    "cvxopt": lambda e: {"feastol": e, "abstol": e, "reltol": 0.0},
+    "daqp": lambda e: {"primal_tol": e, "dual_tol": e},
+    "highs": lambda e: {"primal_feasibility_tolerance": e, "dual_feasibility_tolerance": e},
+    "osqp": lambda e: {"eps_abs": e, "eps_rel": 0.0, "polishing": e < 1e-3},
+    "piqp": lambda e: {"eps_abs": e, "eps_rel": 0.0, "check_duality_gap": True,
+                       "eps_duality_gap_abs": e, "eps_duality_gap_rel": 0.0},
+    "proxqp": lambda e: {"eps_abs": e, "eps_rel": 0.0, "check_duality_gap": True,
+                         "eps_duality_gap_abs": e, "eps_duality_gap_rel": 0.0},
+    "qpalm": lambda e: {"eps_abs": e, "eps_rel": 0.0},
+    "quadprog": lambda e: {},  # an exact dual active-set method: no tolerance to set
+}
+# the solvers whose time limit qpsolvers passes on, and its name
+_TIME_LIMIT = {"clarabel": "time_limit", "daqp": "time_limit", "highs": "time_limit",
+               "osqp": "time_limit", "qpalm": "time_limit"}
 # member -> distribution whose version is reported, where it differs from the member's name
 _DISTRIBUTIONS = {"proxqp": "proxsuite", "gurobi": "gurobipy", "highs": "highspy",
                   "hpipm": "hpipm_python", "jaxopt_osqp": "jaxopt", "qpswift": "qpSWIFT"}
@@ -56,8 +81,17 @@ _EXTRA_QP = {"piqp", "quadprog", "qpalm", "highs"}  # installed by mpcbench[qp]
 class QpsolversOptions:
     """Options of a ``qpsolvers:<solver>`` backend."""
 
+    tolerance: float = 0.0
+    """An absolute tolerance set on the solver's own knobs (its primal, dual and gap
+    tolerances, relative ones 0: the accuracy profiles' mapping, ``docs/backends.md``); 0 keeps
+    mpcbench's accurate defaults."""
+    time_limit: float = 0.0
+    """Seconds per solve for the solvers whose limit qpsolvers passes on; 0 means none."""
     verbose: bool = False
     """Let the solver print its log."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self, non_negative=("tolerance", "time_limit"))
 
 
 class _QpsolversBackend(Backend):
@@ -67,6 +101,34 @@ class _QpsolversBackend(Backend):
     warm_starts = False
     Options = QpsolversOptions
     solver: str = ""
+
+    @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        eps = field_tolerance(profile)
+        if eps is None:
+            return super().accuracy_options(profile)
+        return {"tolerance": eps} if cls.solver in _TOLERANCE else None
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any] | None:
+        return {"time_limit": float(seconds)} if cls.solver in _TIME_LIMIT else None
+
+    @classmethod
+    def accuracy_knobs(cls, profile: str) -> dict[str, Any] | None:
+        eps = field_tolerance(profile)
+        if eps is None or cls.solver not in _TOLERANCE:
+            return cls.accuracy_options(profile)
+        return dict(_TOLERANCE[cls.solver](eps))
+
+    def _settings(self) -> dict[str, Any]:
+        """The keyword arguments of ``solve_problem``: the tolerance's knobs (or the accurate
+        defaults) and the time limit."""
+        o = self.options
+        kw = dict(_TOLERANCE[self.solver](o.tolerance)) if o.tolerance > 0 \
+            and self.solver in _TOLERANCE else dict(_ACCURATE.get(self.solver, {}))
+        if o.time_limit > 0 and self.solver in _TIME_LIMIT:
+            kw[_TIME_LIMIT[self.solver]] = o.time_limit
+        return kw
 
     @classmethod
     def version(cls) -> str:
@@ -91,8 +153,7 @@ class _QpsolversBackend(Backend):
             problem = to_qpsolvers_problem(qp, sparse=self.solver in qpsolvers.sparse_solvers,
                                            dense=self.solver in qpsolvers.dense_solvers)
             sol = qpsolvers.solve_problem(problem, solver=self.solver,
-                                          verbose=self.options.verbose,
-                                          **_ACCURATE.get(self.solver, {}))
+                                          verbose=self.options.verbose, **self._settings())
         t1 = time.perf_counter()
         extras = sol.extras or {}
         info = extras.get("info")
@@ -109,7 +170,8 @@ class _QpsolversBackend(Backend):
             infeasible = "infeas" in raw.lower() or self.solver == "quadprog"
             status = Status.INFEASIBLE if infeasible else Status.ERROR
         x = sol.x if sol.found else None
-        return RawSolution(x, status, int(iters), 0.0, t1 - t0, extras={"raw_status": raw})
+        y = qpsolvers_multipliers(qp, sol) if x is not None else None
+        return RawSolution(x, status, int(iters), 0.0, t1 - t0, extras={"raw_status": raw}, y=y)
 
 
 class QpsolversFamily(BackendFamily):

@@ -248,8 +248,10 @@ def test_a_usable_status_with_a_violating_point_is_a_failure_and_not_applied(sta
     assert v.shape == (steps,) and np.allclose(v, 0.01)
     assert np.all(log.info["fallback"] == 1.0)  # the previous command held, as on a failure
     assert m["solver_failures"] == steps
+    # a claim of optimality that the point's certificate refutes reads inaccurate, with the claim
+    said = "inaccurate (claimed optimal)" if status is Status.OPTIMAL else status.value
     assert log.failure_messages == [
-        f"{steps} x {status.value} with a point violating the QP by more than 0.001"]
+        f"{steps} x {said} with a point violating the QP by more than 0.001"]
 
 @pytest.mark.fault
 

@@ -427,3 +427,112 @@ def test_agrees_on_recorded_mpc_qps(name, preset, recorded_sequences):
         r = b.solve(qp, warm_start=ws)
         assert_agrees(r, qp, x_ref, f"{name} {preset} step {k}")
         x_prev = r.x
+
+
+# ------------------------------------------------------------------ stage-structured QPs
+# Backends that fail the certificate (or the time limit) on some of the stage QPs below, and
+# what was measured (casadi 3.8.2, clarabel 0.11.1, highspy 1.16.1, osqp 1.1.3, piqp 0.7.0,
+# proxsuite 0.8.0, qpalm 1.3.0). The 1e-6-scaled QPs (cases 0, 5, 10) have terms near 1e-6:
+# solvers with absolute tolerances of 1e-8 stop there at relative residuals above 1e-3.
+STAGE_FAILURES = {
+    "clarabel": "inaccurate on case 0 (cost scaled by 1e-6)",
+    "qpsolvers:clarabel": "inaccurate on case 0 (cost scaled by 1e-6)",
+    "highs": "inaccurate on cases 0, 1, 6, 10, 11 (scaled by 1e-6 and 1e-3); case 5 cycles (2.3 "
+             "million iterations in 3 s) until its time limit",
+    "qpsolvers:highs": "inaccurate on cases 0, 1, 6, 10, 11; case 5 cycles until its time limit",
+    "hpipm": "inaccurate on cases 0, 5, 10; iteration limit on 3, error (minimum step) on 8, 9, "
+             "14: CasADi passes the infinite sides of one-sided bounds as +-1e4",
+    "osqp": "inaccurate on cases 5, 10 (scaled by 1e-6)",
+    "qpsolvers:osqp": "inaccurate on cases 5, 10 (scaled by 1e-6)",
+    "piqp": "inaccurate on cases 0, 5 (scaled by 1e-6)",
+    "qpsolvers:piqp": "inaccurate on case 0 (scaled by 1e-6)",
+    "proxqp": "claims infeasible on the feasible cases 0, 5 (scaled by 1e-6)",
+    "qpsolvers:proxqp": "claims infeasible on the feasible cases 0, 5, 10 (scaled by 1e-6)",
+    "qpsolvers:qpalm": "inaccurate on case 5 (scaled by 1e-6)",
+}
+STAGE_SCALES = (1e-6, 1e-3, 1.0, 1e3, 1e6)
+
+
+@pytest.fixture(scope="module")
+def stage_cases():
+    """15 optimal-control QPs with the stage structure: random stage sizes (states 1-4, inputs
+    0-3, horizons 3-8), state-input cross terms in most, active state and input bounds, costs
+    scaled by 1e-6 to 1e6; and three infeasible ones."""
+    from mpcbench.core.problems import random_stage_qp
+
+    rng = np.random.default_rng(20261221)
+    qps = [random_stage_qp(rng, N=int(rng.integers(3, 9)), cost_scale=STAGE_SCALES[k % 5],
+                           cross=k % 3 != 2) for k in range(15)]
+    bad = [random_stage_qp(rng, N=5, infeasible=True, cost_scale=s) for s in (1e-3, 1.0, 1e3)]
+    return [(qp, reference_solution(qp)) for qp in qps], bad
+
+
+def _limited(name):
+    """The backend with its library's own time limit, where it has one (a cycling solver must
+    not hang the suite: HiGHS does on one case)."""
+    return mpcbench.get_solver(name, **(solver_class(name).time_limit_options(2.0) or {}))
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_stage_qps_certified_answers_are_right(name, stage_cases):
+    """Whatever a backend makes of a stage QP, an answer it is credited with (certified) has the
+    reference's cost to 1e-5 relative, at every cost scale; and none claims a feasible point for
+    an infeasible one."""
+    cases, infeasible = stage_cases
+    b = _limited(name)
+    for k, (qp, x_ref) in enumerate(cases):
+        r = b.solve(qp)
+        if r.ok and r.certified:
+            J = qp.cost(x_ref)
+            assert abs(r.cost - J) <= 1e-5 * abs(J), (name, k, r.cost, J)
+    for k, qp in enumerate(infeasible):
+        r = b.solve(qp)
+        assert not (r.ok and r.certified) and (not r.ok or r.violation > VTOL), (name, k)
+
+
+@pytest.mark.parametrize("name", EXACT)
+def test_stage_qps_are_solved(name, stage_cases):
+    cases, _ = stage_cases
+    b = _limited(name)
+    failed = [f"#{k}: {r.status.value}" for k, (qp, _) in enumerate(cases)
+              for r in (b.solve(qp),) if not (r.ok and r.certified)]
+    if failed and name in STAGE_FAILURES:
+        pytest.xfail(f"known: {STAGE_FAILURES[name]}; now: {', '.join(failed)}")
+    assert not failed, f"{name}: {failed}"
+
+
+def test_riccati_solves_every_stage_qp_by_its_interior_point(stage_cases):
+    """The stage QPs' bounds are active, so the unconstrained recursion is never the answer:
+    riccati's interior point must be the path taken, at every cost scale, and its answer is
+    certified and the reference's; an infeasible stage QP is never reported solved, the
+    interior point having tried (its reason, not a structure's, sends it to the fallback)."""
+    from mpcbench_solvers.riccati_ import IPM_STATUS
+
+    cases, infeasible = stage_cases
+    b = mpcbench.get_solver("riccati")
+    for k, (qp, x_ref) in enumerate(cases):
+        r = b.solve(qp)
+        assert r.extras["path"] == "ipm" and r.iterations >= 1, (k, r.extras)
+        assert r.status is Status.OPTIMAL and r.certified, (k, r.certificate)
+        J = qp.cost(x_ref)
+        assert abs(r.cost - J) <= 1e-6 * abs(J), (k, STAGE_SCALES[k % 5], r.cost, J)
+    for k, qp in enumerate(infeasible):
+        r = b.solve(qp)
+        assert not r.ok or r.violation > VTOL, k
+        assert r.extras["path"] == "hpipm" \
+            and r.extras["fallback_reason"] in IPM_STATUS.values(), (k, r.extras)
+
+
+@pytest.mark.parametrize("name", [n for n in EXACT if solver_class(n).takes_stages])
+def test_backends_that_take_stages_use_them(name, stage_cases):
+    """The same stage QP without its stage structure is solved another way (riccati: by its
+    fallback; hpipm: as a one-stage QP) to the same optimum, where both are certified."""
+    cases, _ = stage_cases
+    qp, _ = cases[2]
+    plain = mpcbench.QP(qp.H, qp.g, qp.A, qp.lb, qp.ub)
+    with_stages, without = _limited(name).solve(qp), _limited(name).solve(plain)
+    if name == "riccati":
+        assert with_stages.extras["path"] == "ipm" and without.extras["path"] == "hpipm"
+        assert without.extras["fallback_reason"] == "the QP has no stages"
+    if with_stages.certified and without.certified:
+        assert with_stages.cost == pytest.approx(without.cost, rel=1e-6)

@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from mpcbench.backends.accuracy import PROFILES, check_profile
 from mpcbench.backends.options import NoOptions, parse_options
 from mpcbench.backends.results import Kind, RawSolution, SolveResult, Status
 from mpcbench.core.qp import QP, Problem
@@ -57,6 +58,9 @@ class Backend(abc.ABC):
     warm_start_note: ClassVar[str] = ""
     #: whether results depend on a random seed (then ``Options`` must have a ``seed`` field)
     stochastic: ClassVar[bool] = False
+    #: whether it reads :attr:`mpcbench.QP.stages` (a structure-exploiting backend); the stage
+    #: QPs of the conformance suite run on every backend, and the stage paths of these are checked
+    takes_stages: ClassVar[bool] = False
     #: import names of the libraries the backend needs
     requires: ClassVar[tuple[str, ...]] = ()
     #: distribution of the solver library whose version is reported (default: first of ``requires``)
@@ -69,9 +73,15 @@ class Backend(abc.ABC):
     #: when it loads an entry point (see :meth:`provider`)
     _provider: ClassVar[tuple[str, str] | None] = None
 
-    def __init__(self, **options: Any) -> None:
+    def __init__(self, accuracy: str = "default", **options: Any) -> None:
         self.check_installed()
-        self.options = self.parse_options(options)
+        #: the accuracy profile the backend was asked for (:mod:`mpcbench.backends.accuracy`)
+        self.accuracy = check_profile(accuracy, f"backend '{self.name}': option 'accuracy'")
+        #: whether the backend maps the profile to its own options (else it runs its defaults)
+        self.accuracy_mapped = self.accuracy_options(accuracy) is not None
+        self.options = self.parse_options({**options, "accuracy": accuracy})
+        #: what the certificate of every answer must meet (the profile's tolerance)
+        self.tolerance = PROFILES[accuracy]
 
     # --------------------------------------------------------------- metadata
     @classmethod
@@ -79,9 +89,37 @@ class Backend(abc.ABC):
         return [f.name for f in dataclasses.fields(cls.Options)]
 
     @classmethod
+    def accuracy_options(cls, profile: str) -> dict[str, Any] | None:
+        """The options that ask this backend for the accuracy ``profile`` (``"default"``,
+        ``"low"``, ``"mid"``, ``"high"``; :mod:`mpcbench.backends.accuracy`): ``{}`` when there is
+        nothing to set, ``None`` when the backend has no mapping (it then runs its defaults,
+        and reports say so). The base class maps ``"default"`` to ``{}`` and nothing else."""
+        return {} if profile == "default" else None
+
+    @classmethod
+    def accuracy_knobs(cls, profile: str) -> dict[str, Any] | None:
+        """The library settings the profile comes to, as the accuracy table shows them: by
+        default :meth:`accuracy_options`; an adapter whose option stands for several library
+        settings (``qpsolvers:<solver>``) shows those."""
+        return cls.accuracy_options(profile)
+
+    @classmethod
+    def time_limit_options(cls, seconds: float) -> dict[str, Any] | None:
+        """The options that limit one solve to ``seconds`` with the library's own limit, or
+        ``None`` when it has none (a benchmark then judges the time after the solve)."""
+        return None
+
+    @classmethod
     def parse_options(cls, options: dict[str, Any]):
-        """Validate ``options`` against :attr:`Options`; unknown names are rejected."""
-        return parse_options(cls.name, cls.Options, options)
+        """Validate ``options`` against :attr:`Options`; unknown names are rejected. An entry
+        ``accuracy`` names an accuracy profile (the keyword of the constructor; in a study, an
+        option like any other): its mapping (:meth:`accuracy_options`) applies beneath the
+        options given."""
+        options = dict(options)
+        profile = check_profile(options.pop("accuracy", "default"),
+                                f"backend '{cls.name}': option 'accuracy'")
+        return parse_options(cls.name, cls.Options,
+                             {**(cls.accuracy_options(profile) or {}), **options})
 
     @classmethod
     def missing_requirements(cls) -> list[str]:
@@ -172,11 +210,11 @@ class Backend(abc.ABC):
             raw = self._solve(qp, warm_start)
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failing solver is a result:
             # a library's sys.exit() too (a KeyboardInterrupt is left to the runner to judge)
-            return _failure(qp, t0, f"{type(exc).__name__}: {exc}")
+            return _failure(qp, t0, f"{type(exc).__name__}: {exc}", self.tolerance)
         if type(raw) is not RawSolution or type(raw.status) is not Status:
             return _failure(qp, t0, f"_solve returned {type(raw).__name__} with status "
                                     f"{getattr(raw, 'status', None)!r}, not a RawSolution with a "
-                                    f"Status")
+                                    f"Status", self.tolerance)
         x, status, extras = raw.x, raw.status, raw.extras
         # the common case in four cheap tests: a float64 vector of length n whose x'x is finite
         # (exactly when every entry is, short of entries beyond 1e154, treated as non-finite: no
@@ -188,7 +226,7 @@ class Backend(abc.ABC):
         elif type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != (qp.n,) \
                 or not _isfinite(x.dot(x)):
             x, status, extras = _checked_point(x, qp.n, status, extras)
-        result = _from_raw(raw, x, status, extras, qp)
+        result = _from_raw(raw, x, status, extras, qp, self.tolerance)
         result.wall_time = _clock() - t0
         return result
 
@@ -221,12 +259,12 @@ def _checked_point(x, n: int, status: Status, extras: dict):
         **extras, "error": f"returned a non-finite or mis-shaped point (shape {x.shape})"}
 
 
-def _failure(qp, t0: float, error: str) -> SolveResult:
+def _failure(qp, t0: float, error: str, tolerance=None) -> SolveResult:
     """The result of a ``_solve`` that raised or returned something else than a RawSolution:
     no point, ``Status.ERROR``, the whole time since ``t0`` as ``solve_time``."""
     wall = _clock() - t0
     return SolveResult(None, Status.ERROR, None, None, 0, 0.0, wall, wall, problem=qp,
-                       extras={"error": error})
+                       extras={"error": error}, tolerance=tolerance)
 
 
 @functools.cache

@@ -78,6 +78,7 @@ from mpcbench.backends.kernels import (  # re-exported: plugins' kernels import 
     sample_without_replacement,
     start_clock,
 )
+from mpcbench.core.conversions import BoundRows
 from mpcbench.core.qp import QP
 
 __all__ = ["DEADLINE_RESERVE", "DEFAULT_EVALUATIONS", "PopulationBackend", "PopulationOptions",
@@ -209,34 +210,10 @@ class SearchProblem(NamedTuple):
 
 # --------------------------------------------------------------------------- kernels
 @numba.njit(cache=True)
-def _split_rows(A, lb, ub, center, radius):
-    """Bounds from single-nonzero rows, search box, and the general rows (see module doc)."""
-    m, n = A.shape
-    lo = np.full(n, -np.inf)
-    hi = np.full(n, np.inf)
-    general = np.empty(m, np.int64)
-    ng = 0
-    for r in range(m):
-        cnt = 0
-        col = -1
-        for j in range(n):
-            if A[r, j] != 0.0:
-                cnt += 1
-                col = j
-        if cnt == 1:
-            a = A[r, col]
-            if a > 0.0:
-                lo_r, hi_r = lb[r] / a, ub[r] / a
-            else:
-                lo_r, hi_r = ub[r] / a, lb[r] / a
-            if lo_r > lo[col]:
-                lo[col] = lo_r
-            if hi_r < hi[col]:
-                hi[col] = hi_r
-        else:
-            general[ng] = r
-            ng += 1
-    for j in range(n):
+def _search_box(lo, hi, center, radius):  # pragma: no cover - compiled
+    """The finite search box from the rows' bounds ``lo``, ``hi`` (in place; see the module doc):
+    an empty box collapsed to its midpoint, infinite sides at ``radius`` from the centre."""
+    for j in range(lo.shape[0]):
         # an empty box is collapsed to its midpoint
         if lo[j] > hi[j] and np.isfinite(lo[j]) and np.isfinite(hi[j]):
             mid = 0.5 * (lo[j] + hi[j])
@@ -255,16 +232,6 @@ def _split_rows(A, lb, ub, center, radius):
             mid = 0.5 * (lo[j] + hi[j])
             lo[j] = mid
             hi[j] = mid
-    AgT = np.empty((n, ng))
-    lg = np.empty(ng)
-    ug = np.empty(ng)
-    for k in range(ng):
-        r = general[k]
-        for j in range(n):
-            AgT[j, k] = A[r, j]
-        lg[k] = lb[r]
-        ug[k] = ub[r]
-    return lo, hi, AgT, lg, ug, m - ng
 
 
 @numba.njit(cache=True)
@@ -319,15 +286,26 @@ def init_population(rng, lo, hi, n_pop, x0, has_x0):
 
 
 # --------------------------------------------------------------------------- python side
-def prepare(qp: QP, options: PopulationOptions, warm_start: np.ndarray | None) -> SearchProblem:
-    """Turn ``qp`` into a :class:`SearchProblem` (box, search box, penalised rows)."""
+def prepare(qp: QP, options: PopulationOptions, warm_start: np.ndarray | None,
+            bound_rows: BoundRows | None = None) -> SearchProblem:
+    """Turn ``qp`` into a :class:`SearchProblem` (box, search box, penalised rows); its
+    one-nonzero rows are ``bound_rows`` when given (a backend keeps them while ``qp.A`` is the
+    same object), else found here (:class:`~mpcbench.core.conversions.BoundRows`)."""
     n = qp.n
     H = np.ascontiguousarray(qp.H_dense, dtype=np.float64)
     g = np.ascontiguousarray(qp.g, dtype=np.float64)
     A = np.ascontiguousarray(qp.A_dense, dtype=np.float64)
     has_x0 = bool(options.use_warm_start and warm_start is not None)
     center = np.ascontiguousarray(warm_start, dtype=np.float64) if has_x0 else np.zeros(n)
-    lo, hi, AgT, lg, ug, n_box = _split_rows(A, qp.lb, qp.ub, center, options.search_radius)
+    br = bound_rows if bound_rows is not None else BoundRows(A)
+    lo, hi = br.bounds(qp.lb, qp.ub, n)
+    _search_box(lo, hi, center, float(options.search_radius))
+    general = np.ones(qp.m, dtype=bool)
+    general[br.rows] = False  # every other row is penalised, a row without entries too
+    rows = np.flatnonzero(general)
+    AgT = np.ascontiguousarray(A[rows].T)
+    lg, ug = qp.lb[rows].copy(), qp.ub[rows].copy()
+    n_box = br.rows.size
     scale = float(np.max(np.abs(H))) if H.size else 0.0
     mu = options.penalty_weight * (scale if scale > 0.0 else 1.0)
     x0 = np.minimum(np.maximum(center, lo), hi) if has_x0 else center
@@ -363,6 +341,7 @@ class PopulationBackend(Backend):
     def reset(self) -> None:
         """Re-create the random generator from the ``seed`` option."""
         self.rng = np.random.default_rng(self.options.seed)
+        self._bound_rows: tuple[object, BoundRows] | None = None
 
     @classmethod
     def budget_evaluations(cls, options) -> int:
@@ -383,7 +362,10 @@ class PopulationBackend(Backend):
         t0 = time.perf_counter()
         limit = self.options.time_limit
         self.deadline = t0 + limit if limit > 0 else 0.0
-        prob = prepare(qp, self.options, warm_start)
+        kept = self._bound_rows
+        if kept is None or kept[0] is not qp.A:  # the one-nonzero rows, kept while A is
+            kept = self._bound_rows = (qp.A, BoundRows(qp.A_dense))
+        prob = prepare(qp, self.options, warm_start, kept[1])
         t1 = time.perf_counter()
         out = self._run(prob)
         t2 = time.perf_counter()

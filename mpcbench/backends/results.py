@@ -11,6 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from mpcbench.core.certificate import Certificate
+from mpcbench.core.certificate import certify as _certify
+from mpcbench.core.qp import QP
+
 __all__ = ["HPIPM_STATUS", "Kind", "RawSolution", "SolveResult", "Status"]
 
 #: HPIPM's return codes (``hpipm_common.h``), for the backends that call it through CasADi
@@ -72,6 +76,11 @@ class RawSolution:
     solve_time: float = 0.0
     evaluations: int = 0
     extras: dict[str, Any] = field(default_factory=dict)
+    y: np.ndarray | None = None
+    """The multipliers of the QP's rows as the library gives them, in mpcbench's convention
+    (:mod:`mpcbench.core.certificate`: ``H x + g + A'y = 0``, ``y_i > 0`` at an upper side), or
+    ``None`` when the backend has none (they are then estimated from ``x`` when a certificate is
+    asked for)."""
 
 
 class SolveResult:
@@ -82,7 +91,24 @@ class SolveResult:
     x : ndarray or None
         The point returned (``None`` if the backend gave none).
     status : Status
-        Normalised status.
+        Normalised status, **certified**: a claim of ``OPTIMAL`` from an exact backend whose
+        point fails its certificate (:attr:`certificate`) at the tolerance the backend was asked
+        for (:attr:`tolerance`, its accuracy profile) reads ``INACCURATE``. Certified on first
+        access; :attr:`claimed_status` is the backend's own claim, unchecked.
+    claimed_status : Status
+        What the backend claimed (after the wrapper's checks of the point).
+    y : ndarray or None
+        The row multipliers the backend gave (mpcbench's sign convention,
+        :mod:`mpcbench.core.certificate`), or ``None``.
+    certificate : Certificate or None
+        The KKT residuals of ``(x, y)`` computed from the problem (``y`` estimated from ``x``
+        when the backend gave none: ``certificate.duals == "estimated"``); ``None`` for a
+        problem that is not a QP. Computed on first access.
+    certified : bool or None
+        Whether the certificate holds at :attr:`tolerance` (``None``: not a QP, or no
+        tolerance attached).
+    tolerance : Tolerance or None
+        What the certificate must meet: the profile the backend was built with.
     cost : float
         ``problem.cost(x)`` computed by mpcbench, never taken from the solver
         (NaN without a point). Computed on first access, so that scoring costs
@@ -97,22 +123,23 @@ class SolveResult:
         Seconds of the :meth:`Backend.solve` call as it measures itself: everything after the
         problem-type check (the warm-start check, the backend's ``_solve`` with its setup or
         update and solve, the checks of the answer, this object's construction); the lazy
-        scoring is outside it.
+        scoring and certification are outside it.
     evaluations : int
         Objective evaluations (metaheuristics; 0 for exact solvers).
     extras : dict
-        Solver-specific information (raw status string, duals, error message...).
+        Solver-specific information (raw status string, error message...).
     """
 
-    __slots__ = ("_cost", "_problem", "_violation", "evaluations", "extras", "iterations",
-                 "setup_time", "solve_time", "status", "wall_time", "x")
+    __slots__ = ("_cert", "_certified", "_cost", "_problem", "_status", "_violation",
+                 "evaluations", "extras", "iterations", "setup_time", "solve_time", "tolerance",
+                 "wall_time", "x", "y")
 
     def __init__(self, x, status: Status, cost: float | None = None, violation: float | None = None,
                  iterations: int = 0, setup_time: float = 0.0, solve_time: float = 0.0,
                  wall_time: float = 0.0, evaluations: int = 0, extras: dict[str, Any] | None = None,
-                 *, problem=None) -> None:
+                 *, problem=None, y=None, tolerance=None) -> None:
         self.x = x
-        self.status = status
+        self._status = status
         self.iterations = iterations
         self.setup_time = setup_time
         self.solve_time = solve_time
@@ -122,16 +149,20 @@ class SolveResult:
         self._cost = cost
         self._violation = violation
         self._problem = problem
+        self.y = y
+        self.tolerance = tolerance
+        self._cert: Certificate | None = None
+        self._certified: bool | None = None
 
     @classmethod
     def from_raw(cls, raw: RawSolution, x, status: Status, extras: dict[str, Any],
-                 problem) -> SolveResult:
+                 problem, tolerance=None) -> SolveResult:
         """The result of a checked ``raw`` answer (``x``, ``status`` and ``extras`` as checked),
         ``wall_time`` 0 until the caller sets it: what :meth:`Backend.solve` builds on every
         call, without the keyword handling of ``__init__`` (0.3 us less)."""
         self = _new(cls)
         self.x = x
-        self.status = status
+        self._status = status
         self.iterations = raw.iterations
         self.setup_time = raw.setup_time
         self.solve_time = raw.solve_time
@@ -140,7 +171,41 @@ class SolveResult:
         self.extras = extras
         self._cost = self._violation = None
         self._problem = problem
+        self.y = raw.y
+        self.tolerance = tolerance
+        self._cert = None
+        self._certified = None
         return self
+
+    @property
+    def claimed_status(self) -> Status:
+        return self._status
+
+    @property
+    def status(self) -> Status:
+        s = self._status
+        if s is _OPTIMAL and self.tolerance is not None and self.certified is False:
+            return _INACCURATE
+        return s
+
+    @property
+    def certificate(self) -> Certificate | None:
+        c = self._cert
+        if c is None:
+            p = self._problem
+            if not isinstance(p, QP):
+                return None
+            c = self._cert = _certify(p, self.x, self.y)
+        return c
+
+    @property
+    def certified(self) -> bool | None:
+        c = self._certified
+        if c is None and self.tolerance is not None:
+            cert = self.certificate
+            if cert is not None:
+                c = self._certified = cert.holds(self.tolerance)
+        return c
 
     @property
     def cost(self) -> float:
@@ -158,9 +223,15 @@ class SolveResult:
 
     @property
     def ok(self) -> bool:
-        return self.x is not None and self.status._usable
+        """A point usable as a control move: ``x`` with a status that has one (the certified
+        status has one whenever the claimed one does, so this costs no certification)."""
+        return self.x is not None and self._status._usable
 
     def __repr__(self) -> str:
         return (f"SolveResult(status={self.status.value}, cost={self.cost:.6g}, "
                 f"violation={self.violation:.3g}, iterations={self.iterations}, "
                 f"wall_time={self.wall_time:.3g} s)")
+
+
+_OPTIMAL = Status.OPTIMAL
+_INACCURATE = Status.INACCURATE

@@ -35,19 +35,28 @@ from mpcbench.backends.riccati import lq_factor, lq_solve
 
 __all__ = ["solve_box_qp"]
 
+#: the relative round-off of the stationarity residual's products (terms of size ``max|H| x``)
+_ROUND = 1e-13
+
 
 @numba.njit(cache=True, boundscheck=False)
 def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pragma: no cover
     """Dynamics residuals ``rp`` (N, nz) and stationarity residuals ``rd`` (N+1, ny); returns the
-    largest magnitude of the terms they sum (the scale of their round-off)."""
+    sizes of the terms they sum, ``(primal, dual)`` (states' and gradients' units), and of the
+    objective's terms ``max(|z'Hz|, |g'z|, sum |b nu|)`` (the scales of the stopping tests)."""
     N, nz, ny = J.shape
-    scale = 0.0
+    sp = 0.0
+    sd = 0.0
+    zhz = 0.0
+    gz = 0.0
+    bnu = 0.0
     jn = np.empty(ny)
     for k in range(N):
         Jk = J[k]
         for i in range(nz):
             rp[k, i] = b[k, i] - Z[k + 1, i]
-            scale = max(scale, abs(b[k, i]), abs(Z[k + 1, i]))
+            sp = max(sp, abs(b[k, i]), abs(Z[k + 1, i]))
+            bnu += abs(b[k, i] * nu_dyn[k, i])
         for j in range(nz):
             for t in range(jptr[j], jptr[j + 1]):
                 a = jcol[t]
@@ -56,17 +65,19 @@ def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pr
             v = 0.0
             for c in range(ny):
                 v += H[k, a, c] * Z[k, c]
-            scale = max(scale, abs(v), abs(g[k, a]), ll[k, a], lu[k, a])
+            zhz += v * Z[k, a]
+            gz += g[k, a] * Z[k, a]
+            sd = max(sd, abs(v), abs(g[k, a]), ll[k, a], lu[k, a])
             rd[k, a] = v + g[k, a] - ll[k, a] + lu[k, a]
             jn[a] = 0.0
         for j in range(nz):
-            scale = max(scale, abs(nu_dyn[k, j]))
+            sd = max(sd, abs(nu_dyn[k, j]))
             for t in range(jptr[j], jptr[j + 1]):
                 a = jcol[t]
                 jn[a] += Jk[j, a] * nu_dyn[k, j]
         for a in range(ny):
             rd[k, a] += jn[a]
-            scale = max(scale, abs(jn[a]))
+            sd = max(sd, abs(jn[a]))
         if k > 0:
             for i in range(nz):
                 rd[k, i] -= nu_dyn[k - 1, i]
@@ -78,9 +89,11 @@ def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pr
         v = 0.0
         for j in range(nz):
             v += HN[i, j] * Z[N, j]
-        scale = max(scale, abs(v), abs(gN[i]), ll[N, i], lu[N, i])
+        zhz += v * Z[N, i]
+        gz += gN[i] * Z[N, i]
+        sd = max(sd, abs(v), abs(gN[i]), ll[N, i], lu[N, i])
         rd[N, i] = v + gN[i] - ll[N, i] + lu[N, i] - nu_dyn[N - 1, i]
-    return scale
+    return sp, sd, max(abs(zhz), abs(gz), bnu)
 
 
 @numba.njit(cache=True, boundscheck=False)
@@ -133,18 +146,27 @@ def _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll,
 
 @numba.njit(cache=True)
 def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
-                 max_iter, s0, l0, ll, lu, dual):  # pragma: no cover - compiled
+                 max_iter, s0, l0, ll, lu, dual, nu_dyn):  # pragma: no cover - compiled
     """The QP of the module doc from the start ``Z`` (N+1, ny; overwritten with the solution),
     slacks from the bounds' distances, at least ``s0``; the bounds' multipliers ``ll``/``lu``
     (N+1, ny; overwritten with the solution's) start at ``l0``, or with ``dual`` at their given
-    values, at least ``l0`` (a warm start of the duals).
+    values, at least ``l0`` (a warm start of the duals); the dynamics' multipliers ``nu_dyn``
+    (N, nz) start at 0 and are overwritten with the solution's.
 
     ``lo``/``hi`` (N+1, ny) the bounds of ``z_k`` (stage N: ``x_N`` then unused inputs), with
     ``ml``/``mu_`` 1.0 where a lower/upper bound exists (0.0: none; the bound's value is then
-    ignored). Returns ``(status, iterations)``: 0 converged (every residual within ``tol``
-    times the largest term it sums, at least 1, and the mean complementarity within ``tol``),
+    ignored). Returns ``(status, iterations)``: 0 converged (every test below within ``tol``),
     1 ``max_iter`` reached, 2 a reduced Hessian not positive definite, 3 numerical trouble (a
     non-finite step, or a slack or multiplier that reached 0).
+
+    The stopping tests are scale-invariant (a cost or a variable scaled by any factor stops at
+    the same iterate): the primal residuals (dynamics, bounds) within ``tol`` of the largest
+    state, right-hand side, bound or slack they sum; the stationarity residual within ``tol`` of
+    the largest gradient term it sums; and the total complementarity ``sum s lambda`` (the
+    duality gap) within ``tol`` of the largest objective term ``|z'Hz|``, ``|g'z|``,
+    ``sum |b nu|`` or ``sum lambda |bound|``. The last two have a floor at the round-off of their
+    products, 1e-13 ``max|H| x_scale`` and 1e-13 ``max|H| x_scale^2`` (``x_scale`` the largest
+    state or right-hand side), for QPs whose terms vanish at the optimum.
     """
     N, nz, ny = J.shape
     nu = ny - nz
@@ -152,7 +174,15 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
     P = np.empty((N + 1, nz, nz))
     Y = np.empty((N, nu, nz))
     L = np.zeros((N, nu, nu))
-    nu_dyn = np.zeros((N, nz))
+    nu_dyn[:] = 0.0
+    hmax = 0.0  # the largest |H_ij| (loops: an array per stage would cost a microsecond each)
+    for i in range(nz):
+        for j in range(nz):
+            hmax = max(hmax, abs(HN[i, j]))
+    for k in range(N):
+        for i in range(ny):
+            for j in range(ny):
+                hmax = max(hmax, abs(H[k, i, j]))
     rp = np.empty((N, nz))
     shape = (N + 1, ny)
     rd, dZ, q, D = np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape)
@@ -176,31 +206,44 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
             else:
                 lu[k, i] = 0.0
     fresh = True  # the residuals below are computed (not scaled from the last ones)
-    tol_r = tol
+    tol_p = tol_d = tol_c = 0.0
     a = 0.0
     it = 0
     while True:
         # The residuals are linear in the iterate and the Newton step zeroes their
         # linearisation: a step of length a scales them by (1 - a) exactly, so they are
         # recomputed only when that estimate says converged (then checked on the real ones).
-        if fresh:  # the tolerance is relative to the terms' scale: the residuals' round-off
-            tol_r = tol * max(1.0, _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu,
-                                              rp, rd))
+        if fresh:  # every tolerance relative to its terms' scale (the docstring's tests)
+            sp, sd, so = _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd)
+            hs = _ROUND * hmax * sp  # the round-off of the gradient's products
+            tol_d = max(tol * sd, hs)
+            sb = sp  # the bound residuals' terms: bounds, slacks
+            for k in range(N + 1):
+                for i in range(ny):
+                    if ml[k, i] != 0.0:
+                        sb = max(sb, abs(lo[k, i]), sl[k, i])
+                        so = max(so, ll[k, i] * abs(lo[k, i]))
+                    if mu_[k, i] != 0.0:
+                        sb = max(sb, abs(hi[k, i]), su[k, i])
+                        so = max(so, lu[k, i] * abs(hi[k, i]))
+            tol_p = tol * sb
+            tol_c = max(tol * so, hs * sp)
         else:
             rp *= 1.0 - a
             rd *= 1.0 - a
-        res = np.abs(rp).max()
+        res_p = np.abs(rp).max() if N > 0 else 0.0
+        res_d = 0.0
         comp = 0.0
         for k in range(N + 1):
             for i in range(ny):
-                res = max(res, abs(rd[k, i]))
+                res_d = max(res_d, abs(rd[k, i]))
                 D[k, i] = 0.0
                 if ml[k, i] != 0.0:
                     if fresh:
                         rlp[k, i] = Z[k, i] - lo[k, i] - sl[k, i]
                     else:
                         rlp[k, i] *= 1.0 - a
-                    res = max(res, abs(rlp[k, i]))
+                    res_p = max(res_p, abs(rlp[k, i]))
                     comp += sl[k, i] * ll[k, i]
                     D[k, i] += ll[k, i] / sl[k, i]
                 if mu_[k, i] != 0.0:
@@ -208,13 +251,13 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
                         rup[k, i] = hi[k, i] - Z[k, i] - su[k, i]
                     else:
                         rup[k, i] *= 1.0 - a
-                    res = max(res, abs(rup[k, i]))
+                    res_p = max(res_p, abs(rup[k, i]))
                     comp += su[k, i] * lu[k, i]
                     D[k, i] += lu[k, i] / su[k, i]
         mu = comp / nb if nb > 0 else 0.0
-        if not (np.isfinite(res) and np.isfinite(mu)):
+        if not (np.isfinite(res_p) and np.isfinite(res_d) and np.isfinite(comp)):
             return 3, it
-        if res <= tol_r and mu <= tol:
+        if res_p <= tol_p and res_d <= tol_d and comp <= tol_c:
             if fresh:
                 return 0, it
             fresh = True  # confirm on the computed residuals, at the same iterate
@@ -242,10 +285,13 @@ def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
         _newton_rhs(rd, rlp, rup, sl, su, ll, lu, ml, mu_, sig_mu, asl, asu, all_, alu, q, rlc,
                     ruc)
         lq_solve(q, q[N, :nz].copy(), rp, x0, J, P, Y, L, dZ, dnu, nu0)
-        # fraction to the boundary: 1 - mu once mu is small, but never the boundary itself (at
-        # mu below 1e-16, 1 - mu is 1.0 and a slack became exactly 0: a division by zero)
+        # fraction to the boundary: 1 - (the complementarity relative to its scale) once that
+        # is small, but never the boundary itself (1 - 1e-8 at most: at a relative gap below
+        # 1e-16, 1 minus it is 1.0 and a slack became exactly 0, a division by zero)
+        cs = max(so, hs * sp / tol)  # the complementarity's scale (tol_c / tol)
+        frac = 0.99 if not cs > 0.0 else min(max(0.99, 1.0 - comp / cs), 1.0 - 1e-8)
         a = _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll, dlu,
-                         min(max(0.99, 1.0 - mu), 1.0 - 1e-8))
+                         frac)
         if not np.isfinite(a) or a <= 0.0:
             return 3, it
         smallest = np.inf

@@ -10,23 +10,23 @@ one-sided (upper only and lower only), equality (``lb == ub``) and free
 (both bounds infinite).
 
 :func:`reference_solution` solves a QP independently of mpcbench's backends
-(quadprog through qpsolvers if installed, else Clarabel through qpsolvers with
-tight tolerances) and is what conformance tests compare against.
+(quadprog through qpsolvers if installed, else or when quadprog's answer fails its
+certificate, Clarabel through qpsolvers with tight tolerances) and is what conformance tests
+compare against. :func:`random_stage_qp` makes optimal-control QPs with a stage structure.
 :func:`synthetic_mpc_qps` makes MPC-like QPs in the seed's increment form.
 """
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.core.conversions import to_qpsolvers_problem
 from mpcbench.core.qp import QP
+from mpcbench.core.reference import REFERENCE_TOLERANCE, reference_solution
 
-__all__ = ["infeasible_qp", "random_box_qp", "random_qp", "random_qp_sequence",
-           "reference_solution", "synthetic_mpc_qps"]
+__all__ = ["REFERENCE_TOLERANCE", "ill_conditioned_qp", "infeasible_qp", "random_box_qp",
+           "random_qp", "random_qp_sequence", "random_stage_qp", "reference_solution",
+           "synthetic_mpc_qps"]
 
 
 def _dense_spd(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -157,6 +157,25 @@ def random_qp_sequence(n: int, m: int, count: int, rng: np.random.Generator, *,
     return qps
 
 
+def ill_conditioned_qp(rng: np.random.Generator, n: int = 20, m: int = 40, *,
+                       condition: float = 1e8, gradient: float = 1e2) -> QP:
+    """A feasible, poorly conditioned QP with active constraints: the eigenvalues of ``H``
+    log-spaced over ``condition`` (largest 1e2), random rotations; rows of unit norm bounded
+    around ``A x0`` (two-sided, a tenth one-sided); a linear term of size ``gradient`` whose
+    unconstrained minimiser lies far outside, so that several rows are active at the optimum."""
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    eig = 1e2 * np.logspace(-np.log10(condition), 0.0, n)
+    H = Q @ np.diag(eig) @ Q.T
+    H = 0.5 * (H + H.T)
+    A = rng.standard_normal((m, n))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    r = A @ rng.uniform(-1.0, 1.0, n)
+    lb, ub = r - rng.uniform(0.05, 0.5, m), r + rng.uniform(0.05, 0.5, m)
+    one_sided = rng.random(m) < 0.1
+    lb[one_sided] = -np.inf
+    return QP(H, gradient * rng.standard_normal(n), A, lb, ub)
+
+
 def random_box_qp(n: int, rng: np.random.Generator, *, sparse: bool = False) -> QP:
     """A strictly convex QP with box rows only (``A = I``), optimum on the box boundary."""
     H = _dense_spd(n, rng)
@@ -179,6 +198,96 @@ def infeasible_qp(rng: np.random.Generator, n: int = 6, *, sparse: bool = False)
     if sparse:
         return QP(sp.csc_matrix(H), g, sp.csc_matrix(A), lb, ub)
     return QP(H, g, A, lb, ub)
+
+
+def random_stage_qp(rng: np.random.Generator, N: int = 6, *, max_states: int = 4,
+                    max_inputs: int = 3, cross: bool = True, cost_scale: float = 1.0,
+                    infeasible: bool = False) -> QP:
+    """A random optimal-control QP with the stage structure :attr:`QP.stages` declares.
+
+    ``N`` stages with random sizes (``n_x`` in ``[1, max_states]`` per stage after the first,
+    whose state is data, ``n_u`` in ``[0, max_inputs]`` with at least one input at stage 0);
+    stage costs ``[x; u]' H_k [x; u] / 2 + g_k' [x; u]`` with positive definite ``H_k``
+    (with ``cross``, the state-input blocks are nonzero), all scaled by ``cost_scale``; the
+    dynamics rows ``A_k x_k + B_k u_k - x_{k+1} = -c_k`` of each stage, followed by its
+    bound rows (one variable each: two-sided, one-sided or none, drawn around a feasible
+    trajectory); the linear terms pull the unconstrained optimum far outside the bounds, so
+    state and input bounds are active at the optimum. ``infeasible=True`` bounds a state of
+    stage 1 beyond what stage 0's bounded inputs can reach.
+    """
+    nx = [0] + [int(v) for v in rng.integers(1, max_states + 1, N)]
+    nu = [int(v) for v in rng.integers(0, max_inputs + 1, N)]
+    nu[0] = max(nu[0], 1)
+    off_x, off_u, pos = [], [], 0
+    for k in range(N + 1):
+        off_x.append(pos)
+        pos += nx[k]
+        if k < N:
+            off_u.append(pos)
+            pos += nu[k]
+    n = pos
+    H = np.zeros((n, n))
+    rows, lo, hi = [], [], []
+    x_ref, u_ref = [np.zeros(0)], []
+    for k in range(N):
+        u_ref.append(rng.uniform(-1.0, 1.0, nu[k]))
+        Ak = 0.9 * rng.standard_normal((nx[k + 1], nx[k])) / max(1, nx[k]) ** 0.5
+        Bk = rng.standard_normal((nx[k + 1], nu[k]))
+        ck = 0.1 * rng.standard_normal(nx[k + 1])
+        x_ref.append(Ak @ x_ref[k] + Bk @ u_ref[k] + ck)
+        for i in range(nx[k + 1]):
+            r = np.zeros(n)
+            r[off_x[k]:off_x[k] + nx[k]] = Ak[i]
+            r[off_u[k]:off_u[k] + nu[k]] = Bk[i]
+            r[off_x[k + 1] + i] = -1.0
+            rows.append(r)
+            lo.append(-ck[i])
+            hi.append(-ck[i])
+        # the stage's cost block (states and inputs of stage k)
+        idx = np.r_[off_x[k]:off_x[k] + nx[k], off_u[k]:off_u[k] + nu[k]]
+        M = rng.standard_normal((idx.size, idx.size))
+        Hk = M @ M.T / max(1, idx.size) + 0.2 * np.eye(idx.size)
+        if not cross:
+            Hk[:nx[k], nx[k]:] = 0.0
+            Hk[nx[k]:, :nx[k]] = 0.0
+        H[np.ix_(idx, idx)] = Hk
+        # bound rows of the stage's inputs and of the next state, around the trajectory
+        for j, ref in [(off_u[k] + i, u_ref[k][i]) for i in range(nu[k])] \
+                + [(off_x[k + 1] + i, x_ref[k + 1][i]) for i in range(nx[k + 1])]:
+            kind = rng.integers(0, 4)  # two-sided, upper, lower, none
+            if kind == 3:
+                continue
+            r = np.zeros(n)
+            a = rng.choice([-2.0, -1.0, 0.5, 1.0, 3.0])
+            r[j] = a
+            b_lo, b_hi = a * ref - rng.uniform(0.1, 1.0), a * ref + rng.uniform(0.1, 1.0)
+            rows.append(r)
+            lo.append(b_lo if kind in (0, 2) else -np.inf)
+            hi.append(b_hi if kind in (0, 1) else np.inf)
+    idx = np.arange(off_x[N], off_x[N] + nx[N])
+    M = rng.standard_normal((idx.size, idx.size))
+    H[np.ix_(idx, idx)] = M @ M.T / idx.size + 0.2 * np.eye(idx.size)
+    A = np.vstack(rows)
+    lb, ub = np.array(lo), np.array(hi)
+    if infeasible:
+        # x_1[0] = A_0 x_0 + B_0 u_0 + c_0 with |u_0| <= 1: bound it out of reach
+        r0 = A[0]
+        reach = float(np.abs(r0[off_u[0]:off_u[0] + nu[0]]).sum() + abs(lb[0]) + 1.0)
+        bound = np.zeros(n)
+        bound[off_x[1]] = 1.0
+        box = np.zeros((nu[0], n))
+        box[np.arange(nu[0]), off_u[0] + np.arange(nu[0])] = 1.0
+        A = np.vstack([A, bound, box])
+        lb = np.r_[lb, reach, -np.ones(nu[0])]
+        ub = np.r_[ub, reach + 1.0, np.ones(nu[0])]
+    z_ref = np.zeros(n)
+    for k in range(N):
+        z_ref[off_u[k]:off_u[k] + nu[k]] = u_ref[k]
+        z_ref[off_x[k + 1]:off_x[k + 1] + nx[k + 1]] = x_ref[k + 1]
+    d = rng.standard_normal(n)
+    g = -H @ (z_ref + 3.0 * d)  # the unconstrained optimum is far from the trajectory
+    return QP(sp.csc_matrix(cost_scale * H), cost_scale * g, sp.csc_matrix(A), lb, ub,
+              stages=(tuple(nx), tuple(nu)))
 
 
 def synthetic_mpc_qps(n_qps: int = 30, seed: int = 0, *, n_inputs: int = 6, n_moves: int = 5,
@@ -248,31 +357,3 @@ def synthetic_mpc_qps(n_qps: int = 30, seed: int = 0, *, n_inputs: int = 6, n_mo
         ub = np.r_[np.tile(u_max - u_prev, nc), du_max * np.ones(n)]
         qps.append(QP(H, g, A_rows, lb, ub, offset=offset))
     return qps
-
-
-def reference_solution(qp: QP) -> np.ndarray:
-    """A high-accuracy optimum of ``qp``, computed independently of mpcbench's backends.
-
-    Uses quadprog (an exact dual active-set method) through qpsolvers when
-    installed; falls back to Clarabel with tolerances of 1e-11 otherwise, or if
-    quadprog fails.
-
-    Raises
-    ------
-    RuntimeError
-        If no reference solver finds a solution (e.g. the QP is infeasible).
-    """
-    import qpsolvers
-
-    problem = to_qpsolvers_problem(qp)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if "quadprog" in qpsolvers.available_solvers:
-            sol = qpsolvers.solve_problem(problem, solver="quadprog")
-            if sol.found:
-                return np.asarray(sol.x, dtype=np.float64)
-        sol = qpsolvers.solve_problem(problem, solver="clarabel", tol_gap_abs=1e-11,
-                                      tol_gap_rel=1e-11, tol_feas=1e-11, max_iter=500)
-    if not sol.found:
-        raise RuntimeError(f"no reference solution found for {qp!r}")
-    return np.asarray(sol.x, dtype=np.float64)

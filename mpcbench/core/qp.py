@@ -115,6 +115,28 @@ def _as_vector(name: str, v, n: int, *, allow_inf: bool) -> np.ndarray:
     return v
 
 
+def _check_stages(stages, n: int) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
+    """``stages`` as two tuples of ints, or a ``ProblemError`` saying what is wrong."""
+    if stages is None:
+        return None
+    want = "stages must be a pair (nx, nu) of sequences of non-negative integers"
+    try:
+        nx, nu = stages
+        nx, nu = list(nx), list(nu)
+    except (TypeError, ValueError):
+        raise ProblemError(f"{want}, got {stages!r}") from None
+    for v in (*nx, *nu):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ProblemError(f"{want}, got the entry {v!r}")
+    if not nu or len(nx) != len(nu) + 1:
+        raise ProblemError(f"stages: nx must have one entry more than nu (N + 1 and N, N >= 1), "
+                           f"got {len(nx)} and {len(nu)}")
+    if sum(nx) + sum(nu) != n:
+        raise ProblemError(f"stages: the stage sizes must sum to n = {n}, got "
+                           f"{sum(nx)} states + {sum(nu)} inputs = {sum(nx) + sum(nu)}")
+    return tuple(int(v) for v in nx), tuple(int(v) for v in nu)
+
+
 def _check_convex(H, n: int) -> None:
     """``ProblemError`` unless ``H + PSD_RTOL ||H||_F I`` has a Cholesky factor (``H`` positive
     semi-definite to that tolerance); skipped above :data:`PSD_CHECK_MAX_N` variables."""
@@ -151,14 +173,19 @@ class QP:
         Constant added to the objective (keyword only). The MPC builder puts the
         part of the seed's cost J that does not depend on the decision here, so
         that ``cost(x)`` equals J and relative cost gaps are meaningful.
+    stages : (nx, nu), optional
+        The stage structure of an optimal-control QP (keyword only; :attr:`stages`): ``nx``
+        the ``N + 1`` state counts and ``nu`` the ``N`` input counts of the stages, non-negative
+        integers summing to ``n``. Default None: a plain QP.
 
     Raises
     ------
     ProblemError
         On a wrong shape, entries that are not real numbers (complex, strings, a ragged
-        array), a non-finite entry, an asymmetric or indefinite ``H``, ``lb > ub``, or a
-        row that can never hold (``lb = ub = +inf`` or ``-inf``). The message names the
-        array, the expected and the found shape.
+        array), a non-finite entry, an asymmetric or indefinite ``H``, ``lb > ub``, a
+        row that can never hold (``lb = ub = +inf`` or ``-inf``), or ``stages`` that are not
+        two sequences of non-negative integers of lengths ``N + 1`` and ``N`` summing to ``n``.
+        The message names the array, the expected and the found shape.
 
     Notes
     -----
@@ -166,9 +193,21 @@ class QP:
     must not be modified afterwards; backends never modify them either.
     """
 
-    __slots__ = ("A", "H", "__dict__", "g", "lb", "m", "n", "offset", "ub")
+    __slots__ = ("A", "H", "__dict__", "g", "lb", "m", "n", "offset", "stages", "ub")
 
-    def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0):
+    #: The stage structure of an optimal-control QP, or None (a plain QP).
+    #:
+    #: ``(nx, nu)``: the variables are ordered ``[x_0, u_0, x_1, u_1, ..., x_N]`` with
+    #: ``nx[k]`` states (``N + 1`` entries) and ``nu[k]`` inputs (``N`` entries) per stage, and
+    #: every row is either one of stage ``k``'s ``nx[k+1]`` dynamics rows
+    #: ``A_k x_k + B_k u_k - x_{k+1}`` (in stage order) or touches one variable (a bound). Given
+    #: by the MPC's sparse formulation (:mod:`mpcbench.control.mpc.sparse`) for
+    #: structure-exploiting backends, which check the rows themselves; every other backend
+    #: ignores it.
+    stages: tuple[tuple[int, ...], tuple[int, ...]] | None
+
+    def __init__(self, H, g, A=None, lb=None, ub=None, *, offset: float = 0.0,
+                 stages=None):
         g_arr = _real("g", g)
         n = g_arr.reshape(-1).shape[0] if g_arr.ndim <= 2 else -1
         if g_arr.ndim > 2 or (g_arr.ndim == 2 and 1 not in g_arr.shape):
@@ -203,6 +242,28 @@ class QP:
         self.offset = float(offset)
         if not np.isfinite(self.offset):
             raise ProblemError(f"offset must be finite, got {offset!r}")
+        self.stages = _check_stages(stages, n)
+
+    @classmethod
+    def trusted(cls, H, g, A, lb, ub, offset: float = 0.0, stages=None, **views) -> QP:
+        """A QP from arrays a builder made valid by construction, without any check: exactly
+        the attributes :meth:`__init__` sets (``tests/test_mpc.py`` holds both paths to the
+        same attributes), and ``views``, values of the cached views (``is_sparse``,
+        ``H_csc``, ``structure_key``, ...) the builder already knows. The MPC builders' path for
+        every QP of a run after the first, which they validate."""
+        qp = cls.__new__(cls)
+        qp.n = g.shape[0]
+        qp.H = H
+        qp.g = g
+        qp.m = A.shape[0]
+        qp.A = A
+        qp.lb = lb
+        qp.ub = ub
+        qp.offset = offset
+        qp.stages = stages
+        if views:
+            qp.__dict__.update(views)
+        return qp
 
     def _never_holds(self) -> None:
         for name, v, inf in (("lb", self.lb, math.inf), ("ub", self.ub, -math.inf)):
@@ -266,19 +327,6 @@ class QP:
         Hu, A = self.H_upper_csc, self.A_csc
         return ("csc", self.n, self.m, Hu.indptr.tobytes(), Hu.indices.tobytes(),
                 A.indptr.tobytes(), A.indices.tobytes())
-
-    @cached_property
-    def stages(self) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
-        """The stage structure of an optimal-control QP, or None (a plain QP).
-
-        ``(nx, nu)``: the variables are ordered ``[x_0, u_0, x_1, u_1, ..., x_N]`` with
-        ``nx[k]`` states (``N + 1`` entries) and ``nu[k]`` inputs (``N`` entries) per stage, and
-        every row is either one of stage ``k``'s ``nx[k+1]`` dynamics rows
-        ``A_k x_k + B_k u_k - x_{k+1}`` (in stage order) or touches one variable (a bound). Set
-        by the MPC's sparse formulation (:mod:`mpcbench.control.mpc.sparse`) for
-        structure-exploiting backends; every other backend ignores it.
-        """
-        return None
 
     # ---------------------------------------------------------------- scoring
     def cost(self, x) -> float:

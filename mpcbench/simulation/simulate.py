@@ -53,7 +53,10 @@ def _failure_message(solve, info: dict) -> str | None:
         v = info.get("violation")
         if v is None or not v > VIOLATION_TOL:
             return None
-        msg = f"{solve.status.value} with a point violating the QP by more than {VIOLATION_TOL:g}"
+        status = solve.status.value
+        if solve.claimed_status is not solve.status:  # a claim its certificate refutes
+            status = f"{status} (claimed {solve.claimed_status.value})"
+        msg = f"{status} with a point violating the QP by more than {VIOLATION_TOL:g}"
     else:
         extras = solve.extras or {}
         msg = extras.get("error") or extras.get("raw_status") or solve.status.value

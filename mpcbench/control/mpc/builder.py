@@ -65,25 +65,6 @@ def discretise(Ac, Bc, ts: float, method: str = "series") -> tuple[np.ndarray, n
     return Ad, Bd
 
 
-def _trusted_qp(H, g, A, lb, ub, offset: float) -> QP:
-    """A :class:`QP` from arrays the builder made valid by construction (skips the checks).
-
-    Sets exactly the attributes :meth:`QP.__init__` sets; ``tests/test_mpc.py``
-    checks that both paths give the same attributes, so a change of the QP
-    type cannot go unnoticed.
-    """
-    qp = QP.__new__(QP)
-    qp.n = g.shape[0]
-    qp.H = H
-    qp.g = g
-    qp.m = A.shape[0]
-    qp.A = A
-    qp.lb = lb
-    qp.ub = ub
-    qp.offset = offset
-    return qp
-
-
 class QPBuilder:
     """Builds the seed's QP at each step; everything constant is cached.
 
@@ -228,7 +209,7 @@ class QPBuilder:
             qp = QP(H, g, self.A_inq, lb, ub, offset=offset)
             self._checked = True
         else:
-            qp = _trusted_qp(H, g, self.A_inq, lb, ub, offset)
+            qp = QP.trusted(H, g, self.A_inq, lb, ub, offset)
         self.last_build_time = time.perf_counter() - t0
         return qp
 

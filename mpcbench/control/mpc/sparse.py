@@ -139,21 +139,15 @@ class SparseFormulation:
             ub[self._vel_rows] = ocp.vel_hi
         if validate or not (np.isfinite(AB).all() and np.isfinite(rhs0).all()
                             and not np.isnan(lb).any() and not np.isnan(ub).any()):
-            qp = QP(self.H, self.g, A, lb, ub)  # checks everything (raises on a non-finite build)
+            # checks everything (raises on a non-finite build)
+            qp = QP(self.H, self.g, A, lb, ub, stages=self.stages)
         else:
-            qp = QP.__new__(QP)
-            qp.n, qp.m, qp.H, qp.g, qp.A, qp.lb, qp.ub, qp.offset = (
-                self.n, self.m, self.H, self.g, A, lb, ub, 0.0)
-            d = qp.__dict__
-            d["is_sparse"] = True
-            d["H_csc"] = self.H
-            d["H_upper_csc"] = self.H
-            d["A_csc"] = A
+            views = {"is_sparse": True, "H_csc": self.H, "H_upper_csc": self.H, "A_csc": A}
             if self._structure_key is not None:
-                d["structure_key"] = self._structure_key
+                views["structure_key"] = self._structure_key
+            qp = QP.trusted(self.H, self.g, A, lb, ub, 0.0, self.stages, **views)
         if self._structure_key is None:
             self._structure_key = qp.structure_key
-        qp.__dict__["stages"] = self.stages
         return qp
 
     def shift(self, z: np.ndarray) -> np.ndarray:
