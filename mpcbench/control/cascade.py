@@ -40,8 +40,14 @@ Each outer step (period ``T_s``, the MPC's sampling time):
 ``score_against="daqp"`` (any exact backend) solves every QP a second time with
 that backend, *after* the backend under test, on its own state, and logs
 ``cost_gap``, ``first_move_error`` and ``evaluations`` into
-``Command.info``; the control and ``Command.solve`` are those of the backend
-under test alone.
+``Command.info``, measured against that backend's answer only when its certificate holds
+(:mod:`mpcbench.core.certificate`; otherwise NaN and ``reference_failed = 1``); the control and
+``Command.solve`` are those of the backend under test alone.
+
+**Certificates.** Every step of an exact backend that returns a point logs its certificate:
+``uncertified`` (1 when the point's optimality conditions, computed from the QP the backend
+solved, do not hold at the backend's accuracy profile), ``dual_residual_rel`` and ``gap_rel``
+(the relative dual residual and duality gap). Computed after the solve's timing.
 
 :func:`mpc_qp` returns the QP of one step for a given state and reference without
 flying (the first step of a run: flat attitude reference, no previous command).
@@ -198,6 +204,7 @@ class MPCSMC(Controller):
                                  f"{coordinates!r}")
         self.coordinates = coordinates if backend.kind is not Kind.BASELINE else "as-posed"
         self.name = name or f"mpc-smc:{backend.name}"
+        self._exact = backend.kind is Kind.EXACT_QP
         self._T = np.empty((3, 3))
         self._Td = np.empty((3, 3))
         self._ref = _ReferenceCache(self.period)
@@ -250,6 +257,10 @@ class MPCSMC(Controller):
             x_new = c.to_x(result.x) if result.ok else None
             violation = qp.violation(x_new) if result.ok else math.inf
         info: dict[str, float] = {"build_time": self.builder.last_build_time}
+        cert = result.certificate if self._exact and result.ok else None
+        if cert is not None:  # the step's certificate, from the QP the backend solved
+            info.update(uncertified=0.0 if result.certified else 1.0,
+                        dual_residual_rel=cert.dual_rel, gap_rel=cert.gap_rel)
         if violation <= VIOLATION_TOL:  # a usable status and a point that satisfies the QP
             x = x_new
             du = x[:6]
@@ -262,14 +273,15 @@ class MPCSMC(Controller):
             info.update(fallback=1.0, violation=violation)
         if self.reference_backend is not None:
             ref = self.reference_backend.solve(qp)
-            if ref.ok:
+            trusted = ref.ok and ref.certified  # a gap is measured against a certified optimum
+            if trusted:
                 sc = score(qp, x, ref.x, 6)
                 info.update(cost_gap=sc.cost_gap, hold_gap=sc.hold_gap,
                             first_move_error=sc.first_move_error)
             else:
                 info.update(cost_gap=math.nan, hold_gap=math.nan, first_move_error=math.nan)
             info["evaluations"] = float(result.evaluations)
-            info["reference_failed"] = 0.0 if ref.ok else 1.0
+            info["reference_failed"] = 0.0 if trusted else 1.0
         self.u_prev = self.u_prev + du
         cmd = vd + self.u_prev
         if s.velocity_frame == "measured":

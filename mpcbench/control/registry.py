@@ -140,7 +140,17 @@ _CASCADE_INFO = (
              aggregate="completed"),
     StepInfo("evaluations", "", "objective evaluations of the solve (metaheuristics)",
              aggregate="all"),
-    StepInfo("reference_failed", "", "1 when the exact reference solver failed on the step's QP"),
+    StepInfo("reference_failed", "",
+             "1 when the exact reference solver failed on the step's QP or its answer was not "
+             "certified"),
+    StepInfo("uncertified", "",
+             "1 when an exact backend's point fails its certificate (KKT residuals from the QP) at "
+             "its accuracy profile", aggregate="all"),
+    StepInfo("dual_residual_rel", "",
+             "relative dual residual |Hx + g + A'y| / size of its terms of an exact backend's "
+             "answer", aggregate="all"),
+    StepInfo("gap_rel", "",
+             "relative duality gap of an exact backend's answer", aggregate="all"),
 )
 _NMPC_INFO = (
     _FALLBACK,

@@ -86,6 +86,9 @@ BASE_METRICS: tuple[Metric, ...] = (
        "fraction of controller steps that miss the deadline"),
     _m("solver_failures", "", _R, _A, False,
        "controller steps whose solve returned no usable point, or one violating its QP"),
+    _m("uncertified_steps", "", _R, _A, False,
+       "steps whose exact backend's point fails its certificate at the backend's accuracy "
+       "profile"),
     _m("t_end", "s", _R, _A, False, "simulated time at which the run ended"),
     _m("wall_time", "s", _R, _A, True,
        "wall-clock time of the whole run (set up, simulate, score)"),
@@ -197,6 +200,9 @@ def compute_metrics(log: SimLog, window: tuple[float, float] = (0.0, math.inf),
         if v is not None:  # a usable point that violates its QP is no solution of it
             failures += int(np.sum(usable & (v > VIOLATION_TOL)))
         out["solver_failures"] = float(failures)
+    unc = log.info.get("uncertified")  # logged by controllers that certify their steps
+    if unc is not None:
+        out["uncertified_steps"] = float(np.nansum(unc))
     for name, arr in sorted(log.info.items()):
         a = arr[np.isfinite(arr)]
         if a.size:
