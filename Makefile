@@ -8,7 +8,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench studies benchmarks clean
+.PHONY: run test bench studies benchmarks qpsets clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -36,6 +36,14 @@ studies: $(STAMP)
 	done
 	$(BIN)/mpcbench frontier results/budgets > /dev/null
 	$(BIN)/mpcbench bench-horizon --quiet --out results/horizon/open-loop > /dev/null
+	$(MAKE) qpsets
+
+# The exported closed-loop QP set (62 seed QPs along the tuned cascade's flight; the files stay out
+# of git) judged by certificate at every accuracy setting, beside qpbenchmark's verdicts on them.
+qpsets: $(STAMP)
+	rm -rf results/qpsets
+	$(BIN)/mpcbench bench-qp --preset seed --steps 62 --backends daqp --export results/qpsets/qps > /dev/null
+	$(BIN)/mpcbench bench-qp --problems results/qpsets/qps --qpbenchmark --out results/qpsets > /dev/null
 
 # The performance benchmarks quoted in the README (ratios against their reference, one run each);
 # everything printed is kept in results/bench/benchmarks.txt.

@@ -106,9 +106,15 @@ def test_bench_on_a_problem_directory(tmp_path):
     assert set(summary["setting"]) == set(SETTINGS)
     daqp = summary[summary["backend"] == "daqp"].set_index("setting")
     assert (daqp["success_rate"] == 1.0).all()
-    # no point within the setting's residual tolerance beats the best such point
-    feasible = per[per["violation"] <= per["setting"].map(lambda s: SETTINGS[s][0])]
-    assert len(feasible) and (feasible["cost_error"] >= -1e-12).all()
+    # a success is a certificate within the setting's tolerance, every residual
+    from mpcbench.backends.accuracy import PROFILES
+
+    for row in per[per["success"]].itertuples():
+        tol = PROFILES[row.setting]
+        for res in ("primal", "dual", "gap"):
+            r = getattr(row, res)
+            assert r <= tol.eps_abs + tol.eps_rel * r / max(getattr(row, f"{res}_rel"), 1e-300)
+    assert (summary["time_ratio"] >= 1.0).all() and (summary["dual_ratio"] >= 1.0).all()
 
 
 def test_bound_rows_intersect_every_row_of_a_variable():

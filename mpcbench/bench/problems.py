@@ -6,27 +6,36 @@ test set, or ``mpcbench bench-qp --export``); every file is read with
 unpickling anything but ``None`` stops the benchmark with one line and nothing of the set runs.
 
 Every installed exact QP backend (plugins included) solves every problem cold (``reset()``
-before each call) at three accuracy settings, as qpbenchmark reports them:
+before each call) at every accuracy profile (:mod:`mpcbench.backends.accuracy`: ``default``,
+``low``, ``mid``, ``high``), each backend asked for the profile through its own knobs
+(``Backend.accuracy_options``; a backend without a mapping runs its defaults, and the
+``options`` column says ``defaults``) and, where it has one, through its own time limit
+(``Backend.time_limit_options``).
 
-``default``
-    the backend's own defaults in mpcbench; success: primal residual <= 1e-6 and cost within
-    1e-6 (relative, ``max(1, |J_best|)``) of the best feasible point any backend found;
-``high``
-    tolerances 1e-9 where the backend has them; success at 1e-9 for both;
-``low``
-    tolerances 1e-3; success at 1e-3 for both.
+**The verdict.** A solve succeeds at a setting when it returns a point whose certificate
+(:func:`mpcbench.core.certificate.certify`: primal residual, dual residual and duality gap,
+computed from the QP with the backend's multipliers, or multipliers estimated from the point
+when it gives none) holds at the setting's tolerance, *and* its wall time is within the time
+limit (default :data:`TIME_LIMIT`, 10 s, ``--time-limit``). Nothing depends on which other
+backends ran. A backend without a time limit of its own is not stopped: its solve counts as a
+time-out once it took longer.
 
-The primal residual is the QP's own ``violation`` (row units); ``J_best`` is the lowest cost
-among the points, of every backend and setting, whose residual meets the setting's tolerance.
-A backend without a known tolerance option runs its defaults in every setting (said in the
-``options`` column). Reported per backend and setting: success rate, the shifted geometric mean
-of the wall times (shift :data:`mpcbench.bench.qp.SHIFT`, 10 us), median and max time, and the
-largest residual; and one row per problem, backend and setting (``problems.csv``).
+**Scores per setting** (one row per backend, ``summary``): success rate; shifted geometric
+means (:func:`mpcbench.bench.qp.shifted_geomean`) of the wall time (shift :data:`SHIFT`, 10 us;
+a solve that fails or times out counts at the time limit) and of the primal residual, dual
+residual and gap (shift: the setting's absolute tolerance; a solve without a point counts at
+that tolerance, as qpbenchmark does), each absolute and normalised to the best backend
+(1.0 = best; for the residuals, the ratio of the means plus the shift, so that 1 is as
+accurate as the best to within the tolerance's scale and about 2 is at the tolerance).
+Performance profiles and the cumulative number solved against time are
+:mod:`mpcbench.bench.profiles`. ``per``: one row per (problem, backend, setting) with every
+residual, absolute and relative, the status claimed and the status certified.
 """
 
 from __future__ import annotations
 
 import math
+import platform
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -34,28 +43,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mpcbench.backends.accuracy import PROFILES
 from mpcbench.bench.qp import SHIFT, shifted_geomean
 from mpcbench.core.qpfile import load_qp_file
 from mpcbench.errors import ParameterError
 
-__all__ = ["ACCURACY", "SETTINGS", "bench_problem_set", "load_problem_set"]
+__all__ = ["SETTINGS", "TIME_LIMIT", "bench_problem_set", "format_problem_report",
+           "load_problem_set", "report_header", "summarise"]
 
-#: the accuracy settings: name -> (primal tolerance, cost tolerance)
-SETTINGS = {"default": (1e-6, 1e-6), "high": (1e-9, 1e-9), "low": (1e-3, 1e-3)}
-#: per built-in backend, the options of the "high" and "low" settings
-ACCURACY: dict[str, dict[str, dict[str, Any]]] = {
-    "daqp": {"high": {"primal_tol": 1e-9}, "low": {"primal_tol": 1e-3}},
-    "osqp": {"high": {"eps_abs": 1e-9, "eps_rel": 0.0}, "low": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
-    "clarabel": {"high": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
-                 "low": {"tol_gap_abs": 1e-3, "tol_gap_rel": 1e-3, "tol_feas": 1e-3}},
-    "piqp": {"high": {"eps_abs": 1e-9, "eps_rel": 0.0}, "low": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
-    "proxqp": {"high": {"eps_abs": 1e-9}, "low": {"eps_abs": 1e-3}},
-    "qpalm": {"high": {"eps_abs": 1e-9, "eps_rel": 0.0}, "low": {"eps_abs": 1e-3, "eps_rel": 1e-3}},
-    "highs": {"high": {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9},
-              "low": {"primal_feasibility_tolerance": 1e-3, "dual_feasibility_tolerance": 1e-3}},
-    "qpoases": {"high": {"termination_tolerance": 1e-12},
-                "low": {"termination_tolerance": 1e-3}},
-}
+#: the accuracy settings, in report order
+SETTINGS = tuple(PROFILES)
+#: seconds per solve
+TIME_LIMIT = 10.0
+#: the residuals scored, as ``per`` names them
+RESIDUALS = ("primal", "dual", "gap")
 
 
 def load_problem_set(directory: str | Path) -> list[tuple[str, Any]]:
@@ -71,60 +72,130 @@ def load_problem_set(directory: str | Path) -> list[tuple[str, Any]]:
     return [(p.stem, load_qp_file(p)) for p in files]
 
 
-def bench_problem_set(problems: Sequence[tuple[str, Any]], names: Sequence[str] | None = None
-                      ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Solve every problem with every backend at every setting; ``(summary, per_problem)``."""
+def _options_text(backend) -> str:
+    """What the setting asked of the backend (the accuracy table's words)."""
+    from mpcbench.backends.accuracy import describe_knobs
+
+    if not backend.accuracy_mapped:
+        return "defaults"
+    return describe_knobs(type(backend), backend.accuracy)
+
+
+def _make(name: str, setting: str, time_limit: float):
+    from mpcbench.backends.registry import get_solver, solver_class
+
+    cls = solver_class(name)
+    limit = cls.time_limit_options(time_limit) or {}
+    return get_solver(name, accuracy=setting, **limit), bool(limit)
+
+
+def bench_problem_set(problems: Sequence[tuple[str, Any]], names: Sequence[str] | None = None,
+                      *, settings: Sequence[str] = SETTINGS, time_limit: float = TIME_LIMIT,
+                      on_row=None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Solve every problem with every backend at every setting; ``(summary, per)`` (see the
+    module doc). ``on_row(row)`` is called with every row of ``per`` as it is made."""
     from mpcbench.backends.base import Kind
-    from mpcbench.backends.registry import available_solvers, get_solver, solver_class
+    from mpcbench.backends.registry import available_solvers, solver_class
 
     if names is None:
         names = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
     rows = []
     for name in names:
-        for setting in SETTINGS:
-            opts = ACCURACY.get(name, {}).get(setting, {})
-            backend = get_solver(name, **opts)
+        for setting in settings:
+            tol = PROFILES[setting]
+            backend, limited = _make(name, setting, time_limit)
+            options = _options_text(backend)
             backend.solve(problems[0][1])  # warm-up: imports, first-call costs
             for pname, qp in problems:
                 backend.reset()
                 r = backend.solve(qp)
-                rows.append({"problem": pname, "backend": name, "setting": setting,
-                             "options": ", ".join(f"{k}={v:g}" for k, v in opts.items())
-                             or "defaults", "status": r.status.value, "ok": r.ok,
-                             "time_s": r.wall_time,
-                             "violation": r.violation if r.ok else math.inf,
-                             "cost": r.cost if r.ok else math.nan})
+                cert = r.certificate
+                timed_out = r.wall_time > time_limit
+                row = {"problem": pname, "backend": name, "setting": setting,
+                       "options": options, "own_time_limit": limited,
+                       "claimed_status": r.claimed_status.value, "status": r.status.value,
+                       "found": r.ok, "time_s": r.wall_time, "timed_out": timed_out,
+                       "duals": cert.duals if r.ok else "",
+                       "primal": cert.primal, "dual": cert.dual, "gap": cert.gap,
+                       "primal_rel": cert.primal_rel, "dual_rel": cert.dual_rel,
+                       "gap_rel": cert.gap_rel,
+                       "success": bool(r.ok and not timed_out and cert.holds(tol)),
+                       "cost": r.cost if r.ok else math.nan}
+                rows.append(row)
+                if on_row is not None:
+                    on_row(row)
     per = pd.DataFrame(rows)
-    best = {}
-    for pname, g in per.groupby("problem"):
-        for setting, (tol_p, _) in SETTINGS.items():
-            feas = g[(g["violation"] <= tol_p) & g["ok"]]
-            best[(pname, setting)] = float(feas["cost"].min()) if len(feas) else math.nan
-    per["best_cost"] = [best[(p, s)] for p, s in zip(per["problem"], per["setting"], strict=True)]
-    scale = np.maximum(1.0, per["best_cost"].abs())
-    per["cost_error"] = (per["cost"] - per["best_cost"]) / scale
-    tol = per["setting"].map(lambda s: SETTINGS[s][0])
-    tol_c = per["setting"].map(lambda s: SETTINGS[s][1])
-    per["success"] = per["ok"] & (per["violation"] <= tol) & (per["cost_error"] <= tol_c)
-    summary = []
+    return summarise(per, time_limit), per
+
+
+def summarise(per: pd.DataFrame, time_limit: float = TIME_LIMIT) -> pd.DataFrame:
+    """One row per (backend, setting) of ``per`` (see the module doc)."""
+    out = []
     for (name, setting), g in per.groupby(["backend", "setting"], sort=False):
-        t = g["time_s"].to_numpy()
-        summary.append({"backend": name, "setting": setting, "options": g["options"].iloc[0],
-                        "problems": len(g), "success_rate": float(g["success"].mean()),
-                        "shifted_geomean_us": 1e6 * shifted_geomean(t),
-                        "median_us": 1e6 * float(np.median(t)), "max_us": 1e6 * float(t.max()),
-                        "violation_max": float(g["violation"].max())})
-    return pd.DataFrame(summary), per
+        ok = g["success"].to_numpy(bool)
+        t = np.where(ok, g["time_s"].to_numpy(float), time_limit)
+        row = {"backend": name, "setting": setting, "options": g["options"].iloc[0],
+               "problems": len(g), "success_rate": float(ok.mean()),
+               "time_shgeom_us": 1e6 * shifted_geomean(t, SHIFT),
+               "time_median_us": 1e6 * float(np.median(g["time_s"])),
+               "time_max_us": 1e6 * float(g["time_s"].max()),
+               "timeouts": int(g["timed_out"].sum()),
+               "duals_estimated": int((g["duals"] == "estimated").sum())}
+        eps = PROFILES[setting].eps_abs
+        for res in RESIDUALS:
+            v = g[res].to_numpy(float)
+            v = np.where(g["found"].to_numpy(bool) & np.isfinite(v), v, eps)
+            row[f"{res}_shgeom"] = shifted_geomean(v, eps)
+        out.append(row)
+    summary = pd.DataFrame(out)
+    if len(summary):
+        best = summary.groupby("setting")["time_shgeom_us"].transform("min")
+        summary["time_ratio"] = summary["time_shgeom_us"] / best
+        # residuals: the ratio of the shifted means, shift included (1 = as accurate as the best
+        # to within the tolerance's scale; about 2 = at the tolerance; ratios of residuals far
+        # below the tolerance would compare round-off)
+        eps = summary["setting"].map(lambda s: PROFILES[s].eps_abs)
+        for res in RESIDUALS:
+            col = summary[f"{res}_shgeom"] + eps
+            summary[f"{res}_ratio"] = col / col.groupby(summary["setting"]).transform("min")
+    return summary
 
 
-def format_problem_report(directory: str | Path, summary: pd.DataFrame, n: int) -> str:
+def report_header(names: Sequence[str], settings: Sequence[str], time_limit: float) -> list[str]:
+    """The report's header: libraries, CPU, tolerances and the time limit."""
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.study.provenance import cpu_description
+
+    versions = ", ".join(f"{n} {solver_class(n).version()}" for n in names)
+    tols = "; ".join(f"{s}: {PROFILES[s]}" for s in settings)
+    return [f"- CPU: {cpu_description()}; Python {platform.python_version()}",
+            f"- backends and library versions: {versions}",
+            f"- tolerances (residual <= eps_abs + eps_rel x the size of its terms): {tols}",
+            f"- time limit: {time_limit:g} s per solve (a backend's own limit where it has one; "
+            f"a solve over it fails)",
+            f"- shifted geometric means: time shift {SHIFT * 1e6:g} us, a failure counted at the "
+            f"time limit; residual shift the setting's absolute tolerance, a solve without a "
+            f"point counted at it"]
+
+
+def format_problem_report(directory: str | Path, summary: pd.DataFrame, n: int,
+                          header: Sequence[str] = (), figures: Sequence[str] = ()) -> str:
     """The markdown of ``bench-qp --problems``."""
-    lines = [f"# {n} QPs from {directory}: every exact backend, cold, three accuracy settings",
-             "", "Success: primal residual and cost (against the best feasible point any backend "
-             "found) within the setting's tolerance: "
-             + ", ".join(f"{s} {p:g} / {c:g}" for s, (p, c) in SETTINGS.items())
-             + f". Shifted geometric mean: shift {SHIFT * 1e6:g} us.", ""]
-    for setting in SETTINGS:
-        df = summary[summary["setting"] == setting].drop(columns=["setting"])
-        lines += [f"## {setting}", "", df.to_markdown(index=False, floatfmt=".3g"), ""]
+    k = summary["setting"].nunique()
+    lines = [f"# {n} QPs from {directory}: every exact backend, cold, {k} accuracy settings", "",
+             *header, "",
+             "Success: a point whose certificate (primal residual, dual residual, duality gap, "
+             "computed from the QP) holds at the setting's tolerance, found within the time "
+             "limit. `*_ratio`: the shifted geometric mean over the best backend's (1 = best).",
+             ""]
+    cols = ["backend", "options", "success_rate", "time_ratio", "time_shgeom_us",
+            "primal_ratio", "dual_ratio", "gap_ratio", "primal_shgeom", "dual_shgeom",
+            "gap_shgeom", "timeouts", "duals_estimated"]
+    for setting in summary["setting"].unique():
+        df = summary[summary["setting"] == setting]
+        df = df.sort_values(["success_rate", "time_shgeom_us"], ascending=[False, True])
+        lines += [f"## {setting} ({PROFILES[setting]})", "",
+                  df[cols].to_markdown(index=False, floatfmt=".3g"), ""]
+    for f in figures:
+        lines += [f"![{Path(f).stem}]({Path(f).name})", ""]
     return "\n".join(lines)

@@ -14,8 +14,10 @@
    with :func:`mpcbench.core.scoring.score`:
    relative cost gap, constraint violation, first-move error; and time it.
 
-Reported per backend and mode: success rate (a solution with violation <= 1e-6, and for
-exact backends a relative cost gap <= 1e-6 as well),
+Reported per backend and mode: success rate (for exact backends an answer whose certificate,
+the KKT residuals computed from the QP with the backend's multipliers, holds at the default
+accuracy profile, :mod:`mpcbench.core.certificate`; for search backends a point with violation
+<= 1e-6, whose cost gap to the certified reference is the score),
 median / p95 / max wall time per call, median setup time, the median of the solver's own
 time where a backend reports it (``extras["library_time"]``: qpOASES through CasADi, whose
 Python call costs more than the solve; QPALM), deadline misses
@@ -28,8 +30,9 @@ timer noise without hiding differences.
 Also measured, side by side in the same run: the raw native call of each native
 backend on the same QPs, through the library's update API and, for DAQP, the plainest
 call ``daqp.solve(H, f, A, bupper, blower, sense)``: mpcbench's wrapper cost in us and as a
-ratio against both (:func:`mpcbench.bench.raw_calls.measure_overhead`); and the full MPC
-step (QP build + solve) of the fastest exact backend.
+ratio against both (:func:`mpcbench.bench.raw_calls.measure_overhead`); the full MPC
+step (QP build + solve) of the fastest exact backend; and what one certificate costs
+(:func:`certificate_cost`, target 5 us).
 """
 
 from __future__ import annotations
@@ -54,12 +57,15 @@ SHIFT = 1e-5  # s, shift of the geometric mean
 
 
 def shifted_geomean(t, shift: float = SHIFT) -> float:
-    """Shifted geometric mean ``exp(mean(log(t + shift))) - shift`` of positive times (s)."""
+    """Shifted geometric mean ``exp(mean(log(t + shift))) - shift`` of non-negative values (times
+    in s, or residuals), computed as ``shift * expm1(mean(log1p(t / shift)))``: the same number
+    without the cancellation that makes the plain formula round values far below the shift to
+    zero or below it."""
     t = np.asarray(t, dtype=float)
     t = t[np.isfinite(t)]
     if t.size == 0:
         return math.nan
-    return float(np.exp(np.mean(np.log(t + shift))) - shift)
+    return float(shift * np.expm1(np.mean(np.log1p(t / shift))))
 
 
 @dataclass
@@ -144,14 +150,16 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
         gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
         rows.append((r.wall_time, r.setup_time, r.solve_time,
                      float(r.extras.get("library_time", math.nan)), r.status.value, r.ok, gap,
-                     r.violation, fme))
+                     r.violation, fme, bool(r.ok and r.certified)))
     return pd.DataFrame(rows, columns=["wall", "setup", "solve", "library", "status", "ok", "gap",
-                                       "violation", "fme"])
+                                       "violation", "fme", "certified"])
 
 
 def _summarise(name, kind, mode, df, ts):
     exact = kind is Kind.EXACT_QP
-    good = df["ok"] & (df["violation"] <= 1e-6) & (~exact | (df["gap"].abs() <= 1e-6))
+    # an exact backend's answer succeeds when its certificate holds (at the default profile);
+    # a search backend's when it keeps within 1e-6 of the constraints (its gap is a score)
+    good = df["ok"] & (df["certified"] if exact else (df["violation"] <= 1e-6))
     w = df["wall"]
     return {
         "backend": name, "kind": kind.value, "mode": mode, "qps": len(df),
@@ -198,10 +206,39 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
                 if row is not None:
                     over.append(row)
     table = pd.DataFrame(rows)
+    cert = certificate_cost(seq)
+    if cert is not None:
+        steps.append(cert)
     overhead = pd.DataFrame(over)
     if len(overhead):  # the plainest call's columns (DAQP's only) before the target
         overhead = overhead[[c for c in overhead.columns if c != "target"] + ["target"]]
     return table, overhead, pd.DataFrame(steps)
+
+
+def certificate_cost(seq: RecordedSequence, repeats: int = 5) -> dict | None:
+    """The time of one certificate (:func:`mpcbench.core.certificate.certify`, the backend's
+    multipliers) on the answers of the fastest exact backend, DAQP, to the sequence: medians over
+    the QPs, median over ``repeats`` passes (None without DAQP)."""
+    from mpcbench.backends.registry import available_solvers, get_solver
+    from mpcbench.core.certificate import certify
+
+    if "daqp" not in available_solvers():
+        return None
+    b = get_solver("daqp")
+    answers = [(qp, r.x, r.y) for qp in seq.qps for r in (b.solve(qp),) if r.ok]
+    for qp, x, y in answers[:20]:  # compiled kernels loaded, caches warm
+        certify(qp, x, y)
+    passes = []
+    for _ in range(repeats):
+        t = []
+        for qp, x, y in answers:
+            t0 = time.perf_counter()
+            certify(qp, x, y)
+            t.append(time.perf_counter() - t0)
+        passes.append(float(np.median(t)))
+    return {"backend": "certificate (daqp's answers)",
+            "step_median_us": 1e6 * float(np.median(passes)),
+            "step_p95_us": math.nan, "build_median_us": math.nan, "target": "<= 5"}
 
 
 def _full_step(name: str, seq: RecordedSequence) -> dict:
@@ -251,9 +288,16 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
                   "mpcbench's median minus the reference's (worst pass beside it).", "",
                   overhead.to_markdown(index=False, floatfmt=".3g"), ""]
     if len(steps):
+        cert = steps[steps["backend"].str.startswith("certificate")]
+        steps = steps[~steps["backend"].str.startswith("certificate")]
+    if len(steps):
         best = steps.sort_values("step_median_us").iloc[0]
         lines += ["## Full MPC step (QP build + warm solve)", "",
                   steps.to_markdown(index=False, floatfmt=".3g"), "",
                   f"fastest: {best['backend']} at {best['step_median_us']:.0f} us median "
                   f"(target <= 100 us)", ""]
+    if len(steps) and len(cert):
+        us = float(cert["step_median_us"].iloc[0])
+        lines += ["## Certificate (KKT residuals from the QP, outside every timed solve)", "",
+                  f"certificate: {us:.2f} us median per answer (target <= 5 us)", ""]
     return "\n".join(lines)

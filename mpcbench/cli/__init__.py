@@ -140,6 +140,10 @@ def cmd_bench(args) -> int:
         from mpcbench.bench.sim import bench_runner
 
         print(bench_runner(duration=args.duration))
+    elif args.what == "portable":
+        from mpcbench.bench.portable import bench_portable
+
+        print(bench_portable(duration=min(args.duration, 20.0)))
     return 0
 
 
@@ -152,52 +156,6 @@ def cmd_bench_nmpc(args) -> int:
                     horizon=args.horizon, step=args.step, plant=params, believed=params,
                     compare=args.compare)
     print(format_table(df))
-    return 0
-
-
-def cmd_bench_qp(args) -> int:
-    from mpcbench.backends.registry import solver_class
-    from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
-
-    names = None
-    if args.backends:
-        names = [n.strip() for n in args.backends.split(",") if n.strip()]
-        for n in names:
-            solver_class(n).check_installed()
-    if args.problems:
-        return _bench_problem_set(args, names)
-    seq = record_qps(args.steps, args.preset)
-    table, over, steps = bench_qp(seq, names)
-    text = format_report(seq, table, over, steps)
-    print(text)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
-        over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
-        steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
-        (out / f"bench_qp_{args.preset}.md").write_text(text)
-        print(f"wrote {out}/bench_qp_{args.preset}.*")
-    if args.export:
-        paths = export_qpsolvers(seq, args.export)
-        print(f"exported {len(paths)} qpsolvers Problem files to {args.export}/")
-    return 0
-
-
-def _bench_problem_set(args, names) -> int:
-    from mpcbench.bench.problems import bench_problem_set, format_problem_report, load_problem_set
-
-    problems = load_problem_set(args.problems)  # every file checked before anything runs
-    summary, per = bench_problem_set(problems, names)
-    text = format_problem_report(args.problems, summary, len(problems))
-    print(text)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        summary.to_csv(out / "problems_summary.csv", index=False)
-        per.to_csv(out / "problems.csv", index=False)
-        (out / "problems.md").write_text(text)
-        print(f"wrote {out}/problems.csv, problems_summary.csv, problems.md")
     return 0
 
 
@@ -224,6 +182,10 @@ def build_parser() -> argparse.ArgumentParser:
     from mpcbench import __version__
 
     p.add_argument("--version", action="version", version=f"mpcbench {__version__}")
+    p.add_argument("--portable", action="store_true",
+                   help="run the command with every compiled kernel built for a generic x86-64 "
+                        "CPU, so that its numbers reproduce bit for bit across CPUs "
+                        "(docs/reproducibility.md; first run compiles again)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -297,9 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the helix at a 1 kHz inner rate against real time. 'runner': "
                                    "an 8-run study with 1 and 2 workers. 'meta': SSA/GA/PSO "
                                    "against mealpy.")
-    b.add_argument("what", choices=["sim", "runner", "meta"],
+    b.add_argument("what", choices=["sim", "runner", "meta", "portable"],
                    help="which benchmark: sim (real-time factor), runner (throughput with 1 and 2 "
-                        "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs)")
+                        "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs), portable "
+                        "(the same flights natively, with another CPU's kernels and with "
+                        "--portable: bits and cost; --duration at most 20 s)")
     b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.md and bench_meta_<preset>.csv")
@@ -325,25 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim with mpc-smc: N_c, or 'full' for N_c = N_p (default 5)")
     b.set_defaults(func=cmd_bench)
 
-    q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend,"
-                       " cold and warm",
-                       description="Open-loop QP benchmark: record consecutive MPC QPs of a "
-                                   "closed-loop run on the helix, solve them with each backend "
-                                   "cold and warm, and report success rate, solve times, deadline "
-                                   "misses, cost gaps and violations (CSV and markdown).")
-    q.add_argument("--steps", type=positive_int, default=2000,
-                   help="consecutive MPC steps to record (default 2000)")
-    q.add_argument("--preset", choices=["tuned", "seed"], default="seed",
-                   help="whose QPs (default seed)")
-    q.add_argument("--backends",
-                   help="comma-separated backend names (default: every installed QP backend)")
-    q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
-    q.add_argument("--export",
-                   help="directory to write the sequence as qpsolvers Problem .npz files")
-    q.add_argument("--problems",
-                   help="instead: a directory of QPs in the qpsolvers Problem .npz format (your "
-                        "test set); every exact backend, three accuracy settings")
-    q.set_defaults(func=cmd_bench_qp)
+    from mpcbench.cli.qp import add_parser as add_qp
+
+    add_qp(sub)
 
     nm = sub.add_parser("bench-nmpc", help="the NMPC with IPOPT against the real-time iteration on "
                         "one closed loop",
@@ -381,6 +329,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.portable:
+        from mpcbench.portable import is_portable, reexec_portable
+
+        if not is_portable():  # the environment must be set before numba and numpy load
+            rest = list(sys.argv[1:] if argv is None else argv)
+            rest.remove("--portable")
+            reexec_portable(rest)
     try:
         return int(args.func(args) or 0)
     except MpcbenchError as exc:

@@ -13,7 +13,7 @@ from mpcbench.errors import MpcbenchError
 
 __all__ = ["DASK_SCHEMES", "MAX_WORKERS", "check_out", "check_scheduler_reachable",
            "control_horizon",
-           "positive_float", "positive_int", "scheduler_address", "workers"]
+           "positive_float", "positive_int", "scheduler_address", "settings_list", "workers"]
 
 
 def positive_float(text: str) -> float:
@@ -24,6 +24,18 @@ def positive_float(text: str) -> float:
     if not v > 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
+
+
+def settings_list(text: str) -> list[str]:
+    """A comma-separated list of accuracy profiles (:mod:`mpcbench.backends.accuracy`)."""
+    from mpcbench.backends.accuracy import PROFILES
+
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in names if t not in PROFILES]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of {', '.join(PROFILES)}"
+                                         f", got {text!r}")
+    return list(dict.fromkeys(names))
 
 
 def positive_int(text: str) -> int:

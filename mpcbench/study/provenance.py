@@ -10,9 +10,10 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from mpcbench.portable import is_portable
 from mpcbench.study.schema import Study
 
-__all__ = ["provenance"]
+__all__ = ["cpu_description", "provenance"]
 
 
 def _git_commit() -> str:
@@ -29,7 +30,8 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _cpu() -> str:
+def cpu_description() -> str:
+    """The CPU model and the number of logical CPUs."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
@@ -56,13 +58,15 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
             libs[dist] = None
     return {
         "mpcbench_version": __version__, "git_commit": _git_commit(),
-        "python": sys.version.split()[0], "platform": platform.platform(), "cpu": _cpu(),
+        "python": sys.version.split()[0], "platform": platform.platform(), "cpu": cpu_description(),
         "libraries": libs,
         "backends": {i.name: {"version": i.version, "package": i.package}
                      for i in solver_info(installed_only=True)},
         "study_file": str(study.path), "study_sha256": study.sha256, "seeds": list(study.seeds),
         "executor": executor, "workers": workers, "started": datetime.now(UTC).isoformat(),
         "nmpc_codegen": _codegen_status(),
+        # whether the compiled code is the host CPU's or the portable one (mpcbench.portable)
+        "portable": is_portable(),
     }
 
 

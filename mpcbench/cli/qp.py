@@ -1,0 +1,141 @@
+"""``mpcbench bench-qp``: the open-loop QP benchmark, on recorded MPC sequences or on a test set of
+QP files (``--problems``), judged by certificate, optionally beside qpbenchmark's verdicts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mpcbench.backends.accuracy import PROFILES
+from mpcbench.cli.arguments import check_out, positive_float, positive_int, settings_list
+from mpcbench.errors import MpcbenchError
+
+__all__ = ["add_parser", "cmd_bench_qp"]
+
+
+def cmd_bench_qp(args) -> int:
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
+
+    names = None
+    if args.backends:
+        names = [n.strip() for n in args.backends.split(",") if n.strip()]
+        for n in names:
+            solver_class(n).check_installed()
+    if args.problems:
+        return _bench_problem_set(args, names)
+    seq = record_qps(args.steps, args.preset)
+    table, over, steps = bench_qp(seq, names)
+    text = format_report(seq, table, over, steps)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
+        over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
+        steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
+        (out / f"bench_qp_{args.preset}.md").write_text(text)
+        print(f"wrote {out}/bench_qp_{args.preset}.*")
+    if args.export:
+        paths = export_qpsolvers(seq, args.export)
+        print(f"exported {len(paths)} qpsolvers Problem files to {args.export}/")
+    return 0
+
+
+def _bench_problem_set(args, names) -> int:
+    from mpcbench.backends.base import Kind
+    from mpcbench.backends.registry import available_solvers, solver_class
+    from mpcbench.bench.problems import (
+        bench_problem_set,
+        format_problem_report,
+        load_problem_set,
+        report_header,
+    )
+    from mpcbench.bench.profiles import plot_profiles
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        check_out(out, "--out")
+    problems = load_problem_set(args.problems)  # every file checked before anything runs
+    if names is None:
+        names = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
+    settings = args.settings or list(PROFILES)
+    summary, per = bench_problem_set(problems, names, settings=settings,
+                                     time_limit=args.time_limit)
+    header = report_header(names, settings, args.time_limit)
+    figures = []
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        per.to_csv(out / "problems.csv", index=False)
+        summary.to_csv(out / "problems_summary.csv", index=False)
+        figures = [str(p) for p in plot_profiles(per, out, title=f"{len(problems)} QPs from "
+                                                                 f"{args.problems}")]
+    text = format_problem_report(args.problems, summary, len(problems), header, figures)
+    if args.qpbenchmark:
+        text += "\n" + _qpbenchmark_section(args, names, settings, per, out)
+    print(text)
+    if out is not None:
+        (out / "problems.md").write_text(text)
+        print(f"wrote {out}/problems.csv, problems_summary.csv, problems.md and "
+              f"{len(figures)} profile figures")
+    return 0
+
+
+def _qpbenchmark_section(args, names, settings, per, out) -> str:
+    """qpbenchmark's verdicts on the same files beside mpcbench's (``--qpbenchmark``)."""
+    from mpcbench.bench.crosscheck import QPBENCHMARK_SETTINGS, agreement, qpbenchmark_verdicts
+
+    try:
+        import qpbenchmark  # noqa: F401 - installed?
+    except ImportError:
+        raise MpcbenchError("--qpbenchmark needs qpbenchmark: pip install 'mpcbench[test]'") \
+            from None
+    family = [n.split(":", 1)[1] for n in names if n.startswith("qpsolvers:")]
+    compared = [s for s in settings if s in QPBENCHMARK_SETTINGS]
+    if not family or not compared:
+        raise MpcbenchError("--qpbenchmark compares qpsolvers:<solver> backends at low, mid or "
+                            "high: none of those were run")
+    qpb = qpbenchmark_verdicts(args.problems, family, compared, args.time_limit)
+    table = agreement(per, qpb)
+    if out is not None:
+        qpb.to_csv(out / "qpbenchmark.csv", index=False)
+        table.to_csv(out / "agreement.csv", index=False)
+    shown = table.drop(columns=["disagreeing"]).assign(
+        known=table["known"].map(lambda k: "yes (docs/backends.md)" if k else ""))
+    return "\n".join([
+        "## qpbenchmark's verdicts on the same files", "",
+        "qpbenchmark runs each solver through qpsolvers with its own settings and judges it by "
+        "its residuals; mpcbench's verdict is that of `qpsolvers:<solver>`. `agreement`: the "
+        "fraction of the problems with the same verdict; `known`: a difference by design.", "",
+        shown.to_markdown(index=False, floatfmt=".3g"), ""])
+
+
+def add_parser(sub) -> None:
+    """The ``bench-qp`` subcommand."""
+    q = sub.add_parser("bench-qp", help="record an MPC QP sequence and solve it with every backend,"
+                       " cold and warm",
+                       description="Open-loop QP benchmark: record consecutive MPC QPs of a "
+                                   "closed-loop run on the helix, solve them with each backend "
+                                   "cold and warm, and report success rate, solve times, deadline "
+                                   "misses, cost gaps and violations (CSV and markdown).")
+    q.add_argument("--steps", type=positive_int, default=2000,
+                   help="consecutive MPC steps to record (default 2000)")
+    q.add_argument("--preset", choices=["tuned", "seed"], default="seed",
+                   help="whose QPs (default seed)")
+    q.add_argument("--backends",
+                   help="comma-separated backend names (default: every installed QP backend)")
+    q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
+    q.add_argument("--export",
+                   help="directory to write the sequence as qpsolvers Problem .npz files")
+    q.add_argument("--problems",
+                   help="instead: a directory of QPs in the qpsolvers Problem .npz format (your "
+                        "test set); every exact backend at every accuracy setting, certified "
+                        "verdicts")
+    q.add_argument("--time-limit", type=positive_float, default=10.0,
+                   help="with --problems: seconds per solve; a solve over it fails (default 10)")
+    q.add_argument("--qpbenchmark", action="store_true",
+                   help="with --problems: also run qpbenchmark on the same files and compare its "
+                        "verdicts with mpcbench's (needs the test extra)")
+    q.add_argument("--settings", type=settings_list,
+                   help="with --problems: comma-separated accuracy settings (default: "
+                        + ", ".join(PROFILES) + ")")
+    q.set_defaults(func=cmd_bench_qp)
