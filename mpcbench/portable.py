@@ -17,12 +17,13 @@ random search branches on it, and a chaotic closed loop amplifies it (SSA's per-
 by up to 50 %).
 
 ``--portable`` runs the command again in a fresh process whose environment fixes all four to
-what every x86-64 CPU has: numba kernels for the ``generic`` target, OpenBLAS's ``Prescott``
-kernels on one thread, numpy's baseline loops (every dispatched extension disabled), and
-libm's baseline variants. The same command and library set then runs the same instructions on
-any x86-64 CPU. Worker processes inherit the environment; Dask workers started elsewhere do
-not (start them with the environment :func:`portable_environment` gives). Its cost is measured
-by ``mpcbench bench portable``.
+what every x86-64 CPU that numpy 2 runs on has (x86-64-v2: SSE4.2): numba kernels for the
+``generic`` target, OpenBLAS's ``Nehalem`` kernels on one thread (its ``Prescott`` ones, SSE3,
+cost SSA's loop a fifth to two thirds more, measured), numpy's baseline loops (every dispatched
+extension disabled), and libm's baseline variants. The same command and library set then runs
+the same instructions on any such CPU. Worker processes inherit the environment; Dask workers
+started elsewhere do not (start them with the environment :func:`portable_environment` gives).
+Its cost is measured by ``mpcbench bench portable``.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def portable_environment() -> dict[str, str]:
     return {
         MARKER: "1",
         "NUMBA_CPU_NAME": "generic",
-        "OPENBLAS_CORETYPE": "Prescott",
+        "OPENBLAS_CORETYPE": "Nehalem",
         "OPENBLAS_NUM_THREADS": "1",
         "NPY_DISABLE_CPU_FEATURES": " ".join(_numpy_dispatched()),
         "GLIBC_TUNABLES": "glibc.cpu.hwcaps=" + ",".join(f"-{f}" for f in _GLIBC_OFF),

@@ -12,9 +12,10 @@ or loads every kernel:
 ``portable``
     :func:`mpcbench.portable.portable_environment` (``--portable``): what every x86-64 CPU runs.
 
-Reported: each run's RMSE (the position error's, as a hexadecimal float: equal means equal bits),
-whether the first two agree (if not, the host's code paths decide the last bits), and the wall
-time of each flight against native, as a ratio in the same run.
+Reported: each run's RMSE (the position error's, as a hexadecimal float: equal means equal bits;
+a repeat in the same environment must give the same bits), whether the first two agree (if not,
+the host's code paths decide the last bits), and the wall time of each flight against native, as
+a ratio in the same run: the modes interleaved three times, the least time of each flight kept.
 """
 
 from __future__ import annotations
@@ -70,13 +71,28 @@ def _fly(env: dict[str, str], duration: float, seeds: tuple[int, ...]) -> dict:
     return json.loads(line[-1].removeprefix("RESULT "))
 
 
-def bench_portable(duration: float = 10.0, seeds: tuple[int, ...] = (0, 1, 2)) -> str:
-    """Fly the loops in every mode of :data:`MODES`; a markdown report (see the module doc)."""
+def bench_portable(duration: float = 10.0, seeds: tuple[int, ...] = (0, 1, 2),
+                   repeat: int = 3) -> str:
+    """Fly the loops in every mode of :data:`MODES`, the modes interleaved ``repeat`` times (the
+    machine's load moves in between), the least wall time of each flight kept; a markdown report
+    (see the module doc)."""
     modes = {**MODES, "portable": portable_environment()}
-    results = {mode: _fly(env, duration, seeds) for mode, env in modes.items()}
+    results: dict[str, dict] = {}
+    for _ in range(repeat):
+        for mode, env in modes.items():
+            got = _fly(env, duration, seeds)
+            if mode not in results:
+                results[mode] = got
+                continue
+            for run, r in got.items():  # the same bits every time; the least time kept
+                if r["rmse"] != results[mode][run]["rmse"]:
+                    raise RuntimeError(f"{mode}, {run}: another RMSE on a repeat in the same "
+                                       f"environment ({r['rmse']} against "
+                                       f"{results[mode][run]['rmse']})")
+                results[mode][run]["wall"] = min(results[mode][run]["wall"], r["wall"])
     runs = list(results["native"])
     lines = [f"# bench portable: tuned-attitude cascade, helix, {duration:g} s, one process per "
-             f"mode", "",
+             f"mode and repeat ({repeat}, interleaved; least wall time)", "",
              "| run | " + " | ".join(f"{m}: RMSE (hex)" for m in modes) + " | "
              + " | ".join(f"{m}: wall / native" for m in list(modes)[1:]) + " |",
              "|---|" + "---|" * (2 * len(modes) - 1)]
@@ -92,5 +108,5 @@ def bench_portable(duration: float = 10.0, seeds: tuple[int, ...] = (0, 1, 2)) -
                   f"({', '.join(same) or 'none'}): the host CPU's code paths "
                   f"{'do not ' if len(same) == len(runs) else ''}decide the last bits here",
               f"portable mode's cost: {total['portable'] / total['native']:.2f} x the native "
-              f"wall time over every flight (target: a few percent)", ""]
+              f"wall time over every flight", ""]
     return "\n".join(lines)

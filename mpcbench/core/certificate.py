@@ -34,8 +34,11 @@ problem, ``scipy.optimize.nnls``); every other row gets ``y_i = 0``. The certifi
 
 Cost: the residuals are one compiled pass over H and A (:func:`_dense_residuals`,
 :func:`_csc_residuals`; written by hand because three separate NumPy products and their norms
-cost about 15 us on the seed's 30 x 60 QP, over the 5 us budget of a certificate): about 2 us
-there, shown by ``mpcbench bench-qp`` (``certificate_median_us``).
+cost about 15 us on the seed's 30 x 60 QP, over the 5 us budget of a certificate): about 1.2 us
+there, about 3 us with the call around it, shown by ``mpcbench bench-qp`` (its "Certificate"
+line). The kernels' sums may be reassociated (numba's ``fastmath={"reassoc"}``: vectorised
+reductions, 2.1 -> 1.2 us), so the residuals' last bits depend on the CPU's vector width, as the
+solvers' own do; ``mpcbench --portable`` fixes that too (``docs/reproducibility.md``).
 """
 
 from __future__ import annotations
@@ -117,7 +120,7 @@ _INF = math.inf
 _MISSING = (_INF, _INF, _INF, _INF, _INF, _INF)
 
 
-@numba.njit(cache=True, boundscheck=False)
+@numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
 def _finish(Ax, lb, ub, y, Hx, g, ATy, x):  # pragma: no cover - compiled
     """The residuals and scales from the products ``A x``, ``H x`` and ``A'y`` (``y`` already
     projected onto the dual cone)."""
@@ -148,11 +151,18 @@ def _finish(Ax, lb, ub, y, Hx, g, ATy, x):  # pragma: no cover - compiled
     sd = 0.0
     xhx = 0.0
     gx = 0.0
+    chk = 0.0  # a sum, so that a NaN anywhere shows (max() drops a NaN argument)
     for j in range(Hx.shape[0]):
-        rd = max(rd, abs(Hx[j] + g[j] + ATy[j]))
+        r = Hx[j] + g[j] + ATy[j]
+        chk += r
+        rd = max(rd, abs(r))
         sd = max(sd, abs(Hx[j]), abs(g[j]), abs(ATy[j]))
         xhx += x[j] * Hx[j]
         gx += g[j] * x[j]
+    for i in range(Ax.shape[0]):
+        chk += Ax[i]
+    if not np.isfinite(chk):  # a non-finite x or y: no certificate (the caller decides)
+        rd = np.inf
     rg = abs(xhx + gx + supp)
     sg = max(abs(xhx), abs(gx), ssupp)
     return rp, rd, rg, sp_, sd, sg
@@ -170,32 +180,69 @@ def _project(y, lb, ub):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True, boundscheck=False)
+@numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
 def _dense_residuals(H, g, A, lb, ub, x, y):  # pragma: no cover - compiled
-    """:func:`_finish` for dense ``H`` (n, n) and ``A`` (m, n), any memory layout."""
+    """:func:`_finish`'s residuals for dense ``H`` (n, n) and ``A`` (m, n) in one pass over each
+    (the projection of ``y`` inline: no temporary but the two gradients)."""
     n = x.shape[0]
     m = y.shape[0]
-    yp = _project(y, lb, ub)
-    Hx = np.zeros(n)
+    Hx = np.empty(n)
     for i in range(n):
         s = 0.0
         for j in range(n):
             s += H[i, j] * x[j]
         Hx[i] = s
-    Ax = np.zeros(m)
     ATy = np.zeros(n)
+    rp = 0.0
+    sp_ = 0.0
+    supp = 0.0
+    ssupp = 0.0
+    chk = 0.0
     for i in range(m):
-        s = 0.0
-        v = yp[i]
+        v = y[i]
+        lo = lb[i]
+        hi = ub[i]
+        if (v > 0.0 and hi == np.inf) or (v < 0.0 and lo == -np.inf):
+            v = 0.0
+        a = 0.0
         for j in range(n):
-            a = A[i, j]
-            s += a * x[j]
-            ATy[j] += a * v
-        Ax[i] = s
-    return _finish(Ax, lb, ub, yp, Hx, g, ATy, x)
+            aij = A[i, j]
+            a += aij * x[j]
+            ATy[j] += aij * v
+        chk += a
+        c = a
+        if a < lo:
+            rp = max(rp, lo - a)
+            c = lo
+        elif a > hi:
+            rp = max(rp, a - hi)
+            c = hi
+        sp_ = max(sp_, abs(a), abs(c))
+        if v > 0.0:
+            t = hi * v
+            supp += t
+            ssupp += abs(t)
+        elif v < 0.0:
+            t = lo * v
+            supp += t
+            ssupp += abs(t)
+    rd = 0.0
+    sd = 0.0
+    xhx = 0.0
+    gx = 0.0
+    for j in range(n):
+        r = Hx[j] + g[j] + ATy[j]
+        chk += r
+        rd = max(rd, abs(r))
+        sd = max(sd, abs(Hx[j]), abs(g[j]), abs(ATy[j]))
+        xhx += x[j] * Hx[j]
+        gx += g[j] * x[j]
+    if not np.isfinite(chk):  # a non-finite x or y (max() drops a NaN argument)
+        rd = np.inf
+    return rp, rd, abs(xhx + gx + supp), sp_, sd, max(abs(xhx), abs(gx), ssupp)
 
 
-@numba.njit(cache=True, boundscheck=False)
+@numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
 def _csc_residuals(hp, hi, hd, g, ap, ai, ad, lb, ub, x, y):  # pragma: no cover - compiled
     """:func:`_finish` for CSC ``H`` (every stored entry, both triangles) and CSC ``A``."""
     n = x.shape[0]
@@ -278,24 +325,25 @@ def certify(qp, x, y=None, *, active_tol: float = ACTIVE_TOL) -> Certificate:
 
     ``y`` is the solver's (see the module doc for the sign convention); ``None``, or one of
     another length or with a non-finite entry, is replaced by :func:`estimate_duals`
-    (``duals = "estimated"``). A missing or non-finite ``x`` (entries beyond about 1e154 count as
-    non-finite, as in :meth:`mpcbench.Backend.solve`) gives residuals of ``inf``.
+    (``duals = "estimated"``). A missing or non-finite ``x`` gives residuals of ``inf``.
     """
-    given = "solver" if y is not None else "estimated"
     if x is None:
-        return Certificate(*_MISSING, given)
-    if type(x) is not np.ndarray or x.dtype != _F64:
-        x = np.asarray(x, dtype=np.float64)
-    if x.shape != (qp.n,):
-        x = x.reshape(-1)
+        return Certificate(*_MISSING, "solver" if y is not None else "estimated")
+    if type(x) is not np.ndarray or x.dtype is not _F64 or x.shape != (qp.n,):
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
         if x.shape != (qp.n,):
-            return Certificate(*_MISSING, given)
-    if not math.isfinite(x.dot(x)):
-        return Certificate(*_MISSING, given)
-    yy = y if (type(y) is np.ndarray and y.dtype == _F64 and y.shape == (qp.m,)
-               and math.isfinite(y.dot(y))) else _usable_duals(y, qp.m)
+            return Certificate(*_MISSING, "solver" if y is not None else "estimated")
     source = "solver"
-    if yy is None:
-        yy, source = estimate_duals(qp, x, active_tol), "estimated"
-    rp, rd, rg, sp_, sd, sg = _residuals(qp, x, yy)
+    if type(y) is not np.ndarray or y.dtype is not _F64 or y.shape != (qp.m,):
+        y = _usable_duals(y, qp.m)
+        if y is None:  # none given, or unusable: fitted to a finite x
+            if not math.isfinite(x.dot(x)):
+                return Certificate(*_MISSING, "estimated")
+            y, source = estimate_duals(qp, x, active_tol), "estimated"
+    rp, rd, rg, sp_, sd, sg = _residuals(qp, x, y)
+    if not math.isfinite(rp + rd + rg):  # a non-finite x or y (the fast path checks neither)
+        if not math.isfinite(x.dot(x)):
+            return Certificate(*_MISSING, source)
+        y, source = estimate_duals(qp, x, active_tol), "estimated"
+        rp, rd, rg, sp_, sd, sg = _residuals(qp, x, y)
     return Certificate(rp, rd, rg, sp_, sd, sg, source)

@@ -1,0 +1,102 @@
+"""The numbers the README's results sections quote are the results files' numbers at this commit:
+each quoted table row and range is computed here from the committed CSV it comes from and must
+appear in the README as written (regenerate the results and the README together)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+RESULTS = ROOT / "results"
+
+
+def _g(v: float, digits: int = 2) -> str:
+    return f"{v:.{digits}g}"
+
+
+def optimiser_cell(summary: pd.DataFrame, runs: pd.DataFrame, preset: str, backend: str) -> str:
+    """One cell of the optimiser table: max position error / settling / runtime, with the
+    95 % interval over seeds, or where and how many runs diverged."""
+    row = summary[(summary.preset == preset) & (summary.backend == backend)
+                  & (summary.scenario == "helix")].iloc[0]
+    mine = runs[(runs.preset == preset) & (runs.backend == backend) & (runs.scenario == "helix")]
+    n, done = len(mine), int((mine.status == "completed").sum())
+    ends = sorted(mine[mine.status != "completed"].t_end)
+    if done == 0:
+        at = _g(ends[0]) if len(ends) == 1 else f"{_g(min(ends))}-{_g(max(ends))}"
+        return f"diverges ({n}/{n}) at {at} s" if n > 1 else f"diverges at {at} s"
+
+    def pm(col: str, digits: int = 2) -> str:
+        v, ci = row[col], row.get(f"{col}_ci95", math.nan)
+        return f"{_g(v, digits)} ± {_g(ci)}" if n > 1 and math.isfinite(ci) else _g(v, digits)
+
+    settle = "never settles" if not math.isfinite(row.settling_time) \
+        else f"{pm('settling_time', 3)} s"
+    text = f"{pm('max_position_error')} m / {settle} / {_g(1e3 * row.solve_time_mean)} ms"
+    if done < n:
+        text = (f"{done} of {n} runs complete ({n - done} diverge at "
+                f"{' and '.join(_g(t) for t in ends)} s): ") + text
+    return text
+
+
+OPTIMISER_ROWS = {"GA (1120 evaluations)": ("ga", "~1.8 m / >15 s / 152 ms"),
+                  "PSO (1120 evaluations)": ("pso", "~0.9 m / ~8 s / 81 ms"),
+                  "SSA (1120 evaluations)": ("ssa", "~0.4 m / ~5 s / 75 ms"),
+                  "hold (no optimiser)": ("hold", "not compared"),
+                  "DAQP (exact)": ("daqp", "not compared")}
+
+
+def optimiser_rows() -> list[str]:
+    summary = pd.read_csv(RESULTS / "optimisers" / "summary.csv")
+    runs = pd.read_csv(RESULTS / "optimisers" / "runs.csv")
+    return [f"| {label} | {seed} | {optimiser_cell(summary, runs, 'tuned-attitude', b)} | "
+            f"{optimiser_cell(summary, runs, 'tuned', b)} |"
+            for label, (b, seed) in OPTIMISER_ROWS.items()]
+
+
+def horizon_ranges() -> list[str]:
+    fit = pd.read_csv(RESULTS / "horizon" / "open-loop" / "horizon_fit.csv")
+    fit["nc"] = fit["nc"].astype(str)
+    five = fit[(fit.formulation == "condensed") & (fit.nc == "5")].exponent
+    staged = fit[(fit.formulation == "sparse") & (fit.nc == "Np")
+                 & fit.backend.isin(["riccati", "piqp", "hpipm", "qpalm", "clarabel", "osqp"])]
+    return [f"every backend's growth exponent is {five.min():.2f} to {five.max():.2f}",
+            f"(exponents {staged.exponent.min():.2f}-{staged.exponent.max():.2f} for `riccati`"]
+
+
+VERDICT_BACKENDS = ("daqp", "piqp", "qpalm", "osqp", "clarabel", "proxqp", "highs", "hpipm",
+                    "qpsolvers:cvxopt")
+
+
+def verdict_rows() -> list[str]:
+    s = pd.read_csv(RESULTS / "qpsets" / "problems_summary.csv")
+    rows = []
+    for b in VERDICT_BACKENDS:
+        g = s[s.backend == b].set_index("setting")
+        cells = [f"{100 * g.loc[k, 'success_rate']:.0f} % ({g.loc[k, 'time_ratio']:.3g})"
+                 for k in ("default", "low", "mid", "high")]
+        rows.append(f"| `{b}` | " + " | ".join(cells) + " |")
+    return rows
+
+
+def agreement_rows() -> list[str]:
+    a = pd.read_csv(RESULTS / "qpsets" / "agreement.csv")
+    rows = []
+    for solver, g in a.groupby("solver", sort=True):
+        g = g.set_index("setting")
+        cells = [f"{100 * g.loc[k, 'mpcbench_success']:.0f} / "
+                 f"{100 * g.loc[k, 'qpbenchmark_success']:.0f}" for k in ("low", "mid", "high")]
+        rows.append(f"| {solver} | " + " | ".join(cells) + " |")
+    return rows
+
+
+@pytest.mark.parametrize("make", [optimiser_rows, horizon_ranges, verdict_rows, agreement_rows])
+def test_readme_quotes_the_results_files(make):
+    missing = [line for line in make() if line not in README]
+    assert not missing, "README.md differs from the results files; expected:\n" \
+        + "\n".join(missing)
