@@ -65,8 +65,14 @@ def horizon_ranges() -> list[str]:
     five = fit[(fit.formulation == "condensed") & (fit.nc == "5")].exponent
     staged = fit[(fit.formulation == "sparse") & (fit.nc == "Np")
                  & fit.backend.isin(["riccati", "piqp", "hpipm", "qpalm", "clarabel", "osqp"])]
-    return [f"every backend's growth exponent is {five.min():.2f} to {five.max():.2f}",
-            f"(exponents {staged.exponent.min():.2f}-{staged.exponent.max():.2f} for `riccati`"]
+    return [f"every backend's growth exponent is {_f2(five.min())} to {_f2(five.max())}",
+            f"(exponents {_f2(staged.exponent.min())}-{_f2(staged.exponent.max())} for `riccati`"]
+
+
+def _f2(v: float) -> str:
+    """Two decimals, with no negative zero (an exponent of -0.001 reads 0.00)."""
+    text = f"{v:.2f}"
+    return "0.00" if text == "-0.00" else text
 
 
 VERDICT_BACKENDS = ("daqp", "piqp", "qpalm", "osqp", "clarabel", "proxqp", "highs", "hpipm",
@@ -95,7 +101,52 @@ def agreement_rows() -> list[str]:
     return rows
 
 
-@pytest.mark.parametrize("make", [optimiser_rows, horizon_ranges, verdict_rows, agreement_rows])
+NAMES = {"daqp": "DAQP", "qpoases": "qpOASES", "piqp": "PIQP", "hpipm": "HPIPM",
+         "riccati": "riccati", "osqp": "OSQP", "clarabel": "Clarabel", "qpalm": "QPALM",
+         "proxqp": "ProxQP", "highs": "HiGHS"}
+HORIZON_COLUMNS = (("daqp", "condensed"), ("qpoases", "condensed"), ("piqp", "sparse"),
+                   ("hpipm", "sparse"), ("riccati", "sparse"), ("osqp", "sparse"))
+HORIZON_ROWS = (("5", 20), ("5", 100), ("5", 400), ("Np", 20), ("Np", 50), ("Np", 100),
+                ("Np", 400))
+
+
+def _step_cell(row) -> str:
+    """A median MPC step in ms, or why there is none (a configuration over its budget keeps the
+    median of the steps it finished)."""
+    v = row.step_median_us / 1e3
+    if row.status == "ok":
+        return f"{v:.3g}"
+    if row.status.startswith("time_limit") and math.isfinite(v):
+        return f"{v:.3g} (time limit)"
+    return row.status.split(":")[0]
+
+
+def horizon_table() -> list[str]:
+    """Section 8's table: the median step (build + solve) per horizon, from bench-horizon."""
+    d = pd.read_csv(RESULTS / "horizon" / "open-loop" / "horizon.csv")
+    d["nc"] = d["nc"].astype(str)
+    rows = []
+    for nc, n_p in HORIZON_ROWS:
+        g = d[(d.nc == nc) & (d.Np == n_p)]
+        ok = g[g.status == "ok"]
+        best = ok.loc[ok.step_median_us.idxmin()]
+        cells = [f"{NAMES[best.backend]} {best.formulation} {best.step_median_us / 1e3:.3g}"]
+        for b, f in HORIZON_COLUMNS:
+            cells.append(_step_cell(g[(g.backend == b) & (g.formulation == f)].iloc[0]))
+        rows.append(f"| {'N_p' if nc == 'Np' else nc} | {n_p} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def uncertified_counts() -> list[str]:
+    """The closed loop's uncertified steps the README quotes (optimisers study, tuned, helix)."""
+    runs = pd.read_csv(RESULTS / "optimisers" / "runs.csv").set_index("run_id")
+    n = {b: int(runs.loc[f"mpc-smc.tuned.{b}.helix", "uncertified_steps"])
+         for b in ("piqp", "hpipm")}
+    return [f"on {n['piqp']} of PIQP's", f"and {n['hpipm']} of HPIPM's"]
+
+
+@pytest.mark.parametrize("make", [optimiser_rows, horizon_ranges, horizon_table, verdict_rows,
+                                  agreement_rows, uncertified_counts])
 def test_readme_quotes_the_results_files(make):
     missing = [line for line in make() if line not in README]
     assert not missing, "README.md differs from the results files; expected:\n" \
