@@ -21,11 +21,13 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/mpcbench run --overwrite
 
-# The gates first (lint, types), then the whole test suite.
+# The gates first (lint, types), then the whole test suite over TEST_WORKERS processes
+# (pytest-xdist; CI's machine has 2 cores).
+TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(BIN)/ruff check mpcbench solvers tests docs/plugin_example
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 bench: benchmarks
 

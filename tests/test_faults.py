@@ -281,9 +281,16 @@ def _stable(out: Path) -> pd.DataFrame:
                    ).sort_values("run_id").reset_index(drop=True)
 
 
+def _stored_count(out: Path) -> int:
+    return len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
+
+
 def test_random_kills_and_resumes_lose_and_duplicate_nothing(tmp_path):
-    """Kill -9 the runner at random moments (seeded), resume after each kill, and check the store
-    every time: whatever is stored is exactly the reference's runs, and nothing else."""
+    """Kill -9 the runner at seeded moments of the store's progress (before its first record,
+    then after a random number of new records), resume after each kill, and check the store
+    every time: whatever is stored is exactly the reference's runs, and nothing else. The kills
+    are timed by the store, not by sleeping, so they land alike on a fast or a slow machine; the
+    first comes before anything is stored, where --resume must start the study (not refuse)."""
     study = tmp_path / "kills.toml"
     study.write_text(SMC_STUDY)
     ref = tmp_path / "ref"
@@ -293,16 +300,25 @@ def test_random_kills_and_resumes_lose_and_duplicate_nothing(tmp_path):
     out = tmp_path / "out"
     rng = random.Random(20261216)
     kills = 0
-    for attempt in range(3):
-        args = ["run", str(study), "--quiet", "--out", str(out), "--workers", "2"]
-        runner = _popen(None, *args, *(["--resume"] if attempt else []), cwd=tmp_path)
-        time.sleep(rng.uniform(1.0, 5.0))
+    for new_records in [0, rng.randint(1, 3), rng.randint(1, 3)]:
+        args = ["run", str(study), "--quiet", "--out", str(out), "--workers", "2", "--resume"]
+        before = _stored_count(out)
+        runner = _popen(None, *args, cwd=tmp_path)
+        if new_records == 0:  # before the first record: while the runner starts
+            time.sleep(rng.uniform(0.0, 0.3))
+        else:
+            end = time.monotonic() + 300
+            while (runner.poll() is None and time.monotonic() < end
+                   and _stored_count(out) < before + new_records):
+                time.sleep(0.01)
         if runner.poll() is None:
             workers = _descendants(runner.pid)
             runner.kill()
             kills += 1
             assert not psutil.wait_procs(workers, timeout=15)[1]
         runner.communicate()
+        if new_records == 0:
+            assert _stored_count(out) == before == 0
         if not (out / "runs.csv").exists():
             continue
         stored = _stable(out).set_index("run_id")
@@ -312,7 +328,21 @@ def test_random_kills_and_resumes_lose_and_duplicate_nothing(tmp_path):
                   cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     pd.testing.assert_frame_equal(_stable(out), _stable(ref))
-    assert kills >= 1  # the seed above kills at least once (else the test tests nothing)
+    assert kills >= 2  # the first kill always lands (nothing can be stored in 0.3 s of start-up)
+
+
+def test_resume_with_nothing_stored_starts_the_study(tmp_path):
+    """A runner killed before it stored anything leaves no run (perhaps no folder): --resume
+    then starts the study and says so in one line."""
+    study = tmp_path / "kills.toml"
+    study.write_text(SMC_STUDY.replace('presets = ["tuned", "seed"]', 'presets = ["tuned"]')
+                     .replace("duration = 1.0", "duration = 0.2"))
+    out = tmp_path / "never-written"
+    r = _mpcbench(None, "run", str(study), "--quiet", "--out", str(out), "--resume",
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "--resume: no run of this study is stored in" in r.stderr
+    assert len(pd.read_csv(out / "runs.csv")) == 4
 
 
 # --------------------------------------------------------------- empty numba cache

@@ -51,8 +51,11 @@ def cmd_run(args) -> int:
     study = load_study(args.study)
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
     check_out(out, "--out" if args.out else "the results directory (see --out)")
-    if args.resume and not (out / "runs").is_dir():
-        raise StudyError(f"{out}: --resume given but there is no earlier run of this study there")
+    if args.resume and not any((out / "runs").glob("*.json")):
+        # an interrupted runner may have stored nothing yet (killed while it started): resuming
+        # nothing is starting, said in one line (stored runs of another study are still refused)
+        print(f"mpcbench run: --resume: no run of this study is stored in {out} yet; "
+              f"starting it", file=sys.stderr)
     if args.scheduler is not None:
         check_scheduler_reachable(args.scheduler)
     t0 = time.perf_counter()
