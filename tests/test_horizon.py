@@ -8,7 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mpcbench.bench.horizon import bench_horizon, crossovers, fit_exponents, format_horizon
+from mpcbench.bench.horizon import (
+    bench_horizon,
+    crossovers,
+    fit_exponents,
+    format_horizon,
+    plot_horizon,
+)
 from mpcbench.cli import main
 from mpcbench.study.executors import THREAD_VARIABLES, worker_threads
 
@@ -70,11 +76,25 @@ def test_an_unknown_backend_is_recorded_not_dropped():
     assert len(bad) == 2 and bad["status"].str.startswith("error").all()
 
 
+def test_a_sweep_where_every_configuration_fails_is_still_summarised(tmp_path):
+    """Every configuration failing (here: a backend that is not installed) leaves the fits, the
+    crossovers, the tables and the figure standing on NaN, each failure recorded."""
+    df = bench_horizon(["no-such-backend"], horizons=(5, 10), steps=2, cap=10.0, workers=1)
+    assert len(df) == 6 and df["status"].str.match(r"error|skipped").all()
+    fits, cross = fit_exponents(df), crossovers(df)
+    assert len(fits) == 4 and fits["exponent"].isna().all()
+    assert "no-such-backend" in format_horizon(df, fits, cross, steps=2, cap=10.0)
+    plot_horizon(df, tmp_path / "h.png")
+    assert (tmp_path / "h.png").stat().st_size > 0
+
+
 @pytest.mark.bad_input
 @pytest.mark.parametrize("argv, needle", [
     (["bench-horizon", "--horizons", "5,x"], "comma-separated integers"),
     (["bench-horizon", "--horizons", "0"], "comma-separated integers"),
     (["bench-horizon", "--backends", "nope"], "nope"),
+    (["bench-horizon", "--backends", ","], "--backends: expected comma-separated backend names"),
+    (["bench-horizon", "--backends", "daqp,nmpc-ipopt"], "nmpc-ipopt is a nonlinear program"),
 ])
 def test_bench_horizon_arguments_are_checked(argv, needle, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -13,6 +13,8 @@ import os
 import subprocess
 import sys
 import textwrap
+import zipfile
+import zlib
 from pathlib import Path
 
 import pandas as pd
@@ -252,6 +254,95 @@ def test_damaged_files_are_named_left_out_and_rerun(stored, tmp_path):
     assert not list(out.glob(".*.tmp")) and not list((out / "runs").glob(".*.tmp"))
     assert load_store(out)[1] == []
     pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
+
+
+def _damage_inside(out: Path) -> dict[str, str]:
+    """Damage that parses: 200 random bytes inside a compressed trace member (zlib's error), a
+    NaN where a completed run has its RMSE (the store writes null, never NaN), and a completed
+    run whose max_position_error is null."""
+    import random
+
+    runs = sorted(p.stem for p in (out / "runs").glob("*.json"))
+    smc = [r for r in runs if r.startswith("smc.")]
+    pso = [r for r in runs if ".pso." in r]
+    npz = out / "runs" / f"{pso[0]}.npz"
+    original = npz.read_bytes()
+    for seed in range(1000):  # bytes that break the deflate stream itself (zlib.error)
+        data = bytearray(original)
+        at = len(data) // 3
+        data[at:at + 200] = random.Random(seed).randbytes(200)
+        npz.write_bytes(bytes(data))
+        try:
+            with zipfile.ZipFile(npz) as z:
+                z.testzip()
+        except zlib.error:
+            break
+    else:
+        raise AssertionError("no seed broke the deflate stream")
+    for run_id, key, value in ((smc[0], "rmse_x", "NaN"), (smc[1], "max_position_error", "null")):
+        rec = out / "runs" / f"{run_id}.json"
+        row = json.loads(rec.read_text())
+        assert row["status"] == "completed"
+        text = json.dumps({**row, key: "@"}).replace('"@"', value)
+        rec.write_text(text)
+    return {pso[0]: "trace", smc[0]: "NaN", smc[1]: "null"}
+
+
+def test_damage_inside_a_trace_or_a_metric_is_named_and_rerun(stored, tmp_path):
+    path, out, table = stored
+    how = _damage_inside(out)
+    _rows, corrupt = load_store(out)
+    assert sorted(line.split(".json")[0].split(".npz")[0] for line in corrupt) == sorted(how)
+    for cmd in (["report", str(out)], ["frontier", str(out)]):
+        r = _cli(*cmd, cwd=tmp_path)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, (cmd, r.stderr)
+    md = (out / "frontier.md").read_text()
+    for run_id in how:  # the damaged runs are named, not silently dropped
+        assert run_id in md, md
+    before = _times(out)
+    r = _cli("run", str(path), "--out", str(out), "--resume", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    after = _times(out)
+    assert {k.rsplit(".", 1)[0] for k in after if after[k] != before.get(k)} == set(how)
+    assert load_store(out)[1] == []
+    pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
+
+
+def test_frontier_with_nothing_readable_is_one_line_and_non_zero(stored, tmp_path):
+    _path, out, _table = stored
+    for rec in (out / "runs").glob("*.json"):
+        rec.write_text("{}")
+    line = _one_line_error(_cli("frontier", str(out), cwd=tmp_path))
+    assert "nothing to draw" in line and "unreadable" in line and str(out) in line
+
+
+def test_frontier_draws_any_number_of_scenarios(tmp_path):
+    from mpcbench.study.frontier import write_frontier
+
+    scenarios = "".join(f"""
+        [[scenarios]]
+        name = "sc{i}"
+        reference = {{ name = "hover", position = [0.0, 0.0, {0.1 * (i + 1):.1f}] }}
+        """ for i in range(7))
+    path = _write(tmp_path / "many.toml", f"""
+        [study]
+        name = "many"
+        duration = 0.2
+
+        [[controllers]]
+        type = "mpc-smc"
+        presets = ["tuned"]
+        backends = ["daqp"]
+        {scenarios}
+        [[tables]]
+        name = "t"
+        metrics = ["rmse_x"]
+        """)
+    out = tmp_path / "out"
+    run_study(load_study(path), out, executor="inline", progress=False)
+    text = write_frontier(out, figures=True)
+    assert text.count("| tuned | sc") == 7
+    assert (out / "figures" / "frontier_tuned.png").stat().st_size > 0
 
 
 # ------------------------------------------------------------ a signal mid-store

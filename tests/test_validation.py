@@ -680,3 +680,32 @@ def test_a_failed_dask_connection_is_an_mpcbench_error(tmp_path):
         run_study(study, tmp_path / "o", executor="dask",
                   scheduler=f"tcp://127.0.0.1:{_closed_port()}", progress=False)
     assert "\n" not in str(exc.value)
+
+
+# ------------------------------------------------------------------------ bounded grids
+@pytest.mark.bad_input
+def test_more_seeds_than_a_sweep_has_points_are_refused():
+    _fails(_study(study=f"seeds = {list(range(1001))}"),
+           "study.seeds: expected at most 1000 seeds, got 1001")
+
+
+@pytest.mark.bad_input
+def test_a_study_above_the_run_limit_is_refused_with_the_count_and_the_flag(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(_study(controller='type = "mpc-smc"\nbackends = ["daqp", "osqp", "clarabel"]'))
+    r = _cli("run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--max-runs", "2",
+             cwd=tmp_path)
+    _one_line_exit_2(r, "3 runs, more than the limit of 2; give --max-runs 3")
+    assert not (tmp_path / "o").exists()
+    r = _cli("run", str(path), "--out", str(tmp_path / "o"), "--max-runs", "0", cwd=tmp_path)
+    _one_line_exit_2(r, "--max-runs: expected a positive integer, got '0'")
+
+
+@pytest.mark.bad_input
+def test_a_flight_of_more_plant_steps_than_the_limit_is_refused(tmp_path):
+    _fails(_study(study="dt = 1e-9"), "study.duration: expected at most 2000000 plant steps")
+    r = _cli("simulate", "--dt", "1e-300", "--duration", "1", cwd=tmp_path)
+    _one_line_exit_2(r, "--duration 1 --dt 1e-300: 1e+300 plant steps, expected at most 2000000")
+    (tmp_path / "file").write_text("")
+    r = _cli("simulate", "--duration", "0.1", "--out", str(tmp_path / "file" / "o"), cwd=tmp_path)
+    _one_line_exit_2(r, "--out")  # checked before the flight, not after it

@@ -127,6 +127,11 @@ def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
     return row
 
 
+#: the numbers a configuration that finished reports
+MEASURED = ("n", "m", "qp_bytes", "steps_done", "failures", "build_median_us", "solve_median_us",
+            "step_median_us", "step_p95_us", "violation_max")
+
+
 def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[int] = HORIZONS,
                   steps: int = 50, cap: float = 5.0, workers: int = 2,
                   progress=None) -> pd.DataFrame:
@@ -181,7 +186,11 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
                                              f"({str(row.get('status')).split(':')[0]})"}
                     if progress is not None:
                         progress(done[later])
-    return pd.DataFrame([done[job] for job in jobs])
+    df = pd.DataFrame([done[job] for job in jobs])
+    for c in MEASURED:  # a configuration that failed has none of them: NaN, so that a sweep in
+        if c not in df:  # which every configuration failed still fits, tabulates and plots
+            df[c] = np.nan
+    return df
 
 
 def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float) -> dict:
@@ -256,6 +265,12 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
             ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
         ax.axhline(1e4, color="grey", lw=0.8, ls=":")
         ax.text(df["Np"].min(), 1.1e4, "Ts = 10 ms", fontsize=8, color="grey")
+        if not np.isfinite(df[df.nc == nc]["step_median_us"].astype(float)).any():
+            # nothing finished in this panel: axes a log scale can take, and say so
+            ax.set_xlim(0.8 * df["Np"].min(), 1.25 * df["Np"].max())
+            ax.set_ylim(1e1, 1e6)
+            ax.text(0.5, 0.5, "no configuration finished", transform=ax.transAxes,
+                    ha="center", color="grey")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("prediction horizon N_p")

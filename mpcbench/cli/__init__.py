@@ -23,6 +23,10 @@ from mpcbench.cli.arguments import (
 )
 from mpcbench.errors import MpcbenchError, StudyError
 
+#: the most runs ``mpcbench run`` starts without ``--max-runs``
+MAX_RUNS = 5000
+
+
 #: where ``mpcbench run`` writes without ``--out``: ``out/<study name>`` in the current directory
 #: (the committed tables under ``results/`` are rewritten only on purpose, by ``make studies``)
 DEFAULT_OUT = Path("out")
@@ -49,6 +53,10 @@ def cmd_run(args) -> int:
     if args.out is not None and not args.out.strip():
         raise MpcbenchError("--out: expected a directory, got an empty path")
     study = load_study(args.study)
+    n_runs = len(study.runs())
+    if n_runs > args.max_runs:
+        raise StudyError(f"{args.study}: {n_runs} runs, more than the limit of {args.max_runs}; "
+                         f"give --max-runs {n_runs} to run them all")
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
     check_out(out, "--out" if args.out else "the results directory (see --out)")
     if args.resume and not any((out / "runs").glob("*.json")):
@@ -111,6 +119,14 @@ def cmd_frontier(args) -> int:
 
 def cmd_simulate(args) -> int:
     from mpcbench.study.single import single_run
+    from mpcbench.study.values import MAX_PLANT_STEPS
+
+    if args.duration / args.dt > MAX_PLANT_STEPS:
+        raise MpcbenchError(f"--duration {args.duration:g} --dt {args.dt:g}: "
+                            f"{args.duration / args.dt:.3g} plant steps, expected at most "
+                            f"{MAX_PLANT_STEPS} (a longer --dt or a shorter --duration)")
+    if args.out is not None:
+        check_out(Path(args.out), "--out")
 
     single_run(controller=args.controller, gains=args.gains, reference=args.reference,
                disturbance=args.disturbance, kappa=args.kappa, duration=args.duration, dt=args.dt,
@@ -216,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the study)")
     r.add_argument("--overwrite", action="store_true",
                    help="delete the runs stored in --out and run the study again")
+    r.add_argument("--max-runs", type=positive_int, default=MAX_RUNS, metavar="N",
+                   help=f"refuse a study of more than N runs (default {MAX_RUNS}: a grid that "
+                        f"large is more often a mistake than a plan)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from mpcbench.cli.arguments import positive_float, positive_int, workers
+from mpcbench.errors import MpcbenchError
 
 __all__ = ["add_parser", "cmd_bench_horizon"]
 
@@ -24,6 +25,7 @@ def _horizons(text: str) -> tuple[int, ...]:
 
 
 def cmd_bench_horizon(args) -> int:
+    from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import solver_class
     from mpcbench.bench.horizon import (
         bench_horizon,
@@ -35,10 +37,17 @@ def cmd_bench_horizon(args) -> int:
     from mpcbench.cli.arguments import check_out
 
     names = None
-    if args.backends:
+    if args.backends is not None:
         names = [n.strip().lower() for n in args.backends.split(",") if n.strip()]
+        if not names:
+            raise MpcbenchError(f"--backends: expected comma-separated backend names, got "
+                                f"{args.backends!r}")
         for n in names:
-            solver_class(n).check_installed()
+            cls = solver_class(n)
+            cls.check_installed()
+            if cls.kind is not Kind.EXACT_QP:
+                raise MpcbenchError(f"--backends: {n} is a {cls.kind.value} backend; "
+                                    f"bench-horizon times exact QP backends")
     out = Path(args.out) if args.out else None
     if out is not None:
         check_out(out, "--out")

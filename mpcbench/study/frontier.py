@@ -35,6 +35,8 @@ __all__ = ["frontier_table", "smallest_budgets", "write_frontier"]
 KNOBS = ("evaluations", "population", "use_warm_start", "time_limit", "eps_abs", "eps_rel",
          "max_iter", "tol_gap_abs", "tol_gap_rel", "tol_feas", "iter_limit")
 METAHEURISTICS = ("ssa", "ga", "pso")
+#: one marker per scenario in the figures (repeating after 12 scenarios)
+_MARKERS = "osD^vP*Xhp<>"
 
 
 def _period(r: dict[str, Any], spec: dict[str, Any]) -> float:
@@ -52,11 +54,11 @@ def _period(r: dict[str, Any], spec: dict[str, Any]) -> float:
         return math.nan
 
 
-def _runs(out: Path) -> pd.DataFrame:
+def _runs(rows: dict[str, dict]) -> pd.DataFrame:
+    """One row per stored run record (``rows``, from :func:`load_store`)."""
     from mpcbench.backends.registry import solver_class
     from mpcbench.errors import MpcbenchError
 
-    rows, _ = load_store(out)
     recs: list[dict[str, Any]] = []
     for r in rows.values():
         spec = r.get("spec") or {}
@@ -87,7 +89,10 @@ def _runs(out: Path) -> pd.DataFrame:
 
 def frontier_table(out: Path) -> pd.DataFrame:
     """The ``frontier.csv`` table of the runs stored under ``out`` (see the module doc)."""
-    runs = _runs(Path(out))
+    return _table(_runs(load_store(Path(out))[0]))
+
+
+def _table(runs: pd.DataFrame) -> pd.DataFrame:
     if runs.empty:
         return runs
     keys = ["preset", "scenario", "label"]
@@ -162,7 +167,8 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     backends = sorted(df["backend"].unique())
     colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(backends)}
-    markers = dict(zip(sorted(df["scenario"].unique()), "osD^v", strict=False))
+    markers = {sc: _MARKERS[i % len(_MARKERS)]
+               for i, sc in enumerate(sorted(df["scenario"].unique()))}
     for ax, metric, name in ((axes[0], "rmse_norm", "closed-loop RMSE norm (m), completed runs"),
                              (axes[1], "cost_gap_median", "median cost gap")):
         for _, r in df.iterrows():
@@ -196,12 +202,23 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
 def write_frontier(out: Path, figures: bool = True) -> str:
     """Write ``frontier.csv``, ``frontier.md`` and the figures for the study stored in ``out``;
     return the markdown."""
+    from mpcbench.errors import MpcbenchError, StudyError
+    from mpcbench.study.parse import load_study
+    from mpcbench.study.report import _store_section
+    from mpcbench.study.storage import runs_table
+
     out = Path(out)
-    table = frontier_table(out)
-    if table.empty:
-        text = "# Accuracy-time frontier\n\nNo runs stored.\n"
-        (out / "frontier.md").write_text(text)
-        return text
+    rows, corrupt = load_store(out)
+    table = _table(_runs(rows))
+    if table.empty:  # nothing to draw: say why in one line (damaged records are named)
+        why = (f"; {len(corrupt)} unreadable, first {corrupt[0]}" if corrupt else "")
+        raise StudyError(f"{out}: nothing to draw, no readable run stored{why}")
+    try:  # the runs the study defines, to name the missing ones (as the report does)
+        study = load_study(out / "study.toml")
+        store = _store_section(out, study, runs_table(rows), corrupt)
+    except MpcbenchError:  # e.g. a backend it names is not installed here: the damaged only
+        store = ["## Runs not in the tables", ""] + [f"- unreadable, left out: `{line}`"
+                                                     for line in corrupt] + [""] if corrupt else []
     table.to_csv(out / "frontier.csv", index=False)
     small = smallest_budgets(table)
     lines = ["# Accuracy-time frontier", "",
@@ -238,6 +255,7 @@ def write_frontier(out: Path, figures: bool = True) -> str:
             _num(r["cost_gap_median"]), _num(r["hold_gap_median"]),
             _num(r["solve_time_median"], scale=1e3), _num(r["solve_time_p95"], scale=1e3),
             _num(r["evaluations_mean"], ".0f")]) + " |")
+    lines += ["", *store] if store else []
     text = "\n".join(lines) + "\n"
     (out / "frontier.md").write_text(text)
     if figures:

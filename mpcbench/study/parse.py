@@ -35,6 +35,8 @@ from mpcbench.study.schema import (
     sweep_label,
 )
 from mpcbench.study.values import (
+    MAX_PLANT_STEPS,
+    SWEEP_MAX_POINTS,
     Ctx,
     check_keys,
     distinct,
@@ -222,12 +224,17 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         ctx.fail("study.description", "a string", description)
     duration = number(ctx, "study.duration", st["duration"], positive=True)
     dt = number(ctx, "study.dt", st.get("dt", 1e-3), positive=True)
+    if duration / dt > MAX_PLANT_STEPS:
+        ctx.fail("study.duration", f"at most {MAX_PLANT_STEPS} plant steps of study.dt = {dt:g} s "
+                 f"(a longer dt or a shorter duration)", duration)
     seeds = st.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds \
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
         ctx.fail("study.seeds", "a non-empty list of non-negative integers", seeds)
     if len(set(seeds)) != len(seeds):
         ctx.fail("study.seeds", "distinct seeds", seeds)
+    if len(seeds) > SWEEP_MAX_POINTS:  # as a sweep's points: a grid axis of at most 1000
+        ctx.fail("study.seeds", f"at most {SWEEP_MAX_POINTS} seeds", len(seeds))
     time_limit = st.get("time_limit")
     if time_limit is not None:
         time_limit = number(ctx, "study.time_limit", time_limit, positive=True)

@@ -20,6 +20,7 @@ import math
 import os
 import socket
 import zipfile
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -89,6 +90,8 @@ def _parse_row(text: str | bytes) -> dict:
 #: time_limit) and the runner's (error: the run failed outside the simulation; crashed: its
 #: process died)
 STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", "crashed")
+#: the metrics every completed run has, finite (its metric window lies inside the flight)
+_COMPLETED_FINITE = ("rmse_x", "rmse_y", "rmse_z", "max_position_error")
 _TEXT = {"run_id", "controller", "preset", "backend", "scenario", "status", "reason", "traceback",
          "spec_hash"}
 
@@ -118,6 +121,13 @@ def _check_row(row: Any, run_id: str) -> None:
                 raise ValueError("'spec' is not a JSON object")
         elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise ValueError(f"metric '{key}' is {value!r}, not a number")
+        elif isinstance(value, float) and math.isnan(value):  # the store writes NaN as null
+            raise ValueError(f"metric '{key}' is NaN, which the store never writes (null)")
+    if row["status"] == "completed":  # a completed flight has its tracking errors
+        for key in _COMPLETED_FINITE:
+            value = row.get(key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"completed run without a finite '{key}' ({value!r})")
 
 
 def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
@@ -149,8 +159,8 @@ def _trace_problem(path: Path) -> str | None:
     try:
         with zipfile.ZipFile(path) as z:
             bad = z.testzip()
-    except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
-        return f"not a readable trace ({exc})"
+    except (OSError, zipfile.BadZipFile, EOFError, ValueError, zlib.error) as exc:
+        return f"not a readable trace ({type(exc).__name__}: {exc})"
     return f"member {bad} is damaged" if bad else None
 
 
@@ -272,5 +282,5 @@ def load_trace(out: Path, run_id: str) -> dict[str, np.ndarray] | None:
     try:
         with np.load(p, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error):
         return None

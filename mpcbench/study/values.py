@@ -105,6 +105,9 @@ def named_table(ctx, key, v, default_name=None):
 
 #: the most runs-per-backend points a sweep may define
 SWEEP_MAX_POINTS = 1000
+#: the most plant steps one flight may take (duration / dt): its log holds about 40 numbers per
+#: step, so 2 million steps (2000 s at 1 ms) are about 0.6 GB
+MAX_PLANT_STEPS = 2_000_000
 
 
 def sweep_table(ctx: Ctx, key: str, sweep: Any, ctype) -> dict[str, tuple]:
