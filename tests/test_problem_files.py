@@ -86,6 +86,8 @@ def test_a_pickled_payload_is_refused_and_never_runs(tmp_path):
     ({"P": np.eye(2), "q": np.zeros(2), "extra": np.zeros(1)}, "expected only P, q"),
     ({"q": np.zeros(2)}, "expected the members P and q"),
     ({"P": np.eye(3), "q": np.zeros(2)}, "H must"),
+    ({"P": np.eye(2) * (1 + 1j), "q": np.zeros(2)}, "member 'P': complex entries"),
+    ({"P": np.eye(2), "q": np.array(["a", "b"])}, "member 'q': dtype <U1; expected real"),
 ])
 def test_malformed_problem_files_are_one_line_errors(tmp_path, members, fragment):
     p = _npz(tmp_path / "bad.npz", {k: _npy(v) for k, v in members.items()})
@@ -151,3 +153,52 @@ def test_bound_rows_intersect_every_row_of_a_variable():
             want_lo[j], want_hi[j] = max(want_lo[j], lo), min(want_hi[j], hi)
         assert np.array_equal(lbx, want_lo) and np.array_equal(ubx, want_hi), trial
         assert set(br.general) == {i for i, r in enumerate(A) if np.count_nonzero(r) > 1}
+
+
+def _header_claiming(shape: tuple[int, ...], data: bytes) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False,
+                                               "shape": shape})
+    return buf.getvalue() + data
+
+
+@pytest.mark.bad_input
+def test_damaged_or_oversized_problem_files_are_refused_before_allocating(tmp_path):
+    def refused(name: str, members: dict[str, bytes], fragment: str, **kw) -> None:
+        p = _npz(tmp_path / name, members)
+        with pytest.raises(ProblemError, match=fragment) as exc:
+            load_qp_file(p, **kw)
+        assert str(exc.value).startswith(str(p)) and "\n" not in str(exc.value)
+
+    P, q = _npy(np.eye(2)), _npy(np.zeros(2))
+    # a header claiming 10^12 elements: refused from the header, nothing allocated
+    refused("claims.npz", {"P": _header_claiming((10**6, 10**6), b"\0" * 64), "q": q},
+            r"member 'P': its header claims shape \(1000000, 1000000\)")
+    refused("short.npz", {"P": _header_claiming((2, 2), b"\0" * 8), "q": q}, "holds 8 bytes")
+    # a member cut short inside a compressed archive
+    good = tmp_path / "good.npz"
+    with zipfile.ZipFile(good, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("P.npy", _npy(np.random.default_rng(0).normal(size=(40, 40))))
+        z.writestr("q.npy", q)
+    data = good.read_bytes()
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(data[:200] + data[600:])
+    with pytest.raises(ProblemError, match=r"cut\.npz: not a readable \.npz archive"):
+        load_qp_file(cut)
+    # more variables than the limit: refused before P is read
+    refused("wide.npz", {"P": P, "q": _npy(np.zeros(30))}, "30 variables, more than "
+            "--max-variables 20", max_variables=20)
+
+
+def test_a_large_problem_has_sparse_bound_rows(tmp_path):
+    import scipy.sparse as sp
+
+    from mpcbench.core.qpfile import SPARSE_BOUND_ROWS
+
+    n = SPARSE_BOUND_ROWS + 1
+    p = _npz(tmp_path / "big.npz", {"P": _npy(np.eye(n)), "q": _npy(np.ones(n)),
+                                    "lb": _npy(-np.ones(n)), "ub": _npy(np.ones(n))})
+    qp = load_qp_file(p)
+    assert sp.issparse(qp.A) and qp.A.shape == (n, n) and qp.A.nnz == n
+    x = -np.ones(n)  # the optimum of 1/2 x'x + 1'x on the box
+    assert qp.violation(x) == 0.0 and qp.violation(x - 0.5) == pytest.approx(0.5)

@@ -59,9 +59,11 @@ TIME_LIMIT = 10.0
 RESIDUALS = ("primal", "dual", "gap")
 
 
-def load_problem_set(directory: str | Path) -> list[tuple[str, Any]]:
-    """``(name, QP)`` of every ``*.npz`` file of ``directory``, sorted by name; a refused file is
-    a ProblemError (one line naming it) before any other is used."""
+def load_problem_set(directory: str | Path, max_variables: int | None = None
+                     ) -> list[tuple[str, Any]]:
+    """``(name, QP)`` of every ``*.npz`` file of ``directory``, sorted by name; a refused file
+    (see :func:`load_qp_file`; more than ``max_variables`` variables among the reasons) is a
+    ProblemError (one line naming it) before any other is used."""
     directory = Path(directory)
     if not directory.is_dir():
         raise ParameterError(f"--problems {directory}: expected a directory of .npz files")
@@ -69,7 +71,7 @@ def load_problem_set(directory: str | Path) -> list[tuple[str, Any]]:
     if not files:
         raise ParameterError(f"--problems {directory}: expected .npz files (qpsolvers Problem "
                              f"format), found none")
-    return [(p.stem, load_qp_file(p)) for p in files]
+    return [(p.stem, load_qp_file(p, max_variables)) for p in files]
 
 
 def _options_text(backend) -> str:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from mpcbench.backends.accuracy import PROFILES
 from mpcbench.cli.arguments import check_out, positive_float, positive_int, settings_list
+from mpcbench.core.qpfile import MAX_VARIABLES
 from mpcbench.errors import MpcbenchError
 
 __all__ = ["add_parser", "cmd_bench_qp"]
@@ -55,7 +56,7 @@ def _bench_problem_set(args, names) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
         check_out(out, "--out")
-    problems = load_problem_set(args.problems)  # every file checked before anything runs
+    problems = load_problem_set(args.problems, max_variables=args.max_variables)  # all checked
     if names is None:
         names = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
     settings = args.settings or list(PROFILES)
@@ -132,6 +133,9 @@ def add_parser(sub) -> None:
                         "verdicts")
     q.add_argument("--time-limit", type=positive_float, default=10.0,
                    help="with --problems: seconds per solve; a solve over it fails (default 10)")
+    q.add_argument("--max-variables", type=positive_int, default=MAX_VARIABLES, metavar="N",
+                   help=f"with --problems: refuse a problem file of more than N variables "
+                        f"(default {MAX_VARIABLES}: its dense P is 8 N^2 bytes)")
     q.add_argument("--qpbenchmark", action="store_true",
                    help="with --problems: also run qpbenchmark on the same files and compare its "
                         "verdicts with mpcbench's (needs the test extra)")

@@ -27,17 +27,26 @@ with a pickled payload would pass there unnoticed.
 from __future__ import annotations
 
 import io
+import math
 import pickle
 import pickletools
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from mpcbench.core.qp import QP
 from mpcbench.errors import ProblemError
 
-__all__ = ["FIELDS", "load_qp_file"]
+__all__ = ["FIELDS", "MAX_VARIABLES", "load_qp_file"]
+
+#: the most variables a problem file may have (``bench-qp --max-variables``): its dense P is
+#: 8 n^2 bytes, 200 MB at 5000
+MAX_VARIABLES = 5000
+#: from this many variables the bound rows (and the constraint matrix with them) are sparse
+SPARSE_BOUND_ROWS = 1000
 
 #: the members of a qpsolvers Problem file
 FIELDS = ("P", "q", "G", "h", "A", "b", "lb", "ub")
@@ -88,16 +97,33 @@ def _globals_of(payload: bytes) -> list[tuple[str, str]]:
     return found
 
 
-def _member(path: Path, key: str, raw: bytes) -> np.ndarray | None:
+def _header(path: Path, key: str, raw: bytes) -> tuple[tuple[int, ...], np.dtype, int]:
+    """A member's shape, dtype and the offset of its data, from its ``.npy`` header."""
     f = io.BytesIO(raw)
     try:
         version = np.lib.format.read_magic(f)
         header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
                   else np.lib.format.read_array_header_2_0)
-        _shape, _fortran, dtype = header(f)
+        shape, _fortran, dtype = header(f)
     except ValueError as exc:
         raise ProblemError(f"{path}: member '{key}': not a NumPy array ({exc})") from None
+    return tuple(shape), dtype, f.tell()
+
+
+def _member(path: Path, key: str, raw: bytes) -> np.ndarray | None:
+    shape, dtype, offset = _header(path, key, raw)
+    f = io.BytesIO(raw)
+    f.seek(offset)
     if not dtype.hasobject:
+        if dtype.kind == "c":
+            raise ProblemError(f"{path}: member '{key}': complex entries ({dtype}); a QP's data "
+                               f"are real, refused (never cast)")
+        if dtype.kind not in "biuf":
+            raise ProblemError(f"{path}: member '{key}': dtype {dtype}; expected real numbers")
+        claimed = math.prod(shape) * dtype.itemsize
+        if claimed != len(raw) - offset:  # before allocating what the header claims
+            raise ProblemError(f"{path}: member '{key}': its header claims shape {shape} "
+                               f"({claimed} bytes), the member holds {len(raw) - offset} bytes")
         return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
     payload = f.read()
     try:
@@ -118,7 +144,10 @@ def _member(path: Path, key: str, raw: bytes) -> np.ndarray | None:
     return None
 
 
-def _read(path: Path) -> dict[str, np.ndarray | None]:
+def _read(path: Path, max_variables: int) -> dict[str, np.ndarray | None]:
+    # a member larger than a dense max_variables x (4 max_variables) matrix is refused before
+    # it is decompressed (a header or an archive may claim anything)
+    most = 8 * 4 * max_variables * max_variables + 4096
     try:
         with zipfile.ZipFile(path) as z:
             members = {}
@@ -127,18 +156,27 @@ def _read(path: Path) -> dict[str, np.ndarray | None]:
                 if key not in FIELDS:
                     raise ProblemError(f"{path}: member '{info.filename}': expected only "
                                        f"{', '.join(FIELDS)} (a qpsolvers Problem file)")
+                if info.file_size > most:
+                    raise ProblemError(f"{path}: member '{info.filename}': {info.file_size} "
+                                       f"bytes, more than a problem of --max-variables "
+                                       f"{max_variables} holds")
                 members[key] = z.read(info)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise ProblemError(f"{path}: not a readable .npz archive ({exc})") from None
+    except (zipfile.BadZipFile, OSError, EOFError, zlib.error) as exc:
+        raise ProblemError(f"{path}: not a readable .npz archive ({type(exc).__name__}: "
+                           f"{exc})") from None
     if "P" not in members or "q" not in members:
         raise ProblemError(f"{path}: expected the members P and q (a qpsolvers Problem file)")
+    n = math.prod(_header(path, "q", members["q"])[0])
+    if n > max_variables:  # refused before any member is read
+        raise ProblemError(f"{path}: {n} variables, more than --max-variables {max_variables}")
     return {k: _member(path, k, members[k]) if k in members else None for k in FIELDS}
 
 
-def load_qp_file(path: str | Path) -> QP:
-    """The QP of a qpsolvers ``Problem`` ``.npz`` file (see the module doc for what is refused)."""
+def load_qp_file(path: str | Path, max_variables: int | None = None) -> QP:
+    """The QP of a qpsolvers ``Problem`` ``.npz`` file (see the module doc for what is refused),
+    of at most ``max_variables`` variables (:data:`MAX_VARIABLES` if None)."""
     path = Path(path)
-    d = _read(path)
+    d = _read(path, MAX_VARIABLES if max_variables is None else max_variables)
     try:
         q = np.asarray(d["q"], dtype=np.float64).reshape(-1)
         n = q.size
@@ -160,11 +198,18 @@ def load_qp_file(path: str | Path) -> QP:
         if lb.shape != (n,) or ub.shape != (n,):
             raise ProblemError(f"lb and ub must have shape ({n},), got {lb.shape} and {ub.shape}")
         boxed = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
-        if boxed.size:
-            rows.append(np.eye(n)[boxed])
+        big = n > SPARSE_BOUND_ROWS
+        if boxed.size:  # one identity row per bounded variable: sparse for a large problem
+            rows.append(sp.csr_matrix((np.ones(boxed.size), (np.arange(boxed.size), boxed)),
+                                      shape=(boxed.size, n)) if big else np.eye(n)[boxed])
             lo.append(lb[boxed])
             hi.append(ub[boxed])
-        A_all = np.vstack(rows) if rows else None
+        if not rows:
+            A_all = None
+        elif big:
+            A_all = sp.vstack([sp.csr_matrix(r) for r in rows], format="csc")
+        else:
+            A_all = np.vstack(rows)
         return QP(np.asarray(d["P"], dtype=np.float64), q, A_all,
                   np.concatenate(lo) if rows else None, np.concatenate(hi) if rows else None)
     except (ProblemError, ValueError, TypeError) as exc:
