@@ -281,6 +281,35 @@ def _stable(out: Path) -> pd.DataFrame:
                    ).sort_values("run_id").reset_index(drop=True)
 
 
+def test_a_run_over_the_memory_limit_is_ended_and_recorded_as_memory(site, tmp_path):
+    """A backend allocating without bound: Linux raises no MemoryError, so the worker's
+    watchdog ends its process at the limit; the run is recorded as 'memory' with the limit,
+    the healthy run beside it completes, and the machine never comes near its own limit."""
+    study = _study(tmp_path, ["daqp", "faulty-hog"], time_limit=60.0)
+    out = tmp_path / "out"
+    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  "--memory-limit", "1.5", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = _runs(out)
+    assert runs.loc["daqp", "status"] == "completed"
+    assert runs.loc["faulty-hog", "status"] == "memory"
+    assert "memory limit of 1.5 GB" in runs.loc["faulty-hog", "reason"]
+    assert json.loads((out / "provenance.json").read_text())["memory_limit_gb"] == 1.5
+
+
+@pytest.mark.bad_input
+def test_a_memory_limit_is_a_positive_number(tmp_path):
+    study = _study(tmp_path, ["daqp"], extra="")
+    r = _mpcbench(None, "run", str(study), "--memory-limit", "-1", "--out", str(tmp_path / "o"),
+                  cwd=tmp_path)
+    assert r.returncode == 2 and "--memory-limit" in r.stderr.strip().splitlines()[-1]
+    text = study.read_text().replace('name = "faults"', 'name = "faults"\nmemory_limit = "a lot"')
+    study.write_text(text)
+    r = _mpcbench(None, "run", str(study), "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert r.returncode == 2 and "study.memory_limit" in r.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "o").exists()
+
+
 def _stored_count(out: Path) -> int:
     return len(list((out / "runs").glob("*.json"))) if (out / "runs").is_dir() else 0
 

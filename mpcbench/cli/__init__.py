@@ -69,7 +69,7 @@ def cmd_run(args) -> int:
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
-                     progress=not args.quiet)
+                     progress=not args.quiet, memory_limit=args.memory_limit)
     write_report(out, study)
     n_ok = int((runs["status"] == "completed").sum())
     print((out / "summary.md").read_text())
@@ -232,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "the study)")
     r.add_argument("--overwrite", action="store_true",
                    help="delete the runs stored in --out and run the study again")
+    r.add_argument("--memory-limit", type=positive_float, default=None, metavar="GB",
+                   help="resident memory one run's process may use; a run over it is ended and "
+                        "recorded as 'memory' (default: the study's memory_limit, else half the "
+                        "machine's memory over --workers; local executor)")
     r.add_argument("--max-runs", type=positive_int, default=MAX_RUNS, metavar="N",
                    help=f"refuse a study of more than N runs (default {MAX_RUNS}: a grid that "
                         f"large is more often a mistake than a plan)")

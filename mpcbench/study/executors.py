@@ -7,7 +7,9 @@ breaks as a whole when one worker dies), isolates every run: a run whose process
 segfault, ``os.abort()``, ``os._exit()``) is recorded as ``crashed`` with the signal or exit
 code and its worker replaced; a run over its hard time limit (``time_limit`` plus a grace, for
 a step that never returns) has its process killed and is recorded as ``time_limit``; every
-other run goes on. Workers ignore SIGINT (a Ctrl-C belongs to the runner, which stops the pool
+other run goes on; a run whose process passes the per-run memory limit (resident size, watched
+in the worker: Linux raises no MemoryError) is ended and recorded as ``memory``. Workers ignore
+SIGINT (a Ctrl-C belongs to the runner, which stops the pool
 and keeps every finished run) and end themselves when the runner dies (a watchdog thread: pool
 workers outlive a ``kill -9`` of their parent otherwise). Before the timed runs, one untimed
 warm-up per (controller, preset, backend) fills the numba cache (see ``runner.warm_up``).
@@ -41,8 +43,9 @@ from typing import Any
 from mpcbench.errors import MpcbenchError
 from mpcbench.study.schema import RunSpec
 
-__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "THREAD_VARIABLES", "WARM_UP_LIMIT", "failed_result",
-           "hard_limit", "run_dask", "run_inline", "run_local", "worker_threads"]
+__all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "MEMORY_EXIT", "THREAD_VARIABLES", "WARM_UP_LIMIT",
+           "default_memory_limit", "failed_result", "hard_limit", "memory_watchdog", "run_dask",
+           "run_inline", "run_local", "worker_threads"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
@@ -51,6 +54,10 @@ HARD_LIMIT_GRACE = (5.0, 0.1)
 #: seconds the untimed warm-up of one (controller, preset, backend) may take (compilation into
 #: an empty numba cache included) before its process is killed and the runs go ahead regardless
 WARM_UP_LIMIT = 900.0
+
+#: the exit code of a worker ended by its memory watchdog, and the watchdog's period (s)
+MEMORY_EXIT = 86
+MEMORY_POLL = 0.2
 
 Handle = Callable[[dict[str, Any]], None]
 
@@ -111,14 +118,70 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
-def _worker_init(parent: int) -> None:
+def machine_memory() -> int | None:
+    """The machine's physical memory in bytes (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def default_memory_limit(workers: int) -> int | None:
+    """Half the machine's memory shared by ``workers`` runs (None where it is not known)."""
+    total = machine_memory()
+    return None if total is None else total // (2 * max(1, workers))
+
+
+def resident_bytes() -> int | None:
+    """This process's resident size (Linux: /proc/self/statm; None elsewhere)."""
+    try:
+        with open("/proc/self/statm", "rb") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _watch_memory(limit: int) -> None:
+    """End this worker (exit code MEMORY_EXIT) once its resident size passes ``limit``: Linux
+    raises no MemoryError for an allocation that overcommits, it lets the OOM killer end some
+    process later, so the limit is watched (RLIMIT_AS would count the address space that
+    OpenBLAS, LLVM and thread stacks reserve but never touch, and refuse legitimate runs)."""
+    while True:
+        rss = resident_bytes()
+        if rss is None:
+            return
+        if rss > limit:
+            os.write(2, f"mpcbench worker: resident {rss / 1e9:.2f} GB over the memory limit of "
+                        f"{limit / 1e9:.2f} GB: ended\n".encode())
+            os._exit(MEMORY_EXIT)
+        time.sleep(MEMORY_POLL)
+
+
+def memory_watchdog(limit: int | None) -> None:
+    """Start the thread of :func:`_watch_memory` in this process (nothing for None)."""
+    if limit is not None:
+        threading.Thread(target=_watch_memory, args=(limit,), daemon=True,
+                         name="watch-memory").start()
+
+
+def _worker_init(parent: int, memory_limit: int | None = None) -> None:
     """Run in every local worker before its first run."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-runner").start()
+    memory_watchdog(memory_limit)
 
 
-def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
-    """Every run of ``todo`` in ``workers`` supervised processes (see the module docstring)."""
+def memory_reason(limit: int | None) -> str:
+    """The recorded reason of a run ended by the memory watchdog."""
+    gb = "?" if limit is None else f"{limit / 1e9:.3g}"
+    return (f"its process passed the per-run memory limit of {gb} GB resident (sampled every "
+            f"{MEMORY_POLL:g} s) and was ended")
+
+
+def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle,
+              memory_limit: int | None = None) -> None:
+    """Every run of ``todo`` in ``workers`` supervised processes (see the module docstring),
+    each ended and recorded as ``memory`` if its resident size passes ``memory_limit`` bytes."""
     import multiprocessing as mp
 
     from pebble import ProcessExpired, ProcessPool
@@ -129,7 +192,7 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
     threads = worker_threads(workers)
     threads.__enter__()
     pool = ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
-                       initializer=_worker_init, initargs=(os.getpid(),))
+                       initializer=_worker_init, initargs=(os.getpid(), memory_limit))
     try:
         # first one untimed warm-up per (controller, preset, backend), outside the runs' hard
         # limits: on an empty numba cache it compiles for a minute or more, which must count
@@ -150,7 +213,9 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle) -> None:
                                        f"killed at the hard limit of {hard_limit(spec):g} s "
                                        f"(a controller step did not return)")
             except ProcessExpired as exc:
-                result = failed_result(spec, "crashed", _exit_reason(exc.exitcode))
+                result = (failed_result(spec, "memory", memory_reason(memory_limit))
+                          if exc.exitcode == MEMORY_EXIT else
+                          failed_result(spec, "crashed", _exit_reason(exc.exitcode)))
             except Exception as exc:  # noqa: BLE001 - e.g. a result that cannot be pickled
                 result = failed_result(spec, "error", f"{type(exc).__name__}: {exc}")
             handle(result)

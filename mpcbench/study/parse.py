@@ -238,6 +238,9 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     time_limit = st.get("time_limit")
     if time_limit is not None:
         time_limit = number(ctx, "study.time_limit", time_limit, positive=True)
+    memory_limit = st.get("memory_limit")
+    if memory_limit is not None:
+        memory_limit = number(ctx, "study.memory_limit", memory_limit, positive=True)
     window = (time_window(ctx, "study.window", st["window"], duration) if "window" in st
               else (0.0, duration))
     settle_tol = number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)
@@ -337,7 +340,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
 
     study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
                   settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
-                  text, traces)
+                  text, traces, memory_limit)
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study

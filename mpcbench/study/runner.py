@@ -279,7 +279,8 @@ def _check_store(out: Path, study: Study, specs: list[RunSpec], stored: dict[str
                              f"--overwrite to run the study again, or another --out")
 
 
-def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None, handle) -> None:
+def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None, handle,
+         memory_limit: int | None) -> None:
     from mpcbench.study import executors
 
     if executor == "dask":
@@ -287,15 +288,25 @@ def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None
     elif executor == "inline":
         executors.run_inline(todo, handle)
     else:
-        executors.run_local(todo, workers, handle)
+        executors.run_local(todo, workers, handle, memory_limit=memory_limit)
+
+
+def memory_limit_bytes(study: Study, workers: int, override: float | None = None) -> int | None:
+    """The per-run memory limit in bytes: ``override`` (GB, ``run --memory-limit``), else the
+    study's ``memory_limit``, else half the machine's memory over the workers."""
+    from mpcbench.study.executors import default_memory_limit
+
+    gb = override if override is not None else study.memory_limit
+    return int(gb * 1e9) if gb is not None else default_memory_limit(workers)
 
 
 def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "local",
               scheduler: str | None = None, resume: bool = False, overwrite: bool = False,
-              progress: bool = True, on_result: Callable[[dict], None] | None = None
-              ) -> pd.DataFrame:
+              progress: bool = True, on_result: Callable[[dict], None] | None = None,
+              memory_limit: float | None = None) -> pd.DataFrame:
     """Run every grid point of ``study`` into ``out`` (with ``resume``, only those not stored yet)
-    and return the run table.
+    and return the run table. ``memory_limit`` (GB) overrides the study's per-run memory limit
+    (local executor: a run over it is ended and recorded as ``memory``).
 
     Raises
     ------
@@ -330,7 +341,9 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
         todo = [s for s in specs if s.run_id not in rows]
         atomic_write(out / "study.toml", study.text.encode())
         prov = provenance(study, workers, executor)
-        prov.update(resumed=bool(resume), warm_up_steps=WARM_UP_STEPS)
+        limit = memory_limit_bytes(study, workers, memory_limit)
+        prov.update(resumed=bool(resume), warm_up_steps=WARM_UP_STEPS,
+                    memory_limit_gb=None if limit is None else round(limit / 1e9, 3))
         atomic_write(out / "provenance.json", json.dumps(prov, indent=1).encode())
         bar = _progress(len(specs), len(specs) - len(todo), progress)
         failures = 0
@@ -351,7 +364,7 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
 
         try:
             with interrupts.installed():
-                _run(todo, executor, workers, scheduler, handle)
+                _run(todo, executor, workers, scheduler, handle, limit)
         finally:
             bar.close()
     return runs_table(rows)

@@ -26,7 +26,7 @@ __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEN
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
             {"study", "controllers", "scenarios", "tables"})
 STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "window",
-               "settle_tol", "traces"}, {"name", "duration"})
+               "settle_tol", "traces", "memory_limit"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep", "settings"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
                   "gains", "coordinates", "sensors"}, {"name", "reference"})
@@ -194,6 +194,10 @@ class Study:
     traces: bool = True
     """Whether each run's trace (``runs/<id>.npz``, for the figures) is stored; a large sweep
     keeps only its records. Not part of a run's identity."""
+    memory_limit: float | None = None
+    """GB of resident memory a run's process may use (``[study] memory_limit``; None: the
+    runner's default, half the machine's memory over the workers). Not part of a run's
+    identity."""
 
     def runs(self) -> list[RunSpec]:
         """Expand the grid (stochastic backends once per seed, the others once)."""

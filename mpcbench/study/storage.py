@@ -88,8 +88,9 @@ def _parse_row(text: str | bytes) -> dict:
 
 #: the statuses a stored run can have: the simulator's (completed, diverged, controller_error,
 #: time_limit) and the runner's (error: the run failed outside the simulation; crashed: its
-#: process died)
-STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", "crashed")
+#: process died; memory: its process passed the per-run memory limit)
+STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", "crashed",
+            "memory")
 #: the metrics every completed run has, finite (its metric window lies inside the flight)
 _COMPLETED_FINITE = ("rmse_x", "rmse_y", "rmse_z", "max_position_error")
 _TEXT = {"run_id", "controller", "preset", "backend", "scenario", "status", "reason", "traceback",

@@ -3,7 +3,8 @@
 Each answers like an exact solver (the unconstrained minimiser, status OPTIMAL) for its first
 ``FAULT_AT - 1`` solves, so that the untimed warm-up of a run passes, then misbehaves at every
 later solve: sleeps, raises, returns NaN, lies (claims OPTIMAL for a point far outside the
-bounds), crashes its process (segfault, abort, exit), raises SystemExit or KeyboardInterrupt.
+bounds), crashes its process (segfault, abort, exit), raises SystemExit or KeyboardInterrupt, or
+allocates without bound.
 """
 
 from __future__ import annotations
@@ -101,3 +102,12 @@ class RaisesKeyboardInterrupt(_Faulty):
 
     def fault(self, qp):
         raise KeyboardInterrupt("raised by the backend, not by a user")
+
+
+class Hogs(_Faulty):
+    name = "faulty-hog"
+
+    def fault(self, qp):
+        hoard = []
+        while True:  # touches every page: resident, not only reserved
+            hoard.append(np.ones(2 ** 24))  # 128 MB
