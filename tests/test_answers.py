@@ -348,7 +348,8 @@ def _write_study(out, records):
     (out / "runs").mkdir(parents=True)
     for r in records:
         row = {"controller": "mpc-smc", "preset": "tuned", "backend": "daqp", "scenario": "hover",
-               "seed": 0, "status": "completed", "reason": "", **r}
+               "seed": 0, "status": "completed", "reason": "", "rmse_x": 0.1, "rmse_y": 0.1,
+               "rmse_z": 0.1, "max_position_error": 0.2, **r}
         (out / "runs" / f"{r['run_id']}.json").write_text(json.dumps(row))
     return study
 
@@ -371,7 +372,7 @@ def test_the_report_lists_the_failure_messages_of_the_runs_that_have_any(tmp_pat
 
 @pytest.mark.parametrize("records", [
     [{"run_id": "a", "solver_failures": 0.0}],
-    [{"run_id": "a", "failure_messages": []}, {"run_id": "b", "solver_failures": math.nan}],
+    [{"run_id": "a", "failure_messages": []}, {"run_id": "b", "solver_failures": None}],
 ], ids=["absent", "empty"])
 def test_the_report_has_no_message_section_without_messages(tmp_path, records):
     write_report(tmp_path, _write_study(tmp_path, records), figures=False)

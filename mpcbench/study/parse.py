@@ -36,7 +36,6 @@ from mpcbench.study.schema import (
 )
 from mpcbench.study.values import (
     MAX_PLANT_STEPS,
-    SWEEP_MAX_POINTS,
     Ctx,
     check_keys,
     distinct,
@@ -45,6 +44,7 @@ from mpcbench.study.values import (
     named_table,
     number,
     safe_name,
+    seed_list,
     settings_table,
     str_list,
     sweep_table,
@@ -227,20 +227,10 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     if duration / dt > MAX_PLANT_STEPS:
         ctx.fail("study.duration", f"at most {MAX_PLANT_STEPS} plant steps of study.dt = {dt:g} s "
                  f"(a longer dt or a shorter duration)", duration)
-    seeds = st.get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds \
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
-        ctx.fail("study.seeds", "a non-empty list of non-negative integers", seeds)
-    if len(set(seeds)) != len(seeds):
-        ctx.fail("study.seeds", "distinct seeds", seeds)
-    if len(seeds) > SWEEP_MAX_POINTS:  # as a sweep's points: a grid axis of at most 1000
-        ctx.fail("study.seeds", f"at most {SWEEP_MAX_POINTS} seeds", len(seeds))
-    time_limit = st.get("time_limit")
-    if time_limit is not None:
-        time_limit = number(ctx, "study.time_limit", time_limit, positive=True)
-    memory_limit = st.get("memory_limit")
-    if memory_limit is not None:
-        memory_limit = number(ctx, "study.memory_limit", memory_limit, positive=True)
+    seeds = seed_list(ctx, "study.seeds", st.get("seeds", [0]))
+    time_limit, memory_limit = (
+        None if st.get(k) is None else number(ctx, f"study.{k}", st[k], positive=True)
+        for k in ("time_limit", "memory_limit"))
     window = (time_window(ctx, "study.window", st["window"], duration) if "window" in st
               else (0.0, duration))
     settle_tol = number(ctx, "study.settle_tol", st.get("settle_tol", 0.1), positive=True)

@@ -110,6 +110,18 @@ SWEEP_MAX_POINTS = 1000
 MAX_PLANT_STEPS = 2_000_000
 
 
+def seed_list(ctx: Ctx, key: str, seeds: Any) -> list[int]:
+    """``[study] seeds``: distinct non-negative integers, at most as many as a sweep's points."""
+    if not isinstance(seeds, list) or not seeds \
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+        ctx.fail(key, "a non-empty list of non-negative integers", seeds)
+    if len(set(seeds)) != len(seeds):
+        ctx.fail(key, "distinct seeds", seeds)
+    if len(seeds) > SWEEP_MAX_POINTS:  # a grid axis, as a sweep's: at most 1000
+        ctx.fail(key, f"at most {SWEEP_MAX_POINTS} seeds", len(seeds))
+    return seeds
+
+
 def sweep_table(ctx: Ctx, key: str, sweep: Any, ctype) -> dict[str, tuple]:
     """A ``[[controllers]] sweep``: option name -> a non-empty list of distinct scalar values."""
     if sweep is None:
