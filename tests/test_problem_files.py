@@ -202,3 +202,22 @@ def test_a_large_problem_has_sparse_bound_rows(tmp_path):
     assert sp.issparse(qp.A) and qp.A.shape == (n, n) and qp.A.nnz == n
     x = -np.ones(n)  # the optimum of 1/2 x'x + 1'x on the box
     assert qp.violation(x) == 0.0 and qp.violation(x - 0.5) == pytest.approx(0.5)
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("argv, needle", [
+    (["--backends", ","], "--backends: expected comma-separated backend names, got ','"),
+    (["--steps", "5", "--out", "{file}/o"], "--out {file}/o: cannot be created"),
+    (["--steps", "5", "--export", "{file}/e"], "--export {file}/e: cannot be created"),
+    (["--problems", "{tmp}", "--max-variables", "0"], "--max-variables"),
+])
+def test_bench_qp_arguments_are_checked_before_the_benchmark(tmp_path, argv, needle, capsys):
+    from mpcbench.cli import main
+
+    (tmp_path / "file").write_text("")
+    fill = {"file": str(tmp_path / "file"), "tmp": str(tmp_path)}
+    with pytest.raises(SystemExit) as exc:
+        raise SystemExit(main(["bench-qp", *(a.format(**fill) for a in argv)]))
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert needle.format(**fill) in out.err.strip().splitlines()[-1] and out.out == ""

@@ -18,12 +18,18 @@ def cmd_bench_qp(args) -> int:
     from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
 
     names = None
-    if args.backends:
+    if args.backends is not None:
         names = [n.strip() for n in args.backends.split(",") if n.strip()]
+        if not names:
+            raise MpcbenchError(f"--backends: expected comma-separated backend names, got "
+                                f"{args.backends!r}")
         for n in names:
             solver_class(n).check_installed()
     if args.problems:
         return _bench_problem_set(args, names)
+    for flag, where in (("--out", args.out), ("--export", args.export)):
+        if where is not None:  # before the benchmark, not after it
+            check_out(Path(where), flag)
     seq = record_qps(args.steps, args.preset)
     table, over, steps = bench_qp(seq, names)
     text = format_report(seq, table, over, steps)
