@@ -88,6 +88,16 @@ def test_a_sweep_where_every_configuration_fails_is_still_summarised(tmp_path):
     assert (tmp_path / "h.png").stat().st_size > 0
 
 
+def test_a_worker_over_the_memory_limit_is_recorded_as_memory():
+    """A limit below what a worker needs at all (60 MB): every configuration's worker is ended
+    by its watchdog and recorded as memory, the larger horizons skipped, nothing lost."""
+    df = bench_horizon(["daqp"], horizons=(5, 10), steps=2, cap=10.0, workers=1,
+                       memory_limit=60_000_000)
+    assert len(df) == 6
+    assert df["status"].str.match(r"memory: .*memory limit of 0\.06 GB|skipped: .*\(memory\)").all()
+    assert df["status"].str.startswith("memory").any()
+
+
 @pytest.mark.bad_input
 @pytest.mark.parametrize("argv, needle", [
     (["bench-horizon", "--horizons", "5,x"], "comma-separated integers"),

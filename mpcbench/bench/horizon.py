@@ -10,7 +10,9 @@ start); an MPC step's time is build + solve (the wall time the loop pays). Three
 first (imports, compilation, first-call costs). Each configuration runs in a supervised worker
 process (2 by default) with a budget of ``cap`` seconds: a configuration that exhausts it stops
 (``time_limit``, with the steps it finished), one whose single step outlives the budget by
-:data:`KILL_GRACE` is ended (``killed``), one that runs out of memory is recorded (``memory``).
+:data:`KILL_GRACE` is ended (``killed``), one whose worker passes the memory limit (its
+resident size, watched in the worker: Linux raises no MemoryError; by default half the machine's
+memory over the workers) is ended and recorded (``memory``).
 The horizons of one (backend, N_c, formulation) run in increasing order; after one that did not
 finish (time limit, killed, memory, error), the larger ones are recorded as ``skipped``, with
 the horizon that stopped them, not run (a QP that grows is not solved faster): nothing is
@@ -134,8 +136,10 @@ MEASURED = ("n", "m", "qp_bytes", "steps_done", "failures", "build_median_us", "
 
 def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[int] = HORIZONS,
                   steps: int = 50, cap: float = 5.0, workers: int = 2,
-                  progress=None) -> pd.DataFrame:
-    """Every configuration (see module doc); one row each, in a fixed order."""
+                  progress=None, memory_limit: int | None = None) -> pd.DataFrame:
+    """Every configuration (see module doc); one row each, in a fixed order. A worker whose
+    resident size passes ``memory_limit`` bytes (None: half the machine's memory over the
+    workers) is ended and its configuration recorded as ``memory``."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
@@ -144,7 +148,12 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
     from mpcbench.bench.qp import record_qps
-    from mpcbench.study.executors import worker_threads
+    from mpcbench.study.executors import (
+        default_memory_limit,
+        memory_watchdog,
+        watched,
+        worker_threads,
+    )
 
     if backends is None:  # the native exact backends (the qpsolvers adapters repeat them)
         backends = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP
@@ -159,10 +168,13 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     for chain in chains.values():
         chain.sort(key=lambda j: j[1])
     done: dict[tuple[str, int, str, str], dict] = {}
-    with worker_threads(workers), ProcessPool(max_workers=workers,
-                                              context=mp.get_context("spawn")) as pool:
+    limit = default_memory_limit(workers) if memory_limit is None else memory_limit
+    with worker_threads(workers), ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
+                                              initializer=memory_watchdog,
+                                              initargs=(limit,)) as pool:
         def submit(job):
-            return pool.schedule(_config, args=(*job, inputs, cap), timeout=cap + KILL_GRACE)
+            return pool.schedule(watched, args=(_config, *job, inputs, cap),
+                                 timeout=cap + KILL_GRACE)
 
         pending = {submit(chain[0]): (key, 0) for key, chain in chains.items()}
         while pending:
@@ -170,7 +182,7 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
             for fut in finished:
                 key, i = pending.pop(fut)
                 job = chains[key][i]
-                row = _result(fut, job, steps, cap)
+                row = _result(fut, job, steps, cap, limit)
                 done[job] = row
                 if progress is not None:
                     progress(row)
@@ -193,15 +205,26 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     return df
 
 
-def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float) -> dict:
+def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float,
+            memory_limit: int | None = None) -> dict:
     """A finished configuration's row, or the row of a worker that was ended or died."""
     from concurrent.futures import TimeoutError as FutureTimeout
+
+    from pebble import ProcessExpired
+
+    from mpcbench.study.executors import MEMORY_EXIT, memory_reason
 
     try:
         return fut.result()
     except FutureTimeout:
         return {**_row(*job, steps), "steps_done": 0,
                 "status": f"killed: one step outlived the {cap:g} s budget by {KILL_GRACE:g} s"}
+    except ProcessExpired as exc:
+        if exc.exitcode == MEMORY_EXIT:
+            return {**_row(*job, steps), "steps_done": 0,
+                    "status": f"memory: {memory_reason(memory_limit)}"}
+        return {**_row(*job, steps), "steps_done": 0,
+                "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
     except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
         return {**_row(*job, steps), "steps_done": 0,
                 "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}

@@ -45,7 +45,7 @@ from mpcbench.study.schema import RunSpec
 
 __all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "MEMORY_EXIT", "THREAD_VARIABLES", "WARM_UP_LIMIT",
            "default_memory_limit", "failed_result", "hard_limit", "memory_watchdog", "run_dask",
-           "run_inline", "run_local", "worker_threads"]
+           "run_inline", "run_local", "watched", "worker_threads"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
@@ -141,6 +141,20 @@ def resident_bytes() -> int | None:
         return None
 
 
+#: set while a worker runs a task (see :func:`watched`): the memory watchdog ends the process
+#: only then, so that a limit below a bare worker's footprint costs each task, not the pool
+_TASK = threading.Event()
+
+
+def watched(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` as a task under the memory watchdog (pass this to the pool)."""
+    _TASK.set()
+    try:
+        return fn(*args)
+    finally:
+        _TASK.clear()
+
+
 def _watch_memory(limit: int) -> None:
     """End this worker (exit code MEMORY_EXIT) once its resident size passes ``limit``: Linux
     raises no MemoryError for an allocation that overcommits, it lets the OOM killer end some
@@ -150,7 +164,7 @@ def _watch_memory(limit: int) -> None:
         rss = resident_bytes()
         if rss is None:
             return
-        if rss > limit:
+        if rss > limit and _TASK.is_set():
             os.write(2, f"mpcbench worker: resident {rss / 1e9:.2f} GB over the memory limit of "
                         f"{limit / 1e9:.2f} GB: ended\n".encode())
             os._exit(MEMORY_EXIT)
@@ -199,10 +213,10 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle,
         # neither in a timed step nor against a run's limit; the runs' own warm-ups then load
         # from the cache. A warm-up that fails or hangs is left to the runs to record.
         first = {warm_key(s): s for s in reversed(todo)}
-        cf.wait([pool.schedule(warm_up, args=(spec,), timeout=WARM_UP_LIMIT)
+        cf.wait([pool.schedule(watched, args=(warm_up, spec), timeout=WARM_UP_LIMIT)
                  for spec in first.values()])
         futures: dict[cf.Future, RunSpec] = {
-            pool.schedule(execute_run, args=(spec,), timeout=hard_limit(spec)): spec
+            pool.schedule(watched, args=(execute_run, spec), timeout=hard_limit(spec)): spec
             for spec in todo}
         for fut in cf.as_completed(futures):
             spec = futures[fut]
