@@ -360,8 +360,8 @@ def test_a_signal_while_a_run_is_stored_stops_the_study_after_the_store(tmp_path
     real = storage.atomic_write
     sent = []
 
-    def write(target: Path, data: bytes) -> None:
-        real(target, data)
+    def write(target: Path, data: bytes, sync: bool = True) -> None:
+        real(target, data, sync)
         if target.suffix == ".json" and target.parent.name == "runs" and not sent:
             sent.append(target.stem)
             os.kill(os.getpid(), getattr(signal, sig))  # handled before this returns
@@ -372,3 +372,29 @@ def test_a_signal_while_a_run_is_stored_stops_the_study_after_the_store(tmp_path
     assert pd.read_csv(out / "runs.csv")["run_id"].tolist() == sent
     assert not (out / LOCK_FILE).exists()
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are put back
+
+
+# ------------------------------------------------------------------ the index's pace
+def test_the_index_follows_the_records_at_its_pace_and_at_the_end(tmp_path):
+    from mpcbench.study.storage import RunsIndex
+
+    (tmp_path / "runs").mkdir()
+    rows: dict[str, dict] = {}
+    index = RunsIndex(tmp_path, rows)
+    for i in range(3):
+        rows[f"r{i}"] = {"run_id": f"r{i}", "status": "completed", "rmse_x": 0.1 * i}
+        index.update()  # within the first interval: not written
+    assert not (tmp_path / "runs.csv").exists() and index.writes == 0
+    index.update(force=True)
+    assert pd.read_csv(tmp_path / "runs.csv")["run_id"].tolist() == ["r0", "r1", "r2"]
+    rows["r3"] = {"run_id": "r3", "status": "completed", "rmse_x": 0.3}
+    index.update()  # just written: the next write waits at least MIN_INTERVAL
+    assert index.writes == 1 and len(pd.read_csv(tmp_path / "runs.csv")) == 3
+
+
+def test_bench_store_reports_its_table_and_verdict():
+    from mpcbench.bench.store import bench_store
+
+    text = bench_store(sizes=(10, 30), runs=3)
+    assert "| 10 |" in text and "| 30 |" in text
+    assert text.splitlines()[-1].startswith(("PASS: ", "FAIL: ")) and "at 30 records" in text

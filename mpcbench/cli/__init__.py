@@ -163,6 +163,10 @@ def cmd_bench(args) -> int:
         from mpcbench.bench.portable import bench_portable
 
         print(bench_portable(duration=min(args.duration, 20.0)))
+    elif args.what == "store":
+        from mpcbench.bench.store import bench_store
+
+        print(bench_store())
     return 0
 
 
@@ -285,11 +289,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the helix at a 1 kHz inner rate against real time. 'runner': "
                                    "an 8-run study with 1 and 2 workers. 'meta': SSA/GA/PSO "
                                    "against mealpy.")
-    b.add_argument("what", choices=["sim", "runner", "meta", "portable"],
+    b.add_argument("what", choices=["sim", "runner", "meta", "portable", "store"],
                    help="which benchmark: sim (real-time factor), runner (throughput with 1 and 2 "
                         "workers), meta (SSA/GA/PSO against mealpy on the seed's QPs), portable "
                         "(the same flights natively, with another CPU's kernels and with "
-                        "--portable: bits and cost; --duration at most 20 s)")
+                        "--portable: bits and cost; --duration at most 20 s), store (the "
+                        "coordinator's cost per stored run at 1,000 to 100,000 records)")
     b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.md and bench_meta_<preset>.csv")

@@ -41,6 +41,7 @@ from mpcbench.study.interrupts import Interrupts
 from mpcbench.study.provenance import provenance
 from mpcbench.study.schema import RunSpec, Study
 from mpcbench.study.storage import (
+    RunsIndex,
     atomic_write,
     clean_temporary,
     load_store,
@@ -348,13 +349,14 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
         bar = _progress(len(specs), len(specs) - len(todo), progress)
         failures = 0
         interrupts = Interrupts()
+        index = RunsIndex(out, rows)
 
         def handle(result):
             nonlocal failures
             if not study.traces:  # records only (the study's choice)
                 result = {**result, "trace": {}}
             with interrupts.held():  # a signal now is raised once the run is stored
-                store_result(out, result, rows)
+                store_result(out, result, rows, index)
             if result["row"].get("status") != "completed":
                 failures += 1
             bar.update(1)
@@ -364,7 +366,11 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
 
         try:
             with interrupts.installed():
-                _run(todo, executor, workers, scheduler, handle, limit)
+                try:
+                    _run(todo, executor, workers, scheduler, handle, limit)
+                finally:  # runs.csv holds every stored run, interrupted or not
+                    with interrupts.held():
+                        index.update(force=True)
         finally:
             bar.close()
     return runs_table(rows)

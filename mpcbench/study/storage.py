@@ -19,6 +19,7 @@ import json
 import math
 import os
 import socket
+import time
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -30,9 +31,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_RATE", "atomic_write", "clean_temporary",
-           "load_rows", "load_store", "load_trace", "read_runs", "runs_table", "store_result",
-           "study_lock", "trace_of_log", "write_runs_csv"]
+__all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_RATE", "RunsIndex", "atomic_write",
+           "clean_temporary", "load_rows", "load_store", "load_trace", "read_runs", "runs_table",
+           "store_result", "study_lock", "trace_of_log", "write_runs_csv"]
 
 ID_COLUMNS = ["run_id", "controller", "preset", "backend", "scenario", "seed"]
 #: samples per second of the stored traces (inner-rate and controller-rate arrays alike)
@@ -55,13 +56,16 @@ def trace_of_log(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+def atomic_write(path: Path, data: bytes, sync: bool = True) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename
+    (with ``sync``, the file is on the disk before the rename: it survives a power cut too;
+    without, a killed process still leaves the old file or the new one, never a part)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as fh:
         fh.write(data)
         fh.flush()
-        os.fsync(fh.fileno())
+        if sync:
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
@@ -249,22 +253,58 @@ def read_runs(out: Path) -> pd.DataFrame:
     return runs_table(load_rows(Path(out)))
 
 
-def store_result(out: Path, result: dict, rows: dict[str, dict]) -> None:
+def store_result(out: Path, result: dict, rows: dict[str, dict],
+                 index: RunsIndex | None = None) -> None:
     """Write one finished run (trace, then row, each by rename), add it to ``rows`` (the rows
-    stored so far, kept in memory so that the disk is not re-read per run) and rewrite runs.csv."""
+    stored so far, kept in memory so that the disk is not re-read per run) and bring runs.csv
+    up to date: through ``index`` (at its pace), or at once without one."""
     row = result["row"]
     runs = out / "runs"
     if result["trace"]:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result["trace"])
-        atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue())
+        atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue(), sync=index is None)
     else:  # the trace of an earlier run of this id (rerun by --resume) is not this run's
         (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
     data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default,
                       indent=1).encode()
-    atomic_write(runs / f"{row['run_id']}.json", data)
+    atomic_write(runs / f"{row['run_id']}.json", data, sync=index is None)
     rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
-    write_runs_csv(out, rows)
+    if index is None:
+        write_runs_csv(out, rows)
+    else:
+        index.update()
+
+
+class RunsIndex:
+    """runs.csv while a study runs: a view derived from the records (``report`` and
+    ``--resume`` rebuild it from them), so it need not follow every record. It is written at
+    most every ``max(MIN_INTERVAL, 10 x its last write's time)`` seconds, and at the end, an
+    interrupted end included (:meth:`update` with ``force``): the coordinator's cost per run
+    stays flat as the study grows (a 50,000-run table takes seconds to write), runs arriving
+    back to back spending at most a tenth of their time on the index (``mpcbench bench
+    store``). The records stored through an index are synced to the disk with it (one
+    ``os.sync`` per index write, not two ``fsync`` per run: 7 of a record's 8 ms here); a kill
+    loses none of them, a power cut at most those since the last index write, and a record or
+    trace it damaged is named and rerun by ``--resume``."""
+
+    MIN_INTERVAL = 2.0
+
+    def __init__(self, out: Path, rows: dict[str, dict]) -> None:
+        self.out, self.rows = Path(out), rows
+        self._next = time.monotonic() + self.MIN_INTERVAL
+        self.writes = 0
+
+    def update(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now < self._next:
+            return
+        if hasattr(os, "sync"):
+            os.sync()  # the records stored since the last write, on the disk
+        write_runs_csv(self.out, self.rows)
+        self.writes += 1
+        took = time.monotonic() - now
+        self._next = time.monotonic() + max(self.MIN_INTERVAL, 10.0 * took)
 
 
 def write_runs_csv(out: Path, rows: dict[str, dict]) -> None:
