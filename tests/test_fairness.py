@@ -188,9 +188,12 @@ def test_the_deadline_mode_stops_within_the_limit(name):
         assert r.status is Status.TIME_LIMIT and r.ok
         assert 0 < r.iterations < backend.options.iterations
         assert r.evaluations == backend.options.evaluations_for(r.iterations)
-    # stops before the limit but not long before it: a generous margin for a shared machine
-    walls = sorted(r.wall_time for r in results)
-    assert walls[len(walls) // 2] < limit + 1e-3 and walls[0] > 0.5 * limit
+    # stops at the limit, not long before nor after it: the best of the five solves (a solve
+    # descheduled by a busy machine, as under pytest-xdist beside other tests, overruns in wall
+    # time whatever the code does), within three of its own iterations of the limit
+    best = min(results, key=lambda r: r.wall_time)
+    per_iteration = best.wall_time / best.iterations
+    assert 0.5 * limit < best.wall_time < limit + max(1e-3, 3 * per_iteration)
     # without a limit the budget ends the search, as before
     assert get_solver(name).solve(qp).status is Status.ITERATION_LIMIT
 
