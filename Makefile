@@ -62,6 +62,7 @@ benchmarks: $(STAMP)
 	  $(BIN)/mpcbench bench-qp --preset tuned --out results/bench && \
 	  $(BIN)/mpcbench bench-nmpc --compare && \
 	  $(BIN)/mpcbench bench-nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
+	$(BIN)/mpcbench bench store > results/bench/bench_store.md
 
 clean:
 	rm -rf $(VENV)
