@@ -411,3 +411,56 @@ def test_an_empty_numba_cache_compiles_outside_the_timed_steps(tmp_path):
         assert row["build_time_max"] < 1000 * row["build_time_mean"], backend
     prov = json.loads((out / "provenance.json").read_text())
     assert prov["warm_up_steps"] >= 1
+
+
+# ------------------------------------------------------------------ bench-qp --problems
+def test_bench_qp_problems_survives_misbehaving_backends(site, tmp_path):
+    """bench-qp --problems solves in a supervised worker: a segfault, a hang and a
+    KeyboardInterrupt inside a backend each cost that backend's problem (recorded with the
+    reason, at the time limit), DAQP beside them is untouched, and the tables are written."""
+    from mpcbench.core.conversions import to_qpsolvers_problem
+    from mpcbench.core.problems import synthetic_mpc_qps
+
+    qps = tmp_path / "qps"
+    qps.mkdir()
+    for k, qp in enumerate(synthetic_mpc_qps(10, seed=3)):
+        to_qpsolvers_problem(qp).save(str(qps / f"p{k:02d}.npz"))
+    out = tmp_path / "out"
+    backends = ["daqp", "faulty-segfault", "faulty-sleep", "faulty-keyboard"]
+    r = _mpcbench(site, "bench-qp", "--problems", str(qps), "--backends", ",".join(backends),
+                  "--settings", "default", "--time-limit", "1", "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    per = pd.read_csv(out / "problems.csv")
+    assert (per.groupby("backend").size() == 10).all() and set(per.backend) == set(backends)
+    by = {b: per[per.backend == b] for b in backends}
+    assert by["daqp"]["success"].all()
+    assert by["faulty-segfault"]["status"].str.contains("crashed: .*SIGSEGV").any()
+    assert by["faulty-sleep"]["status"].str.startswith("killed: no answer within 7 s").any()
+    assert by["faulty-keyboard"]["status"].str.startswith("error: KeyboardInterrupt").any()
+    lost = per[per.status.str.match(r"crashed|killed|error")]
+    assert (lost["time_s"] == 1.0).all() and not lost["success"].any()  # at the time limit
+    assert (out / "problems_summary.csv").exists() and (out / "problems.md").exists()
+
+
+def test_an_interrupted_bench_qp_keeps_the_solves_it_finished(site, tmp_path):
+    from mpcbench.core.conversions import to_qpsolvers_problem
+    from mpcbench.core.problems import synthetic_mpc_qps
+
+    qps = tmp_path / "qps"
+    qps.mkdir()
+    for k, qp in enumerate(synthetic_mpc_qps(12, seed=4)):
+        to_qpsolvers_problem(qp).save(str(qps / f"p{k:02d}.npz"))
+    out = tmp_path / "out"
+    runner = _popen(site, "bench-qp", "--problems", str(qps), "--backends", "daqp,faulty-sleep",
+                    "--settings", "default", "--time-limit", "5", "--out", str(out),
+                    cwd=tmp_path)
+    csv = out / "problems.csv"
+    # DAQP's 12 rows, then faulty-sleep's first ones; it hangs from its 8th solve: interrupt it
+    _wait_for(lambda: csv.exists() and len(csv.read_text().splitlines()) > 14, 300,
+              "rows of the hanging backend")
+    runner.send_signal(signal.SIGINT)
+    _, err = runner.communicate(timeout=60)
+    assert runner.returncode == 130, err
+    assert "interrupted after" in err and "Traceback" not in err
+    kept = pd.read_csv(csv)
+    assert (kept[kept.backend == "daqp"]["success"]).sum() == 12 and len(kept) >= 14

@@ -91,43 +91,156 @@ def _make(name: str, setting: str, time_limit: float):
     return get_solver(name, accuracy=setting, **limit), bool(limit)
 
 
+#: the backends a supervised worker has made, warmed up, by (name, setting, time limit)
+_MADE: dict[tuple[str, str, float], tuple[Any, bool, str]] = {}
+#: seconds a solve may outlive the time limit before its worker is ended
+KILL_GRACE = 5.0
+#: workers lost in a row (killed or crashed) after which a (backend, setting) is not run further
+LOSSES_TO_SKIP = 3
+
+
+def _backend(name: str, setting: str, time_limit: float, first_qp) -> tuple[Any, bool, str]:
+    key = (name, setting, time_limit)
+    if key not in _MADE:
+        backend, limited = _make(name, setting, time_limit)
+        backend.solve(first_qp)  # warm-up: imports, first-call costs
+        _MADE[key] = (backend, limited, _options_text(backend))
+    return _MADE[key]
+
+
+def _solve_one(name: str, setting: str, time_limit: float, pname: str, qp, first_qp) -> dict:
+    """One problem's row (in a supervised worker, or inline)."""
+    backend, limited, options = _backend(name, setting, time_limit, first_qp)
+    backend.reset()
+    r = backend.solve(qp)
+    cert = r.certificate
+    timed_out = r.wall_time > time_limit
+    return {"problem": pname, "backend": name, "setting": setting,
+            "options": options, "own_time_limit": limited,
+            "claimed_status": r.claimed_status.value, "status": r.status.value,
+            "found": r.ok, "time_s": r.wall_time, "timed_out": timed_out,
+            "duals": cert.duals if r.ok else "",
+            "primal": cert.primal, "dual": cert.dual, "gap": cert.gap,
+            "primal_rel": cert.primal_rel, "dual_rel": cert.dual_rel,
+            "gap_rel": cert.gap_rel,
+            "success": bool(r.ok and not timed_out and cert.holds(PROFILES[setting])),
+            "cost": r.cost if r.ok else math.nan}
+
+
+def _lost_row(pname: str, name: str, setting: str, time_limit: float, status: str) -> dict:
+    """The row of a solve whose worker was ended or died (it counts at the time limit)."""
+    inf = math.inf
+    return {"problem": pname, "backend": name, "setting": setting, "options": "",
+            "own_time_limit": False, "claimed_status": status, "status": status,
+            "found": False, "time_s": time_limit, "timed_out": status.startswith("killed"),
+            "duals": "", "primal": inf, "dual": inf, "gap": inf, "primal_rel": inf,
+            "dual_rel": inf, "gap_rel": inf, "success": False, "cost": math.nan}
+
+
 def bench_problem_set(problems: Sequence[tuple[str, Any]], names: Sequence[str] | None = None,
                       *, settings: Sequence[str] = SETTINGS, time_limit: float = TIME_LIMIT,
-                      on_row=None) -> tuple[pd.DataFrame, pd.DataFrame]:
+                      on_row=None, isolate: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Solve every problem with every backend at every setting; ``(summary, per)`` (see the
-    module doc). ``on_row(row)`` is called with every row of ``per`` as it is made."""
+    module doc). ``on_row(row)`` is called with every row of ``per`` as it is made.
+
+    With ``isolate`` (``bench-qp --problems``) the solves run in one supervised worker process
+    (pebble), one after the other as inline: a solve that crashes its process (a segfault) or
+    outlives the time limit by :data:`KILL_GRACE` costs that problem, recorded as ``crashed:
+    ...`` or ``killed: ...`` at the time limit, and the worker is replaced; an exception a
+    backend raises (a KeyboardInterrupt included) is that problem's ``error: ...``. After
+    :data:`LOSSES_TO_SKIP` lost workers in a row, the rest of that (backend, setting) is
+    recorded as skipped. Inline, backends registered in this process with ``register()`` are
+    seen too (a worker does not see them)."""
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
 
     if names is None:
         names = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
     rows = []
-    for name in names:
-        for setting in settings:
-            tol = PROFILES[setting]
-            backend, limited = _make(name, setting, time_limit)
-            options = _options_text(backend)
-            backend.solve(problems[0][1])  # warm-up: imports, first-call costs
-            for pname, qp in problems:
-                backend.reset()
-                r = backend.solve(qp)
-                cert = r.certificate
-                timed_out = r.wall_time > time_limit
-                row = {"problem": pname, "backend": name, "setting": setting,
-                       "options": options, "own_time_limit": limited,
-                       "claimed_status": r.claimed_status.value, "status": r.status.value,
-                       "found": r.ok, "time_s": r.wall_time, "timed_out": timed_out,
-                       "duals": cert.duals if r.ok else "",
-                       "primal": cert.primal, "dual": cert.dual, "gap": cert.gap,
-                       "primal_rel": cert.primal_rel, "dual_rel": cert.dual_rel,
-                       "gap_rel": cert.gap_rel,
-                       "success": bool(r.ok and not timed_out and cert.holds(tol)),
-                       "cost": r.cost if r.ok else math.nan}
-                rows.append(row)
-                if on_row is not None:
-                    on_row(row)
+
+    def keep(row: dict) -> None:
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
+
+    first = problems[0][1]
+    if not isolate:
+        for name in names:
+            for setting in settings:
+                for pname, qp in problems:
+                    keep(_solve_one(name, setting, time_limit, pname, qp, first))
+    else:
+        _supervised(problems, names, settings, time_limit, keep)
     per = pd.DataFrame(rows)
     return summarise(per, time_limit), per
+
+
+def _quiet_worker(memory: int | None) -> None:
+    """A bench-qp worker: Ctrl-C belongs to the benchmark (it ends the worker), memory watched."""
+    import signal
+
+    from mpcbench.study.executors import memory_watchdog
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    memory_watchdog(memory)
+
+
+def _supervised(problems, names, settings, time_limit: float, keep) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from pebble import ProcessExpired, ProcessPool
+
+    from mpcbench.study.executors import (
+        MEMORY_EXIT,
+        _exit_reason,
+        default_memory_limit,
+        memory_reason,
+        watched,
+    )
+
+    first = problems[0][1]
+    limit = 2 * time_limit + KILL_GRACE  # a fresh worker's warm-up solve, then the timed one
+    memory = default_memory_limit(1)
+    pool = ProcessPool(max_workers=1, context=mp.get_context("spawn"),
+                       initializer=_quiet_worker, initargs=(memory,))
+    try:
+        for name in names:
+            for setting in settings:
+                lost = 0
+                for k, (pname, qp) in enumerate(problems):
+                    if lost >= LOSSES_TO_SKIP:
+                        for rest, _ in problems[k:]:
+                            keep(_lost_row(rest, name, setting, time_limit,
+                                           f"skipped: {lost} workers lost in a row"))
+                        break
+                    # the first solve of a worker also warms it up (untimed, outside the limit)
+                    fut = pool.schedule(watched, args=(_solve_one, name, setting, time_limit,
+                                                       pname, qp, first), timeout=limit)
+                    cf.wait([fut])  # a Ctrl-C here is the user's: it ends the benchmark
+                    exc = fut.exception()
+                    if exc is None:
+                        row, lost = fut.result(), 0
+                    elif isinstance(exc, cf.TimeoutError):
+                        row = _lost_row(pname, name, setting, time_limit,
+                                        f"killed: no answer within {limit:g} s (time limit "
+                                        f"{time_limit:g} s, a worker's warm-up included)")
+                        lost += 1
+                    elif isinstance(exc, ProcessExpired):
+                        why = (f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
+                               else f"crashed: {_exit_reason(exc.exitcode)}")
+                        row = _lost_row(pname, name, setting, time_limit, why)
+                        lost += 1
+                    else:  # raised by the backend in the worker, a KeyboardInterrupt included
+                        row = _lost_row(pname, name, setting, time_limit,
+                                        f"error: {type(exc).__name__}: {exc}"[:160])
+                    keep(row)
+    except BaseException:
+        pool.stop()  # a Ctrl-C: end the worker now; the rows kept so far stand
+        raise
+    finally:
+        pool.close()
+        pool.join()
 
 
 def summarise(per: pd.DataFrame, time_limit: float = TIME_LIMIT) -> pd.DataFrame:

@@ -3,6 +3,7 @@ QP files (``--problems``), judged by certificate, optionally beside qpbenchmark'
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from mpcbench.backends.accuracy import PROFILES
@@ -66,8 +67,15 @@ def _bench_problem_set(args, names) -> int:
     if names is None:
         names = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP]
     settings = args.settings or list(PROFILES)
-    summary, per = bench_problem_set(problems, names, settings=settings,
-                                     time_limit=args.time_limit)
+    done: list[dict] = []
+    try:  # each solve in a supervised worker; the rows written as they finish
+        summary, per = bench_problem_set(problems, names, settings=settings,
+                                         time_limit=args.time_limit, isolate=True,
+                                         on_row=_writer(out, done))
+    except KeyboardInterrupt:
+        where = f"; kept in {out}/problems.csv" if out is not None and done else ""
+        print(f"mpcbench bench-qp: interrupted after {len(done)} solves{where}", file=sys.stderr)
+        return 130
     header = report_header(names, settings, args.time_limit)
     figures = []
     if out is not None:
@@ -85,6 +93,26 @@ def _bench_problem_set(args, names) -> int:
         print(f"wrote {out}/problems.csv, problems_summary.csv, problems.md and "
               f"{len(figures)} profile figures")
     return 0
+
+
+def _writer(out: Path | None, done: list[dict]):
+    """``on_row``: keep each row, and append it to ``out/problems.csv`` as it comes (the file
+    is rewritten whole at the end)."""
+    import csv
+
+    def on_row(row: dict) -> None:
+        done.append(row)
+        if out is None:
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / "problems.csv"
+        with open(path, "a" if len(done) > 1 else "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(row))
+            if len(done) == 1:
+                w.writeheader()
+            w.writerow(row)
+
+    return on_row
 
 
 def _qpbenchmark_section(args, names, settings, per, out) -> str:
