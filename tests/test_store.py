@@ -398,3 +398,43 @@ def test_bench_store_reports_its_table_and_verdict():
     text = bench_store(sizes=(10, 30), runs=3)
     assert "| 10 |" in text and "| 30 |" in text
     assert text.splitlines()[-1].startswith(("PASS: ", "FAIL: ")) and "at 30 records" in text
+
+
+# ------------------------------------------------------------------ a disk that fills up
+def test_a_full_disk_ends_the_study_in_one_line_and_resume_continues(stored, tmp_path,
+                                                                    monkeypatch, capsys):
+    """The third record's write fails with ENOSPC (a write wrapper: a tmpfs cannot be mounted
+    here): `run` ends with one line naming the file, the two runs stored before it are kept,
+    no temporary file and no trace without its record are left, and --resume, with space
+    again, completes the study as if nothing had happened."""
+    import builtins
+    import errno
+
+    from mpcbench.cli import main
+    from mpcbench.study import storage
+
+    path, _ref, table = stored
+    out = tmp_path / "full"
+    real_open, records = builtins.open, []
+
+    def full_disk(file, mode="r", *args, **kwargs):
+        name = str(file)
+        if "w" in mode and ".json." in name and name.endswith(".tmp") and "runs" in name:
+            records.append(name)
+            if len(records) == 3:
+                raise OSError(errno.ENOSPC, "No space left on device", name)
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(storage, "open", full_disk, raising=False)
+    code = main(["run", str(path), "--executor", "inline", "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1, err
+    assert "No space left on device" in err[0] and "--resume" in err[0] and ".json" in err[0]
+    assert not list(out.rglob("*.tmp"))
+    records_left = {p.stem for p in (out / "runs").glob("*.json")}
+    assert len(records_left) == 2
+    assert {p.stem for p in (out / "runs").glob("*.npz")} <= records_left  # no orphan trace
+    monkeypatch.undo()
+    assert main(["run", str(path), "--executor", "inline", "--quiet", "--out", str(out),
+                 "--resume"]) == 0
+    pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))

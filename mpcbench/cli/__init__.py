@@ -6,6 +6,7 @@ Bad input ends with one line on stderr naming what was wrong, and exit code 2.
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import sys
 import time
@@ -22,6 +23,9 @@ from mpcbench.cli.arguments import (
     workers,
 )
 from mpcbench.errors import MpcbenchError, StudyError
+
+#: the errors of a full, read-only or forbidden disk (reported in one line, not a traceback)
+_STORAGE_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 #: the most runs ``mpcbench run`` starts without ``--max-runs``
 MAX_RUNS = 5000
@@ -372,6 +376,15 @@ def main(argv: list[str] | None = None) -> int:
     except MpcbenchError as exc:
         print(f"mpcbench {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        if exc.errno not in _STORAGE_ERRORS:
+            raise
+        # the disk, not the input: one line naming the path; a study keeps what it stored
+        then = ("; every finished run is kept: free the space and run again with --resume"
+                if args.command == "run" else "")
+        print(f"mpcbench {args.command}: error: {exc.filename or ''}: {exc.strerror}{then}",
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"mpcbench {args.command}: interrupted", file=sys.stderr)
         return 130

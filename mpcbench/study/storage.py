@@ -61,12 +61,16 @@ def atomic_write(path: Path, data: bytes, sync: bool = True) -> None:
     (with ``sync``, the file is on the disk before the rename: it survives a power cut too;
     without, a killed process still leaves the old file or the new one, never a part)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        if sync:
-            os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            if sync:
+                os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:  # a full disk, say: no temporary file left, the target named
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
 def _json_default(o):
@@ -268,7 +272,12 @@ def store_result(out: Path, result: dict, rows: dict[str, dict],
         (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
     data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default,
                       indent=1).encode()
-    atomic_write(runs / f"{row['run_id']}.json", data, sync=index is None)
+    try:
+        atomic_write(runs / f"{row['run_id']}.json", data, sync=index is None)
+    except OSError:  # the record did not make it: no trace without its record either
+        if result["trace"]:
+            (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
+        raise
     rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
     if index is None:
         write_runs_csv(out, rows)
