@@ -120,6 +120,44 @@ _INF = math.inf
 _MISSING = (_INF, _INF, _INF, _INF, _INF, _INF)
 
 
+@numba.njit(cache=True, inline="always")
+def _row(a, lo, hi, v):  # pragma: no cover - compiled
+    """One row ``lo <= a <= hi`` with multiplier ``v`` (already projected onto the dual cone):
+    its primal violation, the size of its terms and its support term (``v`` times the side it
+    pushes against)."""
+    c = a
+    viol = 0.0
+    if a < lo:
+        viol = lo - a
+        c = lo
+    elif a > hi:
+        viol = a - hi
+        c = hi
+    t = hi * v if v > 0.0 else (lo * v if v < 0.0 else 0.0)
+    return viol, max(abs(a), abs(c)), t
+
+
+@numba.njit(cache=True, inline="always", fastmath={"reassoc"})
+def _close(Hx, g, ATy, x, rp, sp_, supp, ssupp, chk):  # pragma: no cover - compiled
+    """The stationarity residual and the gap from the gradients, and the six numbers of a
+    certificate (``chk``: a sum of the row products so far, so that a NaN anywhere shows;
+    max() drops a NaN argument)."""
+    rd = 0.0
+    sd = 0.0
+    xhx = 0.0
+    gx = 0.0
+    for j in range(Hx.shape[0]):
+        r = Hx[j] + g[j] + ATy[j]
+        chk += r
+        rd = max(rd, abs(r))
+        sd = max(sd, abs(Hx[j]), abs(g[j]), abs(ATy[j]))
+        xhx += x[j] * Hx[j]
+        gx += g[j] * x[j]
+    if not np.isfinite(chk):  # a non-finite x or y: no certificate (the caller decides)
+        rd = np.inf
+    return rp, rd, abs(xhx + gx + supp), sp_, sd, max(abs(xhx), abs(gx), ssupp)
+
+
 @numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
 def _finish(Ax, lb, ub, y, Hx, g, ATy, x):  # pragma: no cover - compiled
     """The residuals and scales from the products ``A x``, ``H x`` and ``A'y`` (``y`` already
@@ -128,44 +166,15 @@ def _finish(Ax, lb, ub, y, Hx, g, ATy, x):  # pragma: no cover - compiled
     sp_ = 0.0
     supp = 0.0
     ssupp = 0.0
+    chk = 0.0
     for i in range(Ax.shape[0]):
-        a = Ax[i]
-        c = a
-        if a < lb[i]:
-            rp = max(rp, lb[i] - a)
-            c = lb[i]
-        elif a > ub[i]:
-            rp = max(rp, a - ub[i])
-            c = ub[i]
-        sp_ = max(sp_, abs(a), abs(c))
-        v = y[i]
-        if v > 0.0:
-            t = ub[i] * v
-            supp += t
-            ssupp += abs(t)
-        elif v < 0.0:
-            t = lb[i] * v
-            supp += t
-            ssupp += abs(t)
-    rd = 0.0
-    sd = 0.0
-    xhx = 0.0
-    gx = 0.0
-    chk = 0.0  # a sum, so that a NaN anywhere shows (max() drops a NaN argument)
-    for j in range(Hx.shape[0]):
-        r = Hx[j] + g[j] + ATy[j]
-        chk += r
-        rd = max(rd, abs(r))
-        sd = max(sd, abs(Hx[j]), abs(g[j]), abs(ATy[j]))
-        xhx += x[j] * Hx[j]
-        gx += g[j] * x[j]
-    for i in range(Ax.shape[0]):
+        viol, size, t = _row(Ax[i], lb[i], ub[i], y[i])
+        rp = max(rp, viol)
+        sp_ = max(sp_, size)
+        supp += t
+        ssupp += abs(t)
         chk += Ax[i]
-    if not np.isfinite(chk):  # a non-finite x or y: no certificate (the caller decides)
-        rd = np.inf
-    rg = abs(xhx + gx + supp)
-    sg = max(abs(xhx), abs(gx), ssupp)
-    return rp, rd, rg, sp_, sd, sg
+    return _close(Hx, g, ATy, x, rp, sp_, supp, ssupp, chk)
 
 
 @numba.njit(cache=True, boundscheck=False)
@@ -173,11 +182,14 @@ def _project(y, lb, ub):  # pragma: no cover - compiled
     """``y`` without the parts that push against an infinite side (a copy)."""
     out = np.empty(y.shape[0])
     for i in range(y.shape[0]):
-        v = y[i]
-        if (v > 0.0 and ub[i] == np.inf) or (v < 0.0 and lb[i] == -np.inf):
-            v = 0.0
-        out[i] = v
+        out[i] = _cone(y[i], lb[i], ub[i])
     return out
+
+
+@numba.njit(cache=True, inline="always")
+def _cone(v, lo, hi):  # pragma: no cover - compiled
+    """A row's multiplier projected onto the dual cone: 0 where it pushes an infinite side."""
+    return 0.0 if (v > 0.0 and hi == np.inf) or (v < 0.0 and lo == -np.inf) else v
 
 
 @numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
@@ -199,47 +211,21 @@ def _dense_residuals(H, g, A, lb, ub, x, y):  # pragma: no cover - compiled
     ssupp = 0.0
     chk = 0.0
     for i in range(m):
-        v = y[i]
         lo = lb[i]
         hi = ub[i]
-        if (v > 0.0 and hi == np.inf) or (v < 0.0 and lo == -np.inf):
-            v = 0.0
+        v = _cone(y[i], lo, hi)
         a = 0.0
         for j in range(n):
             aij = A[i, j]
             a += aij * x[j]
             ATy[j] += aij * v
         chk += a
-        c = a
-        if a < lo:
-            rp = max(rp, lo - a)
-            c = lo
-        elif a > hi:
-            rp = max(rp, a - hi)
-            c = hi
-        sp_ = max(sp_, abs(a), abs(c))
-        if v > 0.0:
-            t = hi * v
-            supp += t
-            ssupp += abs(t)
-        elif v < 0.0:
-            t = lo * v
-            supp += t
-            ssupp += abs(t)
-    rd = 0.0
-    sd = 0.0
-    xhx = 0.0
-    gx = 0.0
-    for j in range(n):
-        r = Hx[j] + g[j] + ATy[j]
-        chk += r
-        rd = max(rd, abs(r))
-        sd = max(sd, abs(Hx[j]), abs(g[j]), abs(ATy[j]))
-        xhx += x[j] * Hx[j]
-        gx += g[j] * x[j]
-    if not np.isfinite(chk):  # a non-finite x or y (max() drops a NaN argument)
-        rd = np.inf
-    return rp, rd, abs(xhx + gx + supp), sp_, sd, max(abs(xhx), abs(gx), ssupp)
+        viol, size, t = _row(a, lo, hi, v)
+        rp = max(rp, viol)
+        sp_ = max(sp_, size)
+        supp += t
+        ssupp += abs(t)
+    return _close(Hx, g, ATy, x, rp, sp_, supp, ssupp, chk)
 
 
 @numba.njit(cache=True, boundscheck=False, fastmath={"reassoc"})
