@@ -11,7 +11,7 @@ from pathlib import Path
 
 from mpcbench.errors import MpcbenchError
 
-__all__ = ["DASK_SCHEMES", "MAX_WORKERS", "check_out", "check_scheduler_reachable",
+__all__ = ["DASK_SCHEMES", "MAX_WORKERS", "backend_names", "check_out", "check_scheduler_reachable",
            "control_horizon",
            "positive_float", "positive_int", "scheduler_address", "settings_list", "workers"]
 
@@ -24,6 +24,18 @@ def positive_float(text: str) -> float:
     if not v > 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
+
+
+def backend_names(text: str, *, lower: bool = False) -> list[str]:
+    """``--backends``: comma-separated backend names, each installed (a one-line error else)."""
+    from mpcbench.backends.registry import solver_class
+
+    names = [n.strip().lower() if lower else n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise MpcbenchError(f"--backends: expected comma-separated backend names, got {text!r}")
+    for n in names:
+        solver_class(n).check_installed()
+    return names
 
 
 def settings_list(text: str) -> list[str]:

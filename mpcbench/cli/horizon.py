@@ -34,17 +34,13 @@ def cmd_bench_horizon(args) -> int:
         format_horizon,
         plot_horizon,
     )
-    from mpcbench.cli.arguments import check_out
+    from mpcbench.cli.arguments import backend_names, check_out
 
     names = None
     if args.backends is not None:
-        names = [n.strip().lower() for n in args.backends.split(",") if n.strip()]
-        if not names:
-            raise MpcbenchError(f"--backends: expected comma-separated backend names, got "
-                                f"{args.backends!r}")
+        names = backend_names(args.backends, lower=True)
         for n in names:
             cls = solver_class(n)
-            cls.check_installed()
             if cls.kind is not Kind.EXACT_QP:
                 raise MpcbenchError(f"--backends: {n} is a {cls.kind.value} backend; "
                                     f"bench-horizon times exact QP backends")

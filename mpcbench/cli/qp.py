@@ -7,7 +7,13 @@ import sys
 from pathlib import Path
 
 from mpcbench.backends.accuracy import PROFILES
-from mpcbench.cli.arguments import check_out, positive_float, positive_int, settings_list
+from mpcbench.cli.arguments import (
+    backend_names,
+    check_out,
+    positive_float,
+    positive_int,
+    settings_list,
+)
 from mpcbench.core.qpfile import MAX_VARIABLES
 from mpcbench.errors import MpcbenchError
 
@@ -15,17 +21,11 @@ __all__ = ["add_parser", "cmd_bench_qp"]
 
 
 def cmd_bench_qp(args) -> int:
-    from mpcbench.backends.registry import solver_class
     from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
 
     names = None
     if args.backends is not None:
-        names = [n.strip() for n in args.backends.split(",") if n.strip()]
-        if not names:
-            raise MpcbenchError(f"--backends: expected comma-separated backend names, got "
-                                f"{args.backends!r}")
-        for n in names:
-            solver_class(n).check_installed()
+        names = backend_names(args.backends)
     if args.problems:
         return _bench_problem_set(args, names)
     for flag, where in (("--out", args.out), ("--export", args.export)):
