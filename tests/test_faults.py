@@ -119,13 +119,8 @@ def _descendants(pid: int) -> list[psutil.Process]:
 
 
 # -------------------------------------------------------------- misbehaving backends
-def test_every_fault_costs_only_its_own_run(site, tmp_path):
-    backends = ["daqp", *(f"faulty-{f}" for f in FAULTS)]
-    study = _study(tmp_path, backends)
-    out = tmp_path / "out"
-    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
-                  cwd=tmp_path)
-    assert r.returncode == 0, r.stderr[-3000:]
+def _check_fault_statuses(out: Path, backends: list[str]) -> None:
+    """What every executor must record for the misbehaving backends of ``_fault_study``."""
     runs = _runs(out)
     assert sorted(runs.index) == sorted(backends)
     status, reason = runs["status"].to_dict(), runs["reason"].fillna("").to_dict()
@@ -147,12 +142,27 @@ def test_every_fault_costs_only_its_own_run(site, tmp_path):
     # a KeyboardInterrupt from a backend is its failure, not the user's Ctrl-C
     assert status["faulty-keyboard"] == "error"
     assert "KeyboardInterrupt raised inside the run" in reason["faulty-keyboard"]
+    # allocating without bound: ended at the memory limit (Linux raises no MemoryError)
+    assert status["faulty-hog"] == "memory" and "memory limit of 1.5 GB" in reason["faulty-hog"]
     # the report names every run that did not complete, with its reason
     md = (out / "summary.md").read_text()
-    for fault in ("sleep", "segfault", "abort", "exit", "keyboard"):
+    for fault in ("sleep", "segfault", "abort", "exit", "keyboard", "hog"):
         assert f"faulty-{fault}.hover" in md.split("## Runs that did not complete")[1]
     # and the failures' messages reach the report
     assert "the solver exploded" in md
+
+
+FAULT_BACKENDS = ["daqp", *(f"faulty-{f}" for f in FAULTS), "faulty-hog"]
+
+
+def test_every_fault_costs_only_its_own_run(site, tmp_path):
+    study = _study(tmp_path, FAULT_BACKENDS)
+    out = tmp_path / "out"
+    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  "--memory-limit", "1.5", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    _check_fault_statuses(out, FAULT_BACKENDS)
+    assert json.loads((out / "provenance.json").read_text())["memory_limit_gb"] == 1.5
 
     # --resume runs nothing: every run has its record, crashed ones included
     before = _record_times(out)
@@ -172,18 +182,55 @@ def test_a_crash_in_the_only_worker_costs_only_its_run(site, tmp_path):
     assert status == {"faulty-segfault": "crashed", "daqp": "completed", "faulty-exit": "crashed"}
 
 
-def test_a_crash_under_dask_costs_only_its_run(site, tmp_path):
-    study = _study(tmp_path, ["faulty-segfault", "daqp"], time_limit=None)
+@pytest.fixture
+def scheduler(site, tmp_path):
+    """A Dask scheduler and two single-threaded workers started on their own (as on a cluster),
+    the workers finding the faulty backends on their path; its address."""
+    info = tmp_path / "scheduler.json"
+    common: dict = {"cwd": tmp_path, "env": _env(site), "stdout": subprocess.DEVNULL,
+                    "stderr": subprocess.DEVNULL}
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--scheduler-file", str(info), "--host", "127.0.0.1", "--port",
+                               "0", "--no-dashboard"], **common)]
+    try:
+        _wait_for(info.exists, 120, "the scheduler's file")
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
+                                       "--scheduler-file", str(info), "--nworkers", "2",
+                                       "--nthreads", "1", "--no-dashboard"], **common))
+        address = json.loads(info.read_text())["address"]
+        from distributed import Client
+
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=120)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.mark.parametrize("where", ["LocalCluster", "scheduler"])
+def test_every_fault_under_dask_is_recorded_as_the_local_executor_records_it(site, tmp_path,
+                                                                             where, request):
+    """Under Dask each run executes in a supervised child of its worker: a hang is killed at
+    the hard limit, a crash or the memory limit is recorded once (never retried on the other
+    workers: Dask's allowed-failures left at its default), the study finishes, every run has
+    the local executor's status, and no child outlives the study's workers."""
+    study = _study(tmp_path, FAULT_BACKENDS)
     out = tmp_path / "out"
-    # without retries: Dask would otherwise run the crashing task on up to 3 more workers
-    r = _mpcbench(site, "run", str(study), "--executor", "dask", "--workers", "2", "--quiet",
-                  "--out", str(out), cwd=tmp_path,
-                  DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
+    args = ["run", str(study), "--executor", "dask", "--workers", "2", "--quiet", "--out",
+            str(out), "--memory-limit", "1.5"]
+    if where == "scheduler":
+        args += ["--scheduler", request.getfixturevalue("scheduler")]
+    r = _mpcbench(site, *args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    runs = _runs(out)
-    assert runs["status"].to_dict() == {"faulty-segfault": "crashed", "daqp": "completed"}
-    assert "Dask workers running it died" in runs.loc["faulty-segfault", "reason"]
-    assert (out / "summary.md").exists()
+    _check_fault_statuses(out, FAULT_BACKENDS)
+    records = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
+    assert len(records) == len(FAULT_BACKENDS)  # each run once
 
 
 # ------------------------------------------------------------------ the runner killed
@@ -279,22 +326,6 @@ def _stable(out: Path) -> pd.DataFrame:
     df = pd.read_csv(out / "runs.csv")
     return df.drop(columns=[c for c in timing_metrics() if c in df.columns]
                    ).sort_values("run_id").reset_index(drop=True)
-
-
-def test_a_run_over_the_memory_limit_is_ended_and_recorded_as_memory(site, tmp_path):
-    """A backend allocating without bound: Linux raises no MemoryError, so the worker's
-    watchdog ends its process at the limit; the run is recorded as 'memory' with the limit,
-    the healthy run beside it completes, and the machine never comes near its own limit."""
-    study = _study(tmp_path, ["daqp", "faulty-hog"], time_limit=60.0)
-    out = tmp_path / "out"
-    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
-                  "--memory-limit", "1.5", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr[-3000:]
-    runs = _runs(out)
-    assert runs.loc["daqp", "status"] == "completed"
-    assert runs.loc["faulty-hog", "status"] == "memory"
-    assert "memory limit of 1.5 GB" in runs.loc["faulty-hog", "reason"]
-    assert json.loads((out / "provenance.json").read_text())["memory_limit_gb"] == 1.5
 
 
 @pytest.mark.bad_input

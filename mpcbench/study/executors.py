@@ -14,11 +14,15 @@ and keeps every finished run) and end themselves when the runner dies (a watchdo
 workers outlive a ``kill -9`` of their parent otherwise). Before the timed runs, one untimed
 warm-up per (controller, preset, backend) fills the numba cache (see ``runner.warm_up``).
 
-**Dask**: ``client.map`` on a ``distributed`` cluster; a run whose workers die (Dask retries a
-task on another worker up to ``distributed.scheduler.allowed-failures`` times, then raises
-``KilledWorker``) is recorded as ``crashed``; a run lost to the cluster itself (a lost
-connection, a scheduler gone) is not stored, so that ``--resume`` runs it again; time limits
-are the simulator's (between controller steps) only.
+**Dask**: ``client.map`` on a ``distributed`` cluster, each run in a supervised child process
+of its Dask worker (:mod:`mpcbench.study.isolated`; Dask's workers are daemonic and cannot
+start multiprocessing children): the same statuses as the local executor, a crash, a hang past
+the hard limit and the memory limit are the run's recorded result, not a dead worker, so Dask
+never retries a run on other workers. Results are fetched as each run finishes. A worker that
+dies on its own (an OOM killer, a lost machine) is ``crashed`` after Dask's
+``allowed-failures``; a run lost to the cluster itself (a lost connection, a scheduler gone) is
+not stored, so that ``--resume`` runs it again. The memory limit is the coordinator's (computed
+from its machine's memory unless set).
 
 **Inline**: the runs one after the other in the calling process, without isolation: for
 backends registered in-process with ``register()`` (worker processes do not see them), tests
@@ -44,8 +48,8 @@ from mpcbench.errors import MpcbenchError
 from mpcbench.study.schema import RunSpec
 
 __all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "MEMORY_EXIT", "THREAD_VARIABLES", "WARM_UP_LIMIT",
-           "default_memory_limit", "failed_result", "hard_limit", "memory_watchdog", "run_dask",
-           "run_inline", "run_local", "watched", "worker_threads"]
+           "dask_run", "default_memory_limit", "failed_result", "hard_limit", "memory_watchdog",
+           "run_dask", "run_inline", "run_local", "watched", "worker_threads"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
@@ -250,41 +254,85 @@ def run_inline(todo: Iterable[RunSpec], handle: Handle) -> None:
         handle(execute_run(spec, inline=True))
 
 
-def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: Handle) -> None:
+#: each Dask worker thread's supervised child (see :func:`dask_run`)
+_CHILDREN = threading.local()
+
+
+def dask_run(spec: RunSpec, memory_limit: int | None) -> dict[str, Any]:
+    """One run as a Dask task: in this worker thread's supervised child process
+    (:class:`mpcbench.study.isolated.Child`), first its untimed warm-up (once per child and
+    :func:`runner.warm_key`, outside the run's hard limit), then the run under the hard limit.
+    Never raises: a crash, a hang or the memory limit is the run's recorded result, so that
+    Dask neither retries it on other workers nor loses its worker."""
+    from mpcbench.study.isolated import Child, Lost
+    from mpcbench.study.runner import execute_run, warm_up
+
+    child = getattr(_CHILDREN, "child", None)
+    if child is None or child.memory_limit != memory_limit:
+        if child is not None:
+            child.close()
+        child = _CHILDREN.child = Child(memory_limit)
+    try:
+        child.call(warm_up, spec, timeout=WARM_UP_LIMIT)
+    except Lost:
+        pass  # a warm-up that fails or hangs is left to the run to record (a new child)
+    try:
+        return child.call(execute_run, spec, timeout=hard_limit(spec))
+    except Lost as lost:
+        if lost.status == "time_limit":
+            return failed_result(spec, "time_limit", f"killed at the hard limit of "
+                                 f"{hard_limit(spec):g} s (a controller step did not return)")
+        return failed_result(spec, lost.status, lost.reason)
+
+
+def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: Handle,
+             memory_limit: int | None = None) -> None:
     """Every run of ``todo`` on a Dask ``distributed`` cluster (a local one without
-    ``scheduler``)."""
+    ``scheduler``), each in a supervised child process of its worker (:func:`dask_run`)."""
     try:
         from distributed import Client, KilledWorker, LocalCluster, as_completed
     except ImportError:
         raise MpcbenchError("--executor dask needs dask.distributed: "
                             "pip install 'mpcbench[dask]'") from None
-    from mpcbench.study.runner import execute_run
 
     cluster = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, ValueError) as exc:  # unreachable, or not an address Dask can parse
-            raise MpcbenchError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
-    else:
-        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
+    threads = worker_threads(workers)
+    threads.__enter__()  # a local cluster's workers (and their children) inherit it
     try:
-        futures = client.map(execute_run, todo, pure=False)
-        specs = dict(zip(futures, todo, strict=True))
-        lost = 0
-        for fut in as_completed(futures):
+        if scheduler:
             try:
-                result = fut.result()
-            except KilledWorker as exc:  # the run took down every worker it was retried on
-                result = failed_result(specs[fut], "crashed", f"the Dask workers running it died "
-                                       f"({exc})")
-            except Exception as exc:  # noqa: BLE001 - the cluster, not the run, failed: no record
-                lost += 1
-                print(f"mpcbench run: {specs[fut].run_id} not stored (the Dask cluster failed: "
-                      f"{type(exc).__name__}: {exc}); --resume runs it again", file=sys.stderr)
+                client = Client(scheduler, timeout="10s")
+            except (OSError, ValueError) as exc:  # unreachable, or not an address Dask parses
+                raise MpcbenchError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        else:
+            cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+    except BaseException:
+        threads.__exit__(None, None, None)
+        raise
+    try:
+        futures = client.map(dask_run, todo, memory_limit=memory_limit, pure=False, retries=0)
+        specs = dict(zip(futures, todo, strict=True))
+        lost, handled = 0, set()
+        # results fetched as each run finishes and released at once: a worker that dies later
+        # holds no finished run that Dask would compute again
+        for fut, result in as_completed(futures, with_results=True, raise_errors=False):
+            spec = specs.pop(fut)
+            fut.release()
+            if isinstance(result, BaseException):
+                if isinstance(result, KilledWorker):  # the worker itself died (say, OOM-killed)
+                    result = failed_result(spec, "crashed", f"the Dask workers running it died "
+                                           f"({result})")
+                else:  # the cluster, not the run, failed: no record, --resume runs it
+                    lost += 1
+                    print(f"mpcbench run: {spec.run_id} not stored (the Dask cluster failed: "
+                          f"{type(result).__name__}: {result}); --resume runs it again",
+                          file=sys.stderr)
+                    continue
+            if spec.run_id in handled:  # never stored twice
                 continue
+            handled.add(spec.run_id)
             handle(result)
         if lost:
             print(f"mpcbench run: {lost} runs not stored (cluster failures); --resume runs them",
@@ -293,3 +341,4 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
         client.close()
         if cluster is not None:
             cluster.close()
+        threads.__exit__(None, None, None)

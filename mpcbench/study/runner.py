@@ -285,7 +285,7 @@ def _run(todo: list[RunSpec], executor: str, workers: int, scheduler: str | None
     from mpcbench.study import executors
 
     if executor == "dask":
-        executors.run_dask(todo, workers, scheduler, handle)
+        executors.run_dask(todo, workers, scheduler, handle, memory_limit=memory_limit)
     elif executor == "inline":
         executors.run_inline(todo, handle)
     else:
