@@ -495,3 +495,49 @@ def test_an_interrupted_bench_qp_keeps_the_solves_it_finished(site, tmp_path):
     assert "interrupted after" in err and "Traceback" not in err
     kept = pd.read_csv(csv)
     assert (kept[kept.backend == "daqp"]["success"]).sum() == 12 and len(kept) >= 14
+
+
+# --------------------------------------------------------- bench-qp on a recorded sequence
+def test_bench_qp_sequence_survives_misbehaving_backends_each_in_its_worker(site, tmp_path):
+    """bench-qp on the seed sequence: each backend in a supervised worker. A segfault, a hang, a
+    KeyboardInterrupt and an allocation without bound cost that backend only (its row says why),
+    a backend whose every solve fails is never 'fastest', DAQP beside them is measured."""
+    out = tmp_path / "out"
+    backends = ["faulty-segfault", "daqp", "faulty-sleep", "faulty-keyboard", "faulty-hog",
+                "faulty-raise"]
+    r = _mpcbench(site, "bench-qp", "--steps", "30", "--backends", ",".join(backends),
+                  "--time-limit", "1", "--memory-limit", "1", "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    table = pd.read_csv(out / "bench_qp_seed.csv")
+    lost = table.set_index("backend")["lost"].fillna("").groupby(level=0).first().to_dict()
+    assert lost["daqp"] == "" and lost["faulty-raise"] == ""
+    assert lost["faulty-segfault"].startswith("crashed:") and "SIGSEGV" in lost["faulty-segfault"]
+    assert lost["faulty-sleep"].startswith("killed: no progress")
+    assert lost["faulty-keyboard"].startswith("error: KeyboardInterrupt")
+    assert lost["faulty-hog"].startswith("memory:") and "1 GB" in lost["faulty-hog"]
+    assert (table[table.backend == "daqp"]["success_rate"] == 1.0).all()
+    md = (out / "bench_qp_seed.md").read_text()
+    assert "fastest: daqp" in md and "- faulty-sleep: killed" in md
+
+
+def test_bench_qp_sequence_with_every_backend_failing_still_reports(site, tmp_path):
+    out = tmp_path / "out"
+    r = _mpcbench(site, "bench-qp", "--steps", "20", "--backends", "faulty-segfault,faulty-exit",
+                  "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "No backend finished." in r.stdout and "- faulty-exit: crashed" in r.stdout
+    assert len(pd.read_csv(out / "bench_qp_seed.csv")) == 2
+
+
+def test_an_interrupted_bench_qp_sequence_keeps_the_backends_it_finished(site, tmp_path):
+    out = tmp_path / "out"
+    runner = _popen(site, "bench-qp", "--steps", "30", "--backends", "daqp,faulty-sleep",
+                    "--time-limit", "60", "--out", str(out), cwd=tmp_path)
+    csv = out / "bench_qp_seed.csv"
+    # DAQP's rows are written when it finishes; faulty-sleep then hangs: interrupt it
+    _wait_for(csv.exists, 300, "DAQP's rows")
+    runner.send_signal(signal.SIGINT)
+    _, err = runner.communicate(timeout=60)
+    assert runner.returncode == 130, err
+    assert "interrupted after 1 backends" in err and "Traceback" not in err
+    assert set(pd.read_csv(csv)["backend"]) == {"daqp"}

@@ -139,7 +139,8 @@ def _lost_row(pname: str, name: str, setting: str, time_limit: float, status: st
 
 def bench_problem_set(problems: Sequence[tuple[str, Any]], names: Sequence[str] | None = None,
                       *, settings: Sequence[str] = SETTINGS, time_limit: float = TIME_LIMIT,
-                      on_row=None, isolate: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+                      on_row=None, isolate: bool = False, memory_limit: int | None = None
+                      ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Solve every problem with every backend at every setting; ``(summary, per)`` (see the
     module doc). ``on_row(row)`` is called with every row of ``per`` as it is made.
 
@@ -170,27 +171,18 @@ def bench_problem_set(problems: Sequence[tuple[str, Any]], names: Sequence[str] 
                 for pname, qp in problems:
                     keep(_solve_one(name, setting, time_limit, pname, qp, first))
     else:
-        _supervised(problems, names, settings, time_limit, keep)
+        _supervised(problems, names, settings, time_limit, keep, memory_limit)
     per = pd.DataFrame(rows)
     return summarise(per, time_limit), per
 
 
-def _quiet_worker(memory: int | None) -> None:
-    """A bench-qp worker: Ctrl-C belongs to the benchmark (it ends the worker), memory watched."""
-    import signal
-
-    from mpcbench.study.executors import memory_watchdog
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    memory_watchdog(memory)
-
-
-def _supervised(problems, names, settings, time_limit: float, keep) -> None:
+def _supervised(problems, names, settings, time_limit: float, keep,
+                memory: int | None = None) -> None:
     import concurrent.futures as cf
-    import multiprocessing as mp
 
-    from pebble import ProcessExpired, ProcessPool
+    from pebble import ProcessExpired
 
+    from mpcbench.bench.supervised import new_pool
     from mpcbench.study.executors import (
         MEMORY_EXIT,
         _exit_reason,
@@ -201,9 +193,8 @@ def _supervised(problems, names, settings, time_limit: float, keep) -> None:
 
     first = problems[0][1]
     limit = 2 * time_limit + KILL_GRACE  # a fresh worker's warm-up solve, then the timed one
-    memory = default_memory_limit(1)
-    pool = ProcessPool(max_workers=1, context=mp.get_context("spawn"),
-                       initializer=_quiet_worker, initargs=(memory,))
+    memory = default_memory_limit(1) if memory is None else memory
+    pool, _ = new_pool(memory)  # each solve under its own timeout, not the shared deadline
     try:
         for name in names:
             for setting in settings:

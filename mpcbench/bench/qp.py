@@ -32,7 +32,7 @@ backend on the same QPs, through the library's update API and, for DAQP, the pla
 call ``daqp.solve(H, f, A, bupper, blower, sense)``: mpcbench's wrapper cost in us and as a
 ratio against both (:func:`mpcbench.bench.raw_calls.measure_overhead`); the full MPC
 step (QP build + solve) of the fastest exact backend; and what one certificate costs
-(:func:`certificate_cost`, target 5 us).
+(:func:`mpcbench.bench.raw_calls.certificate_cost`, target 5 us).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from mpcbench.core.conversions import to_qpsolvers_problem
 from mpcbench.core.qp import QP
 from mpcbench.core.scoring import score
 
-__all__ = ["SHIFT", "RecordedSequence", "bench_qp", "export_qpsolvers", "record_qps",
+__all__ = ["KILL_GRACE", "SHIFT", "RecordedSequence", "bench_qp", "export_qpsolvers", "record_qps",
            "shifted_geomean"]
 
 SHIFT = 1e-5  # s, shift of the geometric mean
@@ -136,7 +136,11 @@ def export_qpsolvers(seq: RecordedSequence, directory: str | Path) -> list[Path]
     return paths
 
 
-def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
+def _solve_sequence(backend, seq: RecordedSequence, warm: bool, limit: float | None = None):
+    """Every QP of ``seq`` solved (cold: ``reset()`` before each), one row per solve; in a
+    supervised worker each solve moves the deadline ``limit`` s on."""
+    from mpcbench.bench.supervised import allow
+
     rows = []
     x_prev: np.ndarray | None = None
     backend.reset()
@@ -145,6 +149,8 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool):
             backend.reset()
         ws = np.concatenate([x_prev[6:], np.zeros(6)]) if (warm and x_prev is not None) else None
         r = backend.solve(qp, warm_start=ws)
+        if limit is not None:
+            allow(limit)
         x_prev = r.x if r.ok else None
         s = score(qp, r.x, x_ref, 6)
         gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
@@ -174,76 +180,133 @@ def _summarise(name, kind, mode, df, ts):
     }
 
 
+#: seconds a seed-sequence solve may outlive ``time_limit`` before its worker is ended
+KILL_GRACE = 5.0
+
+
+def _bench_backend(name: str, seq: RecordedSequence | None, warmup: int, include_raw: bool,
+                   time_limit: float) -> tuple[list[dict], dict | None, dict | None]:
+    """One backend's rows: its table rows (cold and warm), its raw-call overhead row and its
+    full-step row (None where not measured). In a supervised worker ``seq`` is the worker's
+    payload; every solve moves the worker's deadline (:func:`supervised.allow`)."""
+    from mpcbench.backends.registry import get_solver, solver_class
+    from mpcbench.bench import supervised
+    from mpcbench.bench.raw_calls import measure_overhead
+    from mpcbench.study.executors import WARM_UP_LIMIT
+
+    seq = seq if seq is not None else supervised.payload()
+    assert seq is not None
+    limit = time_limit + KILL_GRACE
+    cls = solver_class(name)
+    b = get_solver(name)
+    warm_seq = RecordedSequence(seq.preset, seq.qps[:warmup], seq.inputs[:warmup],
+                                seq.reference[:warmup], seq.sample_time)
+    supervised.allow(WARM_UP_LIMIT)  # the first solve: compilation into an empty numba cache
+    _solve_sequence(b, warm_seq, True, limit)  # compile / first-call costs out of the timing
+    modes = ("cold", "warm") if cls.kind is Kind.EXACT_QP else ("warm",)
+    rows = [{**_summarise(name, cls.kind, mode, _solve_sequence(b, seq, mode == "warm", limit),
+                          seq.sample_time), "lost": ""} for mode in modes]
+    over = step = None
+    if cls.kind is Kind.EXACT_QP:
+        step = _full_step(name, seq, limit)
+        if include_raw:
+            supervised.allow(WARM_UP_LIMIT)  # the raw calls: several passes, no solve hook
+            over = measure_overhead(name, b, seq.qps)
+    return rows, over, step
+
+
+def _lost_rows(name: str, seq: RecordedSequence, reason: str) -> list[dict]:
+    """The table row of a backend whose worker was lost: its reason, no measurement."""
+    from mpcbench.backends.registry import solver_class
+
+    try:
+        kind = solver_class(name).kind
+    except Exception:  # noqa: BLE001 - named in the row
+        kind = Kind.EXACT_QP
+    return [{"backend": name, "kind": kind.value, "mode": "-", "qps": len(seq.qps),
+             "success_rate": 0.0, "lost": reason}]
+
+
 def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: int = 20,
-             include_raw: bool = True) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+             include_raw: bool = True, isolate: bool = False, time_limit: float = 10.0,
+             on_backend=None, memory_limit: int | None = None
+             ) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     """Solve ``seq`` with every backend in ``names`` (default: every installed QP backend).
 
     Returns ``(table, overhead, step)``: the per-backend/mode table, the raw-call overhead
-    table for native backends, and the full-MPC-step timing of each exact backend.
+    table for native backends, and the full-MPC-step timing of each exact backend. With
+    ``isolate`` (the command line) each backend runs in a supervised worker process
+    (:mod:`mpcbench.bench.supervised`): a crash, a solve that does not return within
+    ``time_limit`` + :data:`KILL_GRACE` s, the memory limit (``memory_limit`` bytes resident,
+    None: half the machine's memory) or an exception (a KeyboardInterrupt
+    included) costs that backend only, recorded in the table's ``lost`` column.
+    ``on_backend(table, overhead, step)`` is called with the tables so far after each backend.
     """
-    from mpcbench.backends.registry import available_solvers, get_solver, solver_class
-    from mpcbench.bench.raw_calls import measure_overhead
+    from mpcbench.backends.registry import available_solvers, solver_class
 
     if names is None:
         names = [n for n in available_solvers()
                  if solver_class(n).kind in (Kind.EXACT_QP, Kind.METAHEURISTIC)
                  and not n.startswith("mealpy:")]
-    warm_seq = RecordedSequence(seq.preset, seq.qps[:warmup], seq.inputs[:warmup],
-                                seq.reference[:warmup], seq.sample_time)
-    rows, over, steps = [], [], []
-    for name in names:
-        cls = solver_class(name)
-        b = get_solver(name)
-        _solve_sequence(b, warm_seq, True)  # compile / import / first-call costs out of the timing
-        modes = ("cold", "warm") if cls.kind is Kind.EXACT_QP else ("warm",)
-        for mode in modes:
-            rows.append(_summarise(name, cls.kind, mode, _solve_sequence(b, seq, mode == "warm"),
-                                   seq.sample_time))
-        if cls.kind is Kind.EXACT_QP:
-            steps.append(_full_step(name, seq))
-            if include_raw:
-                row = measure_overhead(name, b, seq.qps)
-                if row is not None:
-                    over.append(row)
-    table = pd.DataFrame(rows)
+    rows: list[dict] = []
+    over: list[dict] = []
+    steps: list[dict] = []
+
+    def keep(got: tuple[list[dict], dict | None, dict | None]) -> None:
+        rows.extend(got[0])
+        if got[1] is not None:
+            over.append(got[1])
+        if got[2] is not None:
+            steps.append(got[2])
+        if on_backend is not None:
+            on_backend(*_tables(rows, over, steps))
+
+    if not isolate:
+        for name in names:
+            keep(_bench_backend(name, seq, warmup, include_raw, time_limit))
+    else:
+        _supervised(seq, names, warmup, include_raw, time_limit, keep, memory_limit)
+    from mpcbench.bench.raw_calls import certificate_cost
+
     cert = certificate_cost(seq)
     if cert is not None:
         steps.append(cert)
-    overhead = pd.DataFrame(over)
+    return _tables(rows, over, steps)
+
+
+def _tables(rows, over, steps) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    table, overhead = pd.DataFrame(rows), pd.DataFrame(over)
     if len(overhead):  # the plainest call's columns (DAQP's only) before the target
         overhead = overhead[[c for c in overhead.columns if c != "target"] + ["target"]]
     return table, overhead, pd.DataFrame(steps)
 
 
-def certificate_cost(seq: RecordedSequence, repeats: int = 5) -> dict | None:
-    """The time of one certificate (:func:`mpcbench.core.certificate.certify`, the backend's
-    multipliers) on the answers of the fastest exact backend, DAQP, to the sequence: medians over
-    the QPs, median over ``repeats`` passes (None without DAQP)."""
-    from mpcbench.backends.registry import available_solvers, get_solver
-    from mpcbench.core.certificate import certify
+def _supervised(seq, names, warmup, include_raw, time_limit, keep, memory) -> None:
+    from mpcbench.bench import supervised
+    from mpcbench.study.executors import WARM_UP_LIMIT, default_memory_limit, watched
 
-    if "daqp" not in available_solvers():
-        return None
-    b = get_solver("daqp")
-    answers = [(qp, r.x, r.y) for qp in seq.qps for r in (b.solve(qp),) if r.ok]
-    for qp, x, y in answers[:20]:  # compiled kernels loaded, caches warm
-        certify(qp, x, y)
-    passes = []
-    for _ in range(repeats):
-        t = []
-        for qp, x, y in answers:
-            t0 = time.perf_counter()
-            certify(qp, x, y)
-            t.append(time.perf_counter() - t0)
-        passes.append(float(np.median(t)))
-    return {"backend": "certificate (daqp's answers)",
-            "step_median_us": 1e6 * float(np.median(passes)),
-            "step_p95_us": math.nan, "build_median_us": math.nan, "target": "<= 5"}
+    memory = default_memory_limit(1) if memory is None else memory
+    pool, deadline = supervised.new_pool(memory, payload=seq)
+    try:
+        for name in names:
+            fut = pool.schedule(watched, args=(_bench_backend, name, None, warmup, include_raw,
+                                               time_limit))
+            try:
+                keep(supervised.wait(fut, deadline, memory, first=WARM_UP_LIMIT))
+            except supervised.Lost as lost:
+                keep((_lost_rows(name, seq, lost.reason), None, None))
+    except BaseException:
+        pool.stop()  # a Ctrl-C: end the worker now; what finished stands
+        raise
+    finally:
+        pool.close()
+        pool.join()
 
 
-def _full_step(name: str, seq: RecordedSequence) -> dict:
+def _full_step(name: str, seq: RecordedSequence, limit: float | None = None) -> dict:
     """QP build + warm solve per MPC step, as the cascade does it (trusted build path)."""
     from mpcbench.backends.registry import get_solver
+    from mpcbench.bench.supervised import allow
     from mpcbench.control.cascade import PRESETS
     from mpcbench.control.mpc.builder import QPBuilder
 
@@ -251,9 +314,11 @@ def _full_step(name: str, seq: RecordedSequence) -> dict:
     b = get_solver(name)
     for args in seq.inputs[:20]:
         b.solve(builder.build(*args))
+        if limit is not None:
+            allow(limit)
     b.reset()
     builder.reset()
-    times, builds = [], []
+    times, builds, solved = [], [], 0
     x_prev: np.ndarray | None = None
     for args in seq.inputs:
         t0 = time.perf_counter()
@@ -262,12 +327,16 @@ def _full_step(name: str, seq: RecordedSequence) -> dict:
         ws = np.concatenate([x_prev[6:], np.zeros(6)]) if x_prev is not None else None
         r = b.solve(qp, warm_start=ws)
         t2 = time.perf_counter()
+        if limit is not None:
+            allow(limit)
         x_prev = r.x if r.ok else None
+        solved += bool(r.ok and r.certified)
         times.append(t2 - t0)
         builds.append(t1 - t0)
     return {"backend": name, "step_median_us": 1e6 * float(np.median(times)),
             "step_p95_us": 1e6 * float(np.percentile(times, 95)),
-            "build_median_us": 1e6 * float(np.median(builds)), "target": "fastest <= 100"}
+            "build_median_us": 1e6 * float(np.median(builds)),
+            "certified": solved / max(1, len(times)), "target": "fastest <= 100"}
 
 
 def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
@@ -276,8 +345,15 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
              f"in {100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
              "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds; "
              "library_median_us: the solver's own time as the library reports it (NaN: not "
-             "reported), so wall minus library is the cost of the call around it.", "",
-             table.to_markdown(index=False, floatfmt=".3g"), ""]
+             "reported), so wall minus library is the cost of the call around it.", ""]
+    lost = (table["lost"].fillna("").astype(bool) if "lost" in table
+            else pd.Series(False, index=table.index))
+    measured = table[~lost].drop(columns=["lost"], errors="ignore")
+    lines += [measured.to_markdown(index=False, floatfmt=".3g") if len(measured)
+              else "No backend finished.", ""]
+    if lost.any():
+        lines += ["Backends that did not finish (each in its own supervised worker):", "",
+                  *(f"- {r.backend}: {r.lost}" for r in table[lost].itertuples()), ""]
     if len(overhead):
         lines += ["## mpcbench call against the raw native calls", "",
                   "`backend.solve(qp)` (warm: the backend's state, no warm-start point) against "
@@ -287,16 +363,21 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
                   "`repeats` times: medians over the QPs, median over the passes; wrapper = "
                   "mpcbench's median minus the reference's (worst pass beside it).", "",
                   overhead.to_markdown(index=False, floatfmt=".3g"), ""]
+    is_cert = (steps["backend"].str.startswith("certificate") if len(steps)
+               else pd.Series(dtype=bool))
+    cert, steps = (steps[is_cert], steps[~is_cert]) if len(steps) else (steps, steps)
     if len(steps):
-        cert = steps[steps["backend"].str.startswith("certificate")]
-        steps = steps[~steps["backend"].str.startswith("certificate")]
-    if len(steps):
-        best = steps.sort_values("step_median_us").iloc[0]
+        # the fastest among the backends whose every step's answer holds its certificate (a
+        # backend that fails fast is not fast)
+        good = steps[steps["certified"] >= 1.0] if "certified" in steps else steps
+        best = (f"fastest: {good.sort_values('step_median_us').iloc[0]['backend']} at "
+                f"{good['step_median_us'].min():.0f} us median" if len(good)
+                else "fastest: none (no backend's answers all held their certificates)")
         lines += ["## Full MPC step (QP build + warm solve)", "",
+                  "certified: the fraction of the steps whose answer holds its certificate.", "",
                   steps.to_markdown(index=False, floatfmt=".3g"), "",
-                  f"fastest: {best['backend']} at {best['step_median_us']:.0f} us median "
-                  f"(target <= 100 us)", ""]
-    if len(steps) and len(cert):
+                  f"{best} (target <= 100 us)", ""]
+    if len(cert):
         us = float(cert["step_median_us"].iloc[0])
         lines += ["## Certificate (KKT residuals from the QP, outside every timed solve)", "",
                   f"certificate: {us:.2f} us median per answer (target <= 5 us)", ""]

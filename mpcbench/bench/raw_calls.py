@@ -15,6 +15,7 @@ sequence, interleaved; its result is the wrapper cost ``bench-qp`` reports.
 from __future__ import annotations
 
 import itertools
+import math
 import time
 
 import numpy as np
@@ -22,7 +23,7 @@ import scipy.sparse as sp
 
 from mpcbench.backends.silence import silenced_stdout
 
-__all__ = ["PlainDAQP", "make_plain", "make_raw", "measure_overhead"]
+__all__ = ["PlainDAQP", "certificate_cost", "make_plain", "make_raw", "measure_overhead"]
 
 
 def _upper_pattern(n: int):
@@ -250,3 +251,29 @@ def measure_overhead(name: str, backend, qps, *, repeats: int = 5, warmup: int =
                 f"ratio_vs_{label}": mid[0] / mid[j]}
     row["target"] = "wrapper <= 3 us" if name == "daqp" else "ratio <= 1.15"
     return row
+
+
+def certificate_cost(seq, repeats: int = 5) -> dict | None:
+    """The time of one certificate (:func:`mpcbench.core.certificate.certify`, the backend's
+    multipliers) on the answers of the fastest exact backend, DAQP, to the sequence: medians over
+    the QPs, median over ``repeats`` passes (None without DAQP)."""
+    from mpcbench.backends.registry import available_solvers, get_solver
+    from mpcbench.core.certificate import certify
+
+    if "daqp" not in available_solvers():
+        return None
+    b = get_solver("daqp")
+    answers = [(qp, r.x, r.y) for qp in seq.qps for r in (b.solve(qp),) if r.ok]
+    for qp, x, y in answers[:20]:  # compiled kernels loaded, caches warm
+        certify(qp, x, y)
+    passes = []
+    for _ in range(repeats):
+        t = []
+        for qp, x, y in answers:
+            t0 = time.perf_counter()
+            certify(qp, x, y)
+            t.append(time.perf_counter() - t0)
+        passes.append(float(np.median(t)))
+    return {"backend": "certificate (daqp's answers)",
+            "step_median_us": 1e6 * float(np.median(passes)),
+            "step_p95_us": math.nan, "build_median_us": math.nan, "target": "<= 5"}

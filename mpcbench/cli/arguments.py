@@ -138,3 +138,18 @@ def control_horizon(text: str) -> int | str:
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1 or 'full', got {text!r}")
     return v
+
+
+def add_memory_limit(parser, what: str, workers: int | str = 1) -> None:
+    """``--memory-limit GB``, the per-process limit of a benchmark's supervised workers."""
+    parser.add_argument("--memory-limit", type=positive_float, default=None, metavar="GB",
+                        help=f"resident memory a worker may use; {what} over it is ended and "
+                             f"recorded as 'memory' (default: half the machine's memory over "
+                             f"{workers} worker(s))")
+
+
+def memory_bytes(gb: float | None, workers: int = 1) -> int | None:
+    """``--memory-limit`` in bytes (its default for ``workers`` when not given)."""
+    from mpcbench.study.executors import default_memory_limit
+
+    return default_memory_limit(workers) if gb is None else int(gb * 1e9)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from mpcbench.cli.arguments import positive_float, positive_int, workers
+from mpcbench.cli.arguments import add_memory_limit, positive_float, positive_int, workers
 from mpcbench.errors import MpcbenchError
 
 __all__ = ["add_parser", "cmd_bench_horizon"]
@@ -34,7 +34,7 @@ def cmd_bench_horizon(args) -> int:
         format_horizon,
         plot_horizon,
     )
-    from mpcbench.cli.arguments import backend_names, check_out
+    from mpcbench.cli.arguments import backend_names, check_out, memory_bytes
 
     names = None
     if args.backends is not None:
@@ -54,7 +54,8 @@ def cmd_bench_horizon(args) -> int:
                   f"Np={row['Np']:>3}: {row.get('status')}", file=sys.stderr)
 
     df = bench_horizon(names, horizons=args.horizons, steps=args.steps, cap=args.cap,
-                       workers=args.workers, progress=progress)
+                       workers=args.workers, progress=progress,
+                       memory_limit=memory_bytes(args.memory_limit, args.workers))
     fits, cross = fit_exponents(df), crossovers(df)
     text = format_horizon(df, fits, cross, steps=args.steps, cap=args.cap)
     print(text)
@@ -89,4 +90,5 @@ def add_parser(sub) -> None:
     h.add_argument("--workers", type=workers, default=2, help="worker processes (default 2)")
     h.add_argument("--out", help="directory for horizon.csv/.md/.png")
     h.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_memory_limit(h, "a configuration", "--workers")
     h.set_defaults(func=cmd_bench_horizon)

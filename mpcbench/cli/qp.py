@@ -8,8 +8,10 @@ from pathlib import Path
 
 from mpcbench.backends.accuracy import PROFILES
 from mpcbench.cli.arguments import (
+    add_memory_limit,
     backend_names,
     check_out,
+    memory_bytes,
     positive_float,
     positive_int,
     settings_list,
@@ -32,15 +34,30 @@ def cmd_bench_qp(args) -> int:
         if where is not None:  # before the benchmark, not after it
             check_out(Path(where), flag)
     seq = record_qps(args.steps, args.preset)
-    table, over, steps = bench_qp(seq, names)
+    out = Path(args.out) if args.out else None
+    done: list[int] = []
+
+    def write(table, over, steps) -> None:  # after every backend: an interruption keeps them
+        done.append(1)
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
+            over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
+            steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
+
+    try:  # each backend in a supervised worker
+        table, over, steps = bench_qp(seq, names, isolate=True, time_limit=args.time_limit,
+                                      on_backend=write,
+                                      memory_limit=memory_bytes(args.memory_limit))
+    except KeyboardInterrupt:
+        where = f"; kept in {out}/bench_qp_{args.preset}.csv" if out is not None and done else ""
+        print(f"mpcbench bench-qp: interrupted after {len(done)} backends{where}",
+              file=sys.stderr)
+        return 130
     text = format_report(seq, table, over, steps)
     print(text)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
-        over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
-        steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
+    if out is not None:
+        write(table, over, steps)
         (out / f"bench_qp_{args.preset}.md").write_text(text)
         print(f"wrote {out}/bench_qp_{args.preset}.*")
     if args.export:
@@ -71,7 +88,8 @@ def _bench_problem_set(args, names) -> int:
     try:  # each solve in a supervised worker; the rows written as they finish
         summary, per = bench_problem_set(problems, names, settings=settings,
                                          time_limit=args.time_limit, isolate=True,
-                                         on_row=_writer(out, done))
+                                         on_row=_writer(out, done),
+                                         memory_limit=memory_bytes(args.memory_limit))
     except KeyboardInterrupt:
         where = f"; kept in {out}/problems.csv" if out is not None and done else ""
         print(f"mpcbench bench-qp: interrupted after {len(done)} solves{where}", file=sys.stderr)
@@ -166,7 +184,9 @@ def add_parser(sub) -> None:
                         "test set); every exact backend at every accuracy setting, certified "
                         "verdicts")
     q.add_argument("--time-limit", type=positive_float, default=10.0,
-                   help="with --problems: seconds per solve; a solve over it fails (default 10)")
+                   help="seconds per solve (default 10): with --problems a solve over it fails; "
+                        "on a recorded sequence a solve that has not returned 5 s after it ends "
+                        "that backend's supervised worker")
     q.add_argument("--max-variables", type=positive_int, default=MAX_VARIABLES, metavar="N",
                    help=f"with --problems: refuse a problem file of more than N variables "
                         f"(default {MAX_VARIABLES}: its dense P is 8 N^2 bytes)")
@@ -176,4 +196,5 @@ def add_parser(sub) -> None:
     q.add_argument("--settings", type=settings_list,
                    help="with --problems: comma-separated accuracy settings (default: "
                         + ", ".join(PROFILES) + ")")
+    add_memory_limit(q, "a backend (or a problem's solve, with --problems)")
     q.set_defaults(func=cmd_bench_qp)
