@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -435,6 +436,82 @@ def test_a_full_disk_ends_the_study_in_one_line_and_resume_continues(stored, tmp
     assert len(records_left) == 2
     assert {p.stem for p in (out / "runs").glob("*.npz")} <= records_left  # no orphan trace
     monkeypatch.undo()
+    assert main(["run", str(path), "--executor", "inline", "--quiet", "--out", str(out),
+                 "--resume"]) == 0
+    pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A mount point and a function mounting a tmpfs of a given size there (skipped where this
+    process may not mount: the write-wrapper test above stands in for it)."""
+    where = tmp_path / "tmpfs"
+    where.mkdir()
+    mounted = []
+
+    def mount(size: str) -> Path:
+        if mounted:
+            subprocess.run(["umount", str(where)], check=True)
+            mounted.pop()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here ({done.stderr.strip()[:80]}); the write "
+                        "wrapper test covers a full disk")
+        mounted.append(where)
+        return where
+
+    if os.name != "posix" or shutil.which("mount") is None:
+        pytest.skip("no mount command")
+    yield mount
+    if mounted:
+        subprocess.run(["umount", "-l", str(where)])
+
+
+def test_a_real_small_disk_refuses_up_front_and_one_that_fills_keeps_what_finished(
+        stored, small_tmpfs, monkeypatch, capsys):
+    """On a 200 kB tmpfs `run`, `simulate` and `bench-qp` refuse before any work (one line, the
+    free space named). On a 12 MB tmpfs filled up (a file written until ENOSPC) right after the
+    study's first record, the study ends in one line naming the file; the stored run is kept,
+    no temporary or orphan file is left; with the filler gone --resume completes the study."""
+    from mpcbench.cli import main
+    from mpcbench.study import runner
+
+    path, _ref, table = stored
+    disk = small_tmpfs("200k")
+    for args in (["run", str(path), "--quiet", "--out", str(disk / "o")],
+                 ["simulate", "--duration", "0.1", "--out", str(disk / "s")],
+                 ["bench-qp", "--steps", "5", "--backends", "daqp", "--out", str(disk / "q")]):
+        assert main(args) == 2, args
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "MB free on its file system" in err[0], err
+    assert not any(disk.iterdir())
+
+    disk = small_tmpfs("12m")
+    out = disk / "o"
+    real_store, calls = runner.store_result, []
+
+    def store_then_fill(*args, **kwargs):
+        real_store(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 1:  # the disk fills up behind the study's back
+            with open(disk / "filler", "wb") as fh:
+                try:
+                    while True:
+                        fh.write(b"\0" * 65536)
+                except OSError:
+                    pass
+
+    monkeypatch.setattr(runner, "store_result", store_then_fill)
+    code = main(["run", str(path), "--executor", "inline", "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1, err
+    assert "No space left on device" in err[0] and "--resume" in err[0]
+    assert not list(out.rglob("*.tmp"))
+    left = {p.stem for p in (out / "runs").glob("*.json")}
+    assert len(left) >= 1 and {p.stem for p in (out / "runs").glob("*.npz")} <= left
+    monkeypatch.undo()
+    (disk / "filler").unlink()
     assert main(["run", str(path), "--executor", "inline", "--quiet", "--out", str(out),
                  "--resume"]) == 0
     pd.testing.assert_frame_equal(_stable(pd.read_csv(out / "runs.csv")), _stable(table))

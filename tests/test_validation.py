@@ -561,6 +561,39 @@ def _main_fails(capsys, args, needle):
 
 
 @pytest.mark.bad_input
+@pytest.mark.parametrize("command", [
+    "run", "simulate", "bench-qp --out", "bench-qp --export", "bench-qp --problems",
+    "bench-horizon", "bench meta", "report", "frontier"])
+def test_every_command_refuses_an_output_disk_without_space_before_any_work(
+        tmp_path, study_file, capsys, monkeypatch, command):
+    """Each command checks its output folder's free space before it runs anything: one line
+    naming the folder and the free space, exit 2, nothing written (``shutil.disk_usage``
+    reports 1 MB free)."""
+    import collections
+    import shutil
+
+    o = tmp_path / "o"
+    study_dir = tmp_path / "study"
+    study_dir.mkdir()
+    (study_dir / "study.toml").write_text(BASE)
+    (study_dir / "runs").mkdir()
+    args = {"run": ["run", str(study_file), "--quiet", "--out", str(o)],
+            "simulate": ["simulate", "--out", str(o)],
+            "bench-qp --out": ["bench-qp", "--backends", "daqp", "--out", str(o)],
+            "bench-qp --export": ["bench-qp", "--backends", "daqp", "--export", str(o)],
+            "bench-qp --problems": ["bench-qp", "--problems", str(tmp_path), "--out", str(o)],
+            "bench-horizon": ["bench-horizon", "--backends", "daqp", "--out", str(o)],
+            "bench meta": ["bench", "meta", "--out", str(o)],
+            "report": ["report", str(study_dir)],
+            "frontier": ["frontier", str(study_dir)]}[command]
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda _: usage(2 ** 30, 2 ** 30 - 2 ** 20, 2 ** 20))
+    before = _tree(tmp_path)
+    _main_fails(capsys, args, "1 MB free on its file system, expected at least 10 MB")
+    assert _tree(tmp_path) == before
+
+
+@pytest.mark.bad_input
 def test_out_pointing_at_a_file_or_under_a_file(tmp_path, study_file, capsys):
     f = tmp_path / "afile"
     f.write_text("keep")

@@ -106,6 +106,7 @@ def cmd_report(args) -> int:
     out = Path(args.dir)
     if not (out / "study.toml").exists() or not (out / "runs").is_dir():
         raise StudyError(f"{out}: not a study results directory (expected study.toml and runs/)")
+    check_out(out, "the study folder", runs=False)  # the tables and figures go there
     write_report(out, figures=not args.no_figures)
     print((out / "summary.md").read_text())
     return 0
@@ -117,6 +118,7 @@ def cmd_frontier(args) -> int:
     out = Path(args.dir)
     if not (out / "study.toml").exists() or not (out / "runs").is_dir():
         raise StudyError(f"{out}: not a study results directory (expected study.toml and runs/)")
+    check_out(out, "the study folder", runs=False)  # frontier.md and its figures go there
     print(write_frontier(out, figures=not args.no_figures))
     return 0
 
@@ -151,6 +153,8 @@ def cmd_bench(args) -> int:
     elif args.what == "meta":
         from mpcbench.bench.meta import meta_report
 
+        if args.out:
+            check_out(Path(args.out), "--out", runs=False)
         text, frames = meta_report(n_qps=args.qps)
         print(text)
         if args.out:

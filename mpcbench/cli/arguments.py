@@ -110,11 +110,20 @@ def check_scheduler_reachable(address: str) -> None:
                             f"({exc.strerror or exc or type(exc).__name__})") from None
 
 
-def check_out(out: Path, label: str) -> None:
-    """The results directory can be created and written: not a file, not under a file, and the
-    directory itself (or its nearest existing parent) writable."""
-    runs = out / "runs"
-    for d in (out, runs):
+#: the free space (bytes) a command's output folder must have before any work starts
+MIN_FREE = 10 * 2 ** 20
+
+
+def check_out(out: Path, label: str, *, runs: bool = True) -> None:
+    """The results directory can be created and written before any work starts: not a file,
+    not under a file, the directory itself (or its nearest existing parent) and, with ``runs``,
+    an existing ``runs/`` in it writable, and at least :data:`MIN_FREE` bytes free on its file
+    system (a disk that fills later is survived: each command ends in one line, keeping what
+    finished)."""
+    import shutil
+
+    subdirs = (out / "runs",) if runs else ()
+    for d in (out, *subdirs):
         if d.exists() and not d.is_dir():
             raise MpcbenchError(f"{label} {out}: expected a directory, but {d} is a file")
     existing = out
@@ -122,9 +131,16 @@ def check_out(out: Path, label: str) -> None:
         existing = existing.parent
     if not existing.is_dir():
         raise MpcbenchError(f"{label} {out}: cannot be created, {existing} is a file")
-    for d in (existing, runs):
+    for d in (existing, *subdirs):
         if d.exists() and not os.access(d, os.W_OK | os.X_OK):
             raise MpcbenchError(f"{label} {out}: {d} is not writable")
+    try:
+        free = shutil.disk_usage(existing).free
+    except OSError:  # a file system that does not say: left to the writes themselves
+        return
+    if free < MIN_FREE:
+        raise MpcbenchError(f"{label} {out}: only {free / 2 ** 20:.2g} MB free on its file "
+                            f"system, expected at least {MIN_FREE // 2 ** 20} MB before any work")
 
 
 def control_horizon(text: str) -> int | str:
