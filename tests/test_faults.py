@@ -541,3 +541,44 @@ def test_an_interrupted_bench_qp_sequence_keeps_the_backends_it_finished(site, t
     assert runner.returncode == 130, err
     assert "interrupted after 1 backends" in err and "Traceback" not in err
     assert set(pd.read_csv(csv)["backend"]) == {"daqp"}
+
+
+# ------------------------------------------------------------------------ bench-horizon
+def test_bench_horizon_survives_misbehaving_backends(site, tmp_path):
+    """bench-horizon: a segfault, a KeyboardInterrupt and a hang inside a backend cost that
+    configuration (recorded with the reason, the larger horizons skipped); DAQP is measured;
+    the fits, tables and figure are written."""
+    out = tmp_path / "out"
+    r = _mpcbench(site, "bench-horizon", "--backends",
+                  "daqp,faulty-segfault,faulty-keyboard,faulty-sleep", "--horizons", "5,10",
+                  "--steps", "10", "--cap", "1", "--workers", "2", "--quiet", "--out", str(out),
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    df = pd.read_csv(out / "horizon.csv")
+    first = df[df.Np == 5].groupby("backend")["status"].first().to_dict()
+    assert first["daqp"] == "ok"
+    assert first["faulty-segfault"].startswith("crashed: its worker died on signal SIGSEGV")
+    assert first["faulty-keyboard"].startswith("error: KeyboardInterrupt")
+    assert first["faulty-sleep"].startswith("killed: one step outlived")
+    later = df[(df.Np == 10) & (df.backend != "daqp") & (df.nc == "5")]
+    assert later["status"].str.startswith("skipped").all()
+    assert (df[df.backend == "daqp"]["status"] == "ok").all()
+    assert (out / "horizon.md").exists() and (out / "horizon.png").exists()
+
+
+def test_an_interrupted_bench_horizon_keeps_the_configurations_it_finished(site, tmp_path):
+    out = tmp_path / "out"
+    runner = _popen(site, "bench-horizon", "--backends", "daqp,faulty-sleep", "--horizons",
+                    "5,10", "--steps", "10", "--cap", "60", "--workers", "1", "--quiet",
+                    "--out", str(out), cwd=tmp_path)
+    csv = out / "horizon.csv"
+    # one worker, first the head of each of DAQP's 4 chains, then faulty-sleep's first one,
+    # which hangs from its 8th solve (within the 60 s budget): interrupt it there
+    _wait_for(lambda: csv.exists() and (pd.read_csv(csv).backend == "daqp").sum() >= 4, 300,
+              "DAQP's configurations")
+    runner.send_signal(signal.SIGINT)
+    _, err = runner.communicate(timeout=60)
+    assert runner.returncode == 130, err
+    kept = pd.read_csv(csv)
+    assert f"interrupted after {len(kept)} configurations" in err and "Traceback" not in err
+    assert (kept[kept.backend == "daqp"]["status"] == "ok").sum() >= 4

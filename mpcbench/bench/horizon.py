@@ -141,19 +141,12 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     resident size passes ``memory_limit`` bytes (None: half the machine's memory over the
     workers) is ended and its configuration recorded as ``memory``."""
     import concurrent.futures as cf
-    import multiprocessing as mp
-
-    from pebble import ProcessPool
 
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
     from mpcbench.bench.qp import record_qps
-    from mpcbench.study.executors import (
-        default_memory_limit,
-        memory_watchdog,
-        watched,
-        worker_threads,
-    )
+    from mpcbench.bench.supervised import new_pool
+    from mpcbench.study.executors import default_memory_limit, watched, worker_threads
 
     if backends is None:  # the native exact backends (the qpsolvers adapters repeat them)
         backends = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP
@@ -169,9 +162,11 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
         chain.sort(key=lambda j: j[1])
     done: dict[tuple[str, int, str, str], dict] = {}
     limit = default_memory_limit(workers) if memory_limit is None else memory_limit
-    with worker_threads(workers), ProcessPool(max_workers=workers, context=mp.get_context("spawn"),
-                                              initializer=memory_watchdog,
-                                              initargs=(limit,)) as pool:
+    threads = worker_threads(workers)
+    threads.__enter__()
+    # workers that ignore Ctrl-C (it is the command's: it ends them) and watch their memory
+    pool, _ = new_pool(limit, workers=workers)
+    try:
         def submit(job):
             return pool.schedule(watched, args=(_config, *job, inputs, cap),
                                  timeout=cap + KILL_GRACE)
@@ -198,6 +193,13 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
                                              f"({str(row.get('status')).split(':')[0]})"}
                     if progress is not None:
                         progress(done[later])
+    except BaseException:
+        pool.stop()  # a Ctrl-C: end the workers now; the rows given to progress stand
+        raise
+    finally:
+        pool.close()
+        pool.join()
+        threads.__exit__(None, None, None)
     df = pd.DataFrame([done[job] for job in jobs])
     for c in MEASURED:  # a configuration that failed has none of them: NaN, so that a sweep in
         if c not in df:  # which every configuration failed still fits, tabulates and plots
@@ -212,22 +214,22 @@ def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float,
 
     from pebble import ProcessExpired
 
-    from mpcbench.study.executors import MEMORY_EXIT, memory_reason
+    from mpcbench.study.executors import MEMORY_EXIT, _exit_reason, memory_reason
 
-    try:
+    # the worker's exception as a value: a KeyboardInterrupt raised by a backend in the worker
+    # is that configuration's error, not the user's Ctrl-C (which the worker ignores)
+    exc = fut.exception()
+    if exc is None:
         return fut.result()
-    except FutureTimeout:
-        return {**_row(*job, steps), "steps_done": 0,
-                "status": f"killed: one step outlived the {cap:g} s budget by {KILL_GRACE:g} s"}
-    except ProcessExpired as exc:
+    lost = {**_row(*job, steps), "steps_done": 0}
+    if isinstance(exc, FutureTimeout):
+        return {**lost, "status": f"killed: one step outlived the {cap:g} s budget by "
+                                  f"{KILL_GRACE:g} s"}
+    if isinstance(exc, ProcessExpired):
         if exc.exitcode == MEMORY_EXIT:
-            return {**_row(*job, steps), "steps_done": 0,
-                    "status": f"memory: {memory_reason(memory_limit)}"}
-        return {**_row(*job, steps), "steps_done": 0,
-                "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
-    except Exception as exc:  # noqa: BLE001 - the worker died (a native library crashed)
-        return {**_row(*job, steps), "steps_done": 0,
-                "status": f"crashed: {type(exc).__name__}: {exc}"[:160]}
+            return {**lost, "status": f"memory: {memory_reason(memory_limit)}"}
+        return {**lost, "status": f"crashed: {_exit_reason(exc.exitcode, 'its worker')}"}
+    return {**lost, "status": f"error: {type(exc).__name__}: {exc}"[:160]}
 
 
 def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFrame:

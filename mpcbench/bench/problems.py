@@ -219,7 +219,7 @@ def _supervised(problems, names, settings, time_limit: float, keep,
                         lost += 1
                     elif isinstance(exc, ProcessExpired):
                         why = (f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
-                               else f"crashed: {_exit_reason(exc.exitcode)}")
+                               else f"crashed: {_exit_reason(exc.exitcode, 'its worker')}")
                         row = _lost_row(pname, name, setting, time_limit, why)
                         lost += 1
                     else:  # raised by the backend in the worker, a KeyboardInterrupt included

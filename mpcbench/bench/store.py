@@ -26,7 +26,7 @@ import numpy as np
 
 from mpcbench.study.storage import RunsIndex, store_result
 
-__all__ = ["SIZES", "bench_store"]
+__all__ = ["SIZES", "bench_store", "bench_study_scale"]
 
 #: the store sizes measured
 SIZES = (1_000, 10_000, 100_000)
@@ -97,3 +97,82 @@ def bench_store(sizes=SIZES, runs: int = 200) -> str:
             verdict = (f"{mark}: {1e3 * now:.2f} ms per run at {n:,} records "
                        f"(target <= {1e3 * TARGET:g} ms)")
     return "\n".join([*lines, "", verdict])
+
+
+#: a study of tiny runs (the standalone SMC, 0.05 s of flight with sensor noise, so one run
+#: per seed): the runner's own cost per run dominates
+_TINY_STUDY = """
+[study]
+name = "tiny"
+duration = 0.05
+seeds = {seeds}
+
+[[controllers]]
+type = "smc"
+presets = ["tuned"]
+
+[[scenarios]]
+name = "hover"
+reference = {{ name = "hover", position = [0.0, 0.0, 0.2] }}
+sensors = {{ position = 0.01 }}
+
+[[scenarios]]
+name = "hover-high"
+reference = {{ name = "hover", position = [0.0, 0.0, 0.5] }}
+sensors = {{ position = 0.01 }}
+
+[[scenarios]]
+name = "helix"
+reference = "helix"
+sensors = {{ position = 0.01 }}
+
+[[tables]]
+name = "t"
+metrics = ["rmse_z"]
+"""
+
+#: the issue's bound on the difference of the time per run between the two study sizes
+SCALE_TOLERANCE = 0.30
+
+
+def bench_study_scale(seeds: tuple[int, int] = (100, 1000), workers: int = 2) -> str:
+    """The wall time per run of a study of ``3 x seeds[0]`` tiny runs against one of
+    ``3 x seeds[1]`` (the local executor, ``workers`` processes, the tables and figures of the
+    report excluded: what grows with the study is the runner's per-run store work), in one run
+    of the command; PASS when the larger study's time per run is within 30 % of the smaller's."""
+    from mpcbench.study.parse import parse_study
+    from mpcbench.study.runner import run_study
+
+    per_run = {}
+    lines = ["# bench store --study: the runner's time per run against the study's size", "",
+             "Steady: the time between the results of the first tenth of the runs and the last, "
+             "per run (the pool's start and the warm-ups, a fixed cost per study, left out); "
+             "whole: the study's wall time per run.", "",
+             "| runs | wall (s) | whole, per run (ms) | steady, per run (ms) |",
+             "|---|---|---|---|"]
+    with tempfile.TemporaryDirectory(prefix="mpcbench-bench-scale-") as tmp:
+        # one small study first: imports and numba cache loads out of both
+        warm = parse_study(_TINY_STUDY.format(seeds=list(range(4))), "<tiny>")
+        run_study(warm, Path(tmp) / "warm", workers=workers, progress=False)
+        for n in seeds:
+            study = parse_study(_TINY_STUDY.format(seeds=list(range(n))), "<tiny>")
+            stamps: list[float] = []
+
+            def stamp(_result: dict, stamps: list[float] = stamps) -> None:
+                stamps.append(time.perf_counter())
+
+            t0 = time.perf_counter()
+            table = run_study(study, Path(tmp) / f"s{n}", workers=workers, progress=False,
+                              on_result=stamp)
+            wall = time.perf_counter() - t0
+            runs, first = len(table), len(stamps) // 10
+            steady = (stamps[-1] - stamps[first]) / max(1, len(stamps) - 1 - first)
+            per_run[runs] = steady
+            lines.append(f"| {runs:,} | {wall:.1f} | {1e3 * wall / runs:.2f} | "
+                         f"{1e3 * steady:.2f} |")
+    small, large = (per_run[k] for k in sorted(per_run))
+    ratio = large / small
+    mark = "PASS" if abs(ratio - 1.0) <= SCALE_TOLERANCE else "FAIL"
+    return "\n".join([*lines, "", f"{mark}: {ratio:.3g}x the steady time per run at "
+                       f"{max(per_run):,} runs against {min(per_run):,} (target: within "
+                       f"{100 * SCALE_TOLERANCE:g} %)"])

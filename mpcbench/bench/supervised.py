@@ -45,15 +45,16 @@ def _init(memory: int | None, deadline: Any, payload: Any) -> None:
     _DEADLINE, _PAYLOAD = deadline, payload
 
 
-def new_pool(memory: int | None, payload: Any = None):
-    """A one-worker supervised pool and its shared deadline (``(pool, deadline)``)."""
+def new_pool(memory: int | None, payload: Any = None, workers: int = 1):
+    """A supervised pool of ``workers`` processes and its shared deadline (``(pool,
+    deadline)``; one deadline, so :func:`wait` serves a one-worker pool only)."""
     import multiprocessing as mp
 
     from pebble import ProcessPool
 
     ctx = mp.get_context("spawn")
     deadline = ctx.Value("d", 0.0, lock=False)
-    pool = ProcessPool(max_workers=1, context=ctx, initializer=_init,
+    pool = ProcessPool(max_workers=workers, context=ctx, initializer=_init,
                        initargs=(memory, deadline, payload))
     return pool, deadline
 
@@ -92,7 +93,7 @@ def wait(future, deadline, memory: int | None, first: float) -> Any:
         return future.result()
     if isinstance(exc, ProcessExpired):
         raise Lost(f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
-                   else f"crashed: {_exit_reason(exc.exitcode)}", True)
+                   else f"crashed: {_exit_reason(exc.exitcode, 'its worker')}", True)
     if isinstance(exc, cf.TimeoutError):
         raise Lost("killed: over the task's time limit", True)
     raise Lost(f"error: {type(exc).__name__}: {exc}"[:160], False)

@@ -172,9 +172,11 @@ def cmd_bench(args) -> int:
 
         print(bench_portable(duration=min(args.duration, 20.0)))
     elif args.what == "store":
-        from mpcbench.bench.store import bench_store
+        from mpcbench.bench.store import bench_store, bench_study_scale
 
         print(bench_store())
+        print()
+        print(bench_study_scale())
     return 0
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pandas as pd
+
 from mpcbench.cli.arguments import add_memory_limit, positive_float, positive_int, workers
 from mpcbench.errors import MpcbenchError
 
@@ -48,14 +50,26 @@ def cmd_bench_horizon(args) -> int:
     if out is not None:
         check_out(out, "--out")
 
-    def progress(row) -> None:
+    rows: list[dict] = []
+
+    def progress(row) -> None:  # each configuration's row kept (and written) as it finishes
+        rows.append(row)
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            pd.DataFrame(rows).to_csv(out / "horizon.csv", index=False)
         if not args.quiet:
             print(f"{row['backend']:>10} {row['formulation']:>9} Nc={row['nc']:>2} "
                   f"Np={row['Np']:>3}: {row.get('status')}", file=sys.stderr)
 
-    df = bench_horizon(names, horizons=args.horizons, steps=args.steps, cap=args.cap,
-                       workers=args.workers, progress=progress,
-                       memory_limit=memory_bytes(args.memory_limit, args.workers))
+    try:  # each configuration in a supervised worker
+        df = bench_horizon(names, horizons=args.horizons, steps=args.steps, cap=args.cap,
+                           workers=args.workers, progress=progress,
+                           memory_limit=memory_bytes(args.memory_limit, args.workers))
+    except KeyboardInterrupt:
+        where = f"; kept in {out}/horizon.csv" if out is not None and rows else ""
+        print(f"mpcbench bench-horizon: interrupted after {len(rows)} configurations{where}",
+              file=sys.stderr)
+        return 130
     fits, cross = fit_exponents(df), crossovers(df)
     text = format_horizon(df, fits, cross, steps=args.steps, cap=args.cap)
     print(text)

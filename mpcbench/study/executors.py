@@ -81,13 +81,13 @@ def failed_result(spec: RunSpec, status: str, reason: str) -> dict[str, Any]:
             "trace": {}}
 
 
-def _exit_reason(code: int | None) -> str:
+def _exit_reason(code: int | None, who: str = "the run's process") -> str:
     if code is not None and code < 0:
         try:
-            return f"the run's process died on signal {signal.Signals(-code).name}"
+            return f"{who} died on signal {signal.Signals(-code).name}"
         except ValueError:
-            return f"the run's process died on signal {-code}"
-    return f"the run's process exited with code {code}"
+            return f"{who} died on signal {-code}"
+    return f"{who} exited with code {code}"
 
 
 # ------------------------------------------------------------------------------- workers
