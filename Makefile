@@ -63,6 +63,7 @@ benchmarks: $(STAMP)
 	  $(BIN)/mpcbench bench-nmpc --compare && \
 	  $(BIN)/mpcbench bench-nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
 	$(BIN)/mpcbench bench store > results/bench/bench_store.md
+	$(BIN)/mpcbench bench store --large 100000 > results/bench/bench_store_large.md
 
 clean:
 	rm -rf $(VENV)

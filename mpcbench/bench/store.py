@@ -26,7 +26,7 @@ import numpy as np
 
 from mpcbench.study.storage import RunsIndex, store_result
 
-__all__ = ["SIZES", "bench_store", "bench_study_scale"]
+__all__ = ["SIZES", "bench_large_store", "bench_store", "bench_study_scale", "tiny_study"]
 
 #: the store sizes measured
 SIZES = (1_000, 10_000, 100_000)
@@ -100,8 +100,8 @@ def bench_store(sizes=SIZES, runs: int = 200) -> str:
 
 
 #: a study of tiny runs (the standalone SMC, 0.05 s of flight with sensor noise, so one run
-#: per seed): the runner's own cost per run dominates
-_TINY_STUDY = """
+#: per seed and scenario): the runner's own cost per run dominates
+_TINY_HEAD = """
 [study]
 name = "tiny"
 duration = 0.05
@@ -111,25 +111,19 @@ seeds = {seeds}
 type = "smc"
 presets = ["tuned"]
 
-[[scenarios]]
-name = "hover"
-reference = {{ name = "hover", position = [0.0, 0.0, 0.2] }}
-sensors = {{ position = 0.01 }}
-
-[[scenarios]]
-name = "hover-high"
-reference = {{ name = "hover", position = [0.0, 0.0, 0.5] }}
-sensors = {{ position = 0.01 }}
-
-[[scenarios]]
-name = "helix"
-reference = "helix"
-sensors = {{ position = 0.01 }}
-
 [[tables]]
 name = "t"
 metrics = ["rmse_z"]
 """
+
+
+def tiny_study(scenarios: int, seeds: int) -> str:
+    """The text of a study of ``scenarios x seeds`` tiny runs (hovers at distinct heights)."""
+    return _TINY_HEAD.format(seeds=list(range(seeds))) + "".join(
+        f"\n[[scenarios]]\nname = \"h{i:03d}\"\nreference = {{ name = \"hover\", position = "
+        f"[0.0, 0.0, {0.2 + 0.01 * i:.2f}] }}\nsensors = {{ position = 0.01 }}\n"
+        for i in range(scenarios))
+
 
 #: the issue's bound on the difference of the time per run between the two study sizes
 SCALE_TOLERANCE = 0.30
@@ -152,10 +146,10 @@ def bench_study_scale(seeds: tuple[int, int] = (100, 1000), workers: int = 2) ->
              "|---|---|---|---|"]
     with tempfile.TemporaryDirectory(prefix="mpcbench-bench-scale-") as tmp:
         # one small study first: imports and numba cache loads out of both
-        warm = parse_study(_TINY_STUDY.format(seeds=list(range(4))), "<tiny>")
+        warm = parse_study(tiny_study(3, 4), "<tiny>")
         run_study(warm, Path(tmp) / "warm", workers=workers, progress=False)
         for n in seeds:
-            study = parse_study(_TINY_STUDY.format(seeds=list(range(n))), "<tiny>")
+            study = parse_study(tiny_study(3, n), "<tiny>")
             stamps: list[float] = []
 
             def stamp(_result: dict, stamps: list[float] = stamps) -> None:
@@ -176,3 +170,34 @@ def bench_study_scale(seeds: tuple[int, int] = (100, 1000), workers: int = 2) ->
     return "\n".join([*lines, "", f"{mark}: {ratio:.3g}x the steady time per run at "
                        f"{max(per_run):,} runs against {min(per_run):,} (target: within "
                        f"{100 * SCALE_TOLERANCE:g} %)"])
+
+
+def bench_large_store(runs: int = 100_000, workers: int = 2) -> str:
+    """A study of ``runs`` tiny runs (100 scenarios x ``runs / 100`` seeds) stored, then what a
+    user does with the store, each as the command line does it (a new process, timed from
+    start to exit): ``run`` itself, ``report``, ``run --resume`` with nothing left to run (the
+    store read and checked, the report rewritten) and ``frontier``. Workable: each of the
+    three readers within minutes."""
+    import subprocess
+    import sys
+
+    seeds = max(1, runs // 100)
+    lines = [f"# bench store --large: a study of {100 * seeds:,} stored runs", "",
+             "| command | wall (s) | exit |", "|---|---|---|"]
+    with tempfile.TemporaryDirectory(prefix="mpcbench-bench-large-") as tmp:
+        study = Path(tmp) / "large.toml"
+        study.write_text(tiny_study(100, seeds))
+        out = str(Path(tmp) / "out")
+        cap = str(100 * seeds)
+        for label, args in (
+                ("run", ["run", str(study), "--max-runs", cap, "--workers", str(workers),
+                         "--quiet", "--out", out]),
+                ("report", ["report", out]),
+                ("run --resume (nothing to run)", ["run", str(study), "--max-runs", cap,
+                                                    "--resume", "--quiet", "--out", out]),
+                ("frontier", ["frontier", out])):
+            t0 = time.perf_counter()
+            done = subprocess.run([sys.executable, "-m", "mpcbench.cli", *args],
+                                  capture_output=True, text=True)
+            lines.append(f"| {label} | {time.perf_counter() - t0:.1f} | {done.returncode} |")
+    return "\n".join(lines)

@@ -172,11 +172,14 @@ def cmd_bench(args) -> int:
 
         print(bench_portable(duration=min(args.duration, 20.0)))
     elif args.what == "store":
-        from mpcbench.bench.store import bench_store, bench_study_scale
+        from mpcbench.bench.store import bench_large_store, bench_store, bench_study_scale
 
-        print(bench_store())
-        print()
-        print(bench_study_scale())
+        if args.large:
+            print(bench_large_store(args.large))
+        else:
+            print(bench_store())
+            print()
+            print(bench_study_scale())
     return 0
 
 
@@ -305,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the same flights natively, with another CPU's kernels and with "
                         "--portable: bits and cost; --duration at most 20 s), store (the "
                         "coordinator's cost per stored run at 1,000 to 100,000 records)")
+    b.add_argument("--large", type=positive_int, default=None, metavar="RUNS",
+                   help="store: instead, a study of RUNS tiny runs stored, then report, "
+                        "run --resume and frontier on it, each timed")
     b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.md and bench_meta_<preset>.csv")

@@ -106,11 +106,13 @@ def _pct(v: float) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{100 * v:+.0f} %"
 
 
-def with_expected(summary: pd.DataFrame, runs: pd.DataFrame, study: Study) -> pd.DataFrame:
+def with_expected(summary: pd.DataFrame, runs: pd.DataFrame, study: Study,
+                  specs: list | None = None) -> pd.DataFrame:
     """``summary`` with the columns ``expected`` (runs the study defines per group) and
     ``missing`` (of those, not stored), and a row for every group with no stored run at all;
     groups in the order of their first run id (stored or defined), as the run table is."""
-    ids = pd.DataFrame([s.key() for s in study.runs()], columns=ID_COLUMNS)
+    specs = study.runs() if specs is None else specs  # the grid, expanded once by the caller
+    ids = pd.DataFrame([s.key() for s in specs], columns=ID_COLUMNS)
     expected = ids.groupby(GROUP_COLUMNS, sort=False).size().rename("expected")
     present = runs[runs["run_id"].isin(set(ids["run_id"]))] if len(runs) else ids.iloc[:0]
     stored = present.groupby(GROUP_COLUMNS, sort=False).size().rename("stored")
@@ -186,9 +188,10 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     rows, corrupt = load_store(out)
     write_runs_csv(out, rows)  # a derived view: always rebuilt from the records
     runs = runs_table(rows)
-    summary = with_expected(summarise(runs), runs, study)
+    specs = study.runs()  # expanded once (100,000 runs: a second each time)
+    summary = with_expected(summarise(runs), runs, study, specs)
     summary.to_csv(out / "summary.csv", index=False)
-    n_expected = len(study.runs())
+    n_expected = len(specs)
     n_completed = int((runs["status"] == "completed").sum()) if len(runs) else 0
     missing = int(summary["missing"].sum())
     parts = [f"# {study.name}", ""]
@@ -216,7 +219,7 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                          f"{str(r.get('reason', '')).replace('|', '/')} |")
         parts.append("")
     parts += _failure_section(runs)
-    parts += _store_section(out, study, runs, corrupt)
+    parts += _store_section(out, study, runs, corrupt, specs)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
         _figures(out, runs, study)
@@ -270,12 +273,14 @@ def _failure_section(runs: pd.DataFrame) -> list[str]:
 MISSING_LISTED = 20
 
 
-def _store_section(out: Path, study: Study, runs: pd.DataFrame, corrupt: list[str]) -> list[str]:
+def _store_section(out: Path, study: Study, runs: pd.DataFrame, corrupt: list[str],
+                   specs: list | None = None) -> list[str]:
     """summary.md's section on what the store lacks: files that could not be read, runs the
     study defines that have no record (none of either: no section)."""
     unreadable = {line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
-    stored = set(runs["run_id"]) if len(runs) else set()
-    missing = [s.run_id for s in study.runs() if s.run_id not in stored | unreadable]
+    known = (set(runs["run_id"]) if len(runs) else set()) | unreadable  # once: 100k runs
+    missing = [s.run_id for s in (study.runs() if specs is None else specs)
+               if s.run_id not in known]
     if not (corrupt or missing):
         return []
     lines = ["## Runs not in the tables", "",

@@ -31,13 +31,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_RATE", "RunsIndex", "atomic_write",
-           "clean_temporary", "load_rows", "load_store", "load_trace", "read_runs", "runs_table",
-           "store_result", "study_lock", "trace_of_log", "write_runs_csv"]
+__all__ = ["ID_COLUMNS", "LOCK_FILE", "STATUSES", "TRACE_CRC", "TRACE_RATE", "RunsIndex",
+           "atomic_write", "clean_temporary", "load_rows", "load_store", "load_trace", "read_runs",
+           "runs_table", "store_result", "study_lock", "trace_of_log", "write_runs_csv"]
 
 ID_COLUMNS = ["run_id", "controller", "preset", "backend", "scenario", "seed"]
 #: samples per second of the stored traces (inner-rate and controller-rate arrays alike)
 TRACE_RATE = 20.0
+#: the record's key holding the CRC-32 of its trace file's bytes (hex), popped on reading: it
+#: is the store's check, not a column of the run table
+TRACE_CRC = "trace_crc32"
 
 
 def trace_of_log(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:
@@ -102,7 +105,7 @@ STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", 
 #: the metrics every completed run has, finite (its metric window lies inside the flight)
 _COMPLETED_FINITE = ("rmse_x", "rmse_y", "rmse_z", "max_position_error")
 _TEXT = {"run_id", "controller", "preset", "backend", "scenario", "status", "reason", "traceback",
-         "spec_hash"}
+         "spec_hash", TRACE_CRC}
 
 
 def _check_row(row: Any, run_id: str) -> None:
@@ -154,7 +157,8 @@ def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
             corrupt.append(f"{p.name}: {exc}")
             continue
         trace = p.with_suffix(".npz")
-        problem = _trace_problem(trace) if trace.exists() else None
+        crc = row.pop(TRACE_CRC, None)
+        problem = _trace_problem(trace, crc) if trace.exists() else None
         if problem:
             corrupt.append(f"{trace.name}: {problem}")
             continue
@@ -162,9 +166,20 @@ def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:
     return rows, corrupt
 
 
-def _trace_problem(path: Path) -> str | None:
-    """Why the trace file ``path`` cannot be read back (None: it can): every member's CRC is
-    checked, which reads the whole file (about 30 kB per minute of flight)."""
+def _trace_problem(path: Path, crc: str | None = None) -> str | None:
+    """Why the trace file ``path`` cannot be read back (None: it can). With ``crc``, the
+    checksum its record holds of the file's bytes (:data:`TRACE_CRC`), the file is read and
+    checksummed (zlib's CRC-32, no decompression: 0.35 ms per trace where decompressing every
+    member took 0.25 s per thousand more, 35 s of a `report` at 100,000 runs); without one (a
+    store of an older mpcbench), every member's own CRC is checked by decompressing it."""
+    if isinstance(crc, str):
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            return f"not a readable trace ({type(exc).__name__}: {exc})"
+        if f"{zlib.crc32(data):08x}" != crc:
+            return "damaged: its bytes do not match the checksum in its record"
+        return None
     try:
         with zipfile.ZipFile(path) as z:
             bad = z.testzip()
@@ -264,14 +279,15 @@ def store_result(out: Path, result: dict, rows: dict[str, dict],
     up to date: through ``index`` (at its pace), or at once without one."""
     row = result["row"]
     runs = out / "runs"
+    record = {k: _clean(v) for k, v in row.items()}
     if result["trace"]:
         buf = io.BytesIO()
         np.savez_compressed(buf, **result["trace"])
         atomic_write(runs / f"{row['run_id']}.npz", buf.getvalue(), sync=index is None)
+        record[TRACE_CRC] = f"{zlib.crc32(buf.getvalue()):08x}"  # checked by load_store
     else:  # the trace of an earlier run of this id (rerun by --resume) is not this run's
         (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
-    data = json.dumps({k: _clean(v) for k, v in row.items()}, default=_json_default,
-                      indent=1).encode()
+    data = json.dumps(record, default=_json_default, indent=1).encode()
     try:
         atomic_write(runs / f"{row['run_id']}.json", data, sync=index is None)
     except OSError:  # the record did not make it: no trace without its record either
@@ -279,6 +295,7 @@ def store_result(out: Path, result: dict, rows: dict[str, dict],
             (runs / f"{row['run_id']}.npz").unlink(missing_ok=True)
         raise
     rows[row["run_id"]] = _parse_row(data)  # exactly what reading the file back gives
+    rows[row["run_id"]].pop(TRACE_CRC, None)  # as load_store: the checksum is not a column
     if index is None:
         write_runs_csv(out, rows)
     else:
