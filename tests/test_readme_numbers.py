@@ -145,8 +145,31 @@ def uncertified_counts() -> list[str]:
     return [f"on {n['piqp']} of PIQP's", f"and {n['hpipm']} of HPIPM's"]
 
 
+def _md_rows(path: Path) -> list[list[str]]:
+    lines = path.read_text().splitlines()
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines
+            if line.startswith("| ") and not line.startswith(("| records", "| runs", "| command"))
+            and "---" not in line]
+
+
+def store_rows() -> list[str]:
+    """The store's performance rows: results/bench/bench_store.md and bench_store_large.md."""
+    text = (RESULTS / "bench" / "bench_store.md").read_text()
+    rows = _md_rows(RESULTS / "bench" / "bench_store.md")
+    at = {r[0]: r for r in rows if r[0][0].isdigit() and len(r) == 7}
+    scale = {r[0]: r for r in rows if len(r) == 4 and r[0][0].isdigit()}
+    ratio = text.split("the steady time per run")[0].rsplit(": ", 1)[1]
+    large = {r[0]: float(r[1]) for r in _md_rows(RESULTS / "bench" / "bench_store_large.md")}
+    return [f"{at['100,000'][4]} ms per run ({at['1,000'][4]} ms at 1,000 records), against "
+            f"{float(at['100,000'][2]):.1f} s when runs.csv was rewritten after every run",
+            f"{scale['3,000'][3]} ms against {scale['300'][3]} ms steady time per run, {ratio}",
+            f"`run` {large['run']:.0f} s, `report` {large['report']:.0f} s (200 figures), `run "
+            f"--resume` with nothing to run {large['run --resume (nothing to run)']:.0f} s, "
+            f"`frontier` {large['frontier']:.0f} s"]
+
+
 @pytest.mark.parametrize("make", [optimiser_rows, horizon_ranges, horizon_table, verdict_rows,
-                                  agreement_rows, uncertified_counts])
+                                  agreement_rows, uncertified_counts, store_rows])
 def test_readme_quotes_the_results_files(make):
     missing = [line for line in make() if line not in README]
     assert not missing, "README.md differs from the results files; expected:\n" \
