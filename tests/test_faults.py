@@ -202,7 +202,7 @@ def scheduler(site, tmp_path):
 
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(2, timeout=120)
-        yield address
+        yield address, procs[1].pid
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -225,12 +225,26 @@ def test_every_fault_under_dask_is_recorded_as_the_local_executor_records_it(sit
     args = ["run", str(study), "--executor", "dask", "--workers", "2", "--quiet", "--out",
             str(out), "--memory-limit", "1.5"]
     if where == "scheduler":
-        args += ["--scheduler", request.getfixturevalue("scheduler")]
+        address, workers = request.getfixturevalue("scheduler")
+        args += ["--scheduler", address]
     r = _mpcbench(site, *args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     _check_fault_statuses(out, FAULT_BACKENDS)
     records = [json.loads(p.read_text()) for p in (out / "runs").glob("*.json")]
     assert len(records) == len(FAULT_BACKENDS)  # each run once
+    if where == "scheduler":  # the cluster lives on, without the study's idle children
+
+        def children() -> list:
+            found = []
+            for p in _descendants(workers):
+                try:
+                    if "mpcbench.study.isolated" in " ".join(p.cmdline()):
+                        found.append(p)
+                except psutil.Error:
+                    pass
+            return found
+
+        _wait_for(lambda: not children(), 30, "the workers' children to end")
 
 
 # ------------------------------------------------------------------ the runner killed

@@ -254,8 +254,19 @@ def run_inline(todo: Iterable[RunSpec], handle: Handle) -> None:
         handle(execute_run(spec, inline=True))
 
 
-#: each Dask worker thread's supervised child (see :func:`dask_run`)
+#: each Dask worker thread's supervised child (see :func:`dask_run`), and all of this worker's
+#: (closed when the study ends: a long-lived cluster keeps no idle children)
 _CHILDREN = threading.local()
+_ALL_CHILDREN: list = []
+
+
+def close_children() -> int:
+    """End this process's supervised children (run on every Dask worker at a study's end)."""
+    n = 0
+    while _ALL_CHILDREN:
+        _ALL_CHILDREN.pop().close()
+        n += 1
+    return n
 
 
 def dask_run(spec: RunSpec, memory_limit: int | None) -> dict[str, Any]:
@@ -272,6 +283,8 @@ def dask_run(spec: RunSpec, memory_limit: int | None) -> dict[str, Any]:
         if child is not None:
             child.close()
         child = _CHILDREN.child = Child(memory_limit)
+    if child not in _ALL_CHILDREN:  # new, or closed at the end of an earlier study
+        _ALL_CHILDREN.append(child)
     try:
         child.call(warm_up, spec, timeout=WARM_UP_LIMIT)
     except Lost:
@@ -337,6 +350,8 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
         if lost:
             print(f"mpcbench run: {lost} runs not stored (cluster failures); --resume runs them",
                   file=sys.stderr)
+        with contextlib.suppress(Exception):  # a worker gone meanwhile has no children left
+            client.run(close_children)
     finally:
         client.close()
         if cluster is not None:
