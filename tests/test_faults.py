@@ -560,11 +560,11 @@ def test_an_interrupted_bench_qp_sequence_keeps_the_backends_it_finished(site, t
 # ------------------------------------------------------------------------ bench-horizon
 def test_bench_horizon_survives_misbehaving_backends(site, tmp_path):
     """bench-horizon: a segfault, a KeyboardInterrupt and a hang inside a backend cost that
-    configuration (recorded with the reason, the larger horizons skipped); DAQP is measured;
-    the fits, tables and figure are written."""
+    configuration (recorded with the reason; the larger horizons' skipping is
+    test_horizon.py's); DAQP is measured; the fits, tables and figure are written."""
     out = tmp_path / "out"
     r = _mpcbench(site, "bench-horizon", "--backends",
-                  "daqp,faulty-segfault,faulty-keyboard,faulty-sleep", "--horizons", "5,10",
+                  "daqp,faulty-segfault,faulty-keyboard,faulty-sleep", "--horizons", "5",
                   "--steps", "10", "--cap", "1", "--workers", "2", "--quiet", "--out", str(out),
                   cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -574,8 +574,6 @@ def test_bench_horizon_survives_misbehaving_backends(site, tmp_path):
     assert first["faulty-segfault"].startswith("crashed: its worker died on signal SIGSEGV")
     assert first["faulty-keyboard"].startswith("error: KeyboardInterrupt")
     assert first["faulty-sleep"].startswith("killed: one step outlived")
-    later = df[(df.Np == 10) & (df.backend != "daqp") & (df.nc == "5")]
-    assert later["status"].str.startswith("skipped").all()
     assert (df[df.backend == "daqp"]["status"] == "ok").all()
     assert (out / "horizon.md").exists() and (out / "horizon.png").exists()
 
