@@ -64,6 +64,9 @@ benchmarks: $(STAMP)
 	  $(BIN)/mpcbench bench-nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
 	$(BIN)/mpcbench bench store > results/bench/bench_store.md
 	$(BIN)/mpcbench bench store --large 100000 > results/bench/bench_store_large.md
+	@echo "Missed targets (every line with a target is marked PASS or MISS):"
+	@grep -hE '^MISS|\| MISS +\|' results/bench/benchmarks.txt results/bench/bench_store.md \
+		|| echo "  none"
 
 clean:
 	rm -rf $(VENV)

@@ -398,7 +398,7 @@ def test_bench_store_reports_its_table_and_verdict():
 
     text = bench_store(sizes=(10, 30), runs=3)
     assert "| 10 |" in text and "| 30 |" in text
-    assert text.splitlines()[-1].startswith(("PASS: ", "FAIL: ")) and "at 30 records" in text
+    assert text.splitlines()[-1].startswith(("PASS: ", "MISS: ")) and "at 30 records" in text
 
 
 # ------------------------------------------------------------------ a disk that fills up

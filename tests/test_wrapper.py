@@ -169,8 +169,13 @@ def test_bench_qp_prints_the_wrapper_against_both_references_in_one_run(seed_seq
     from mpcbench.bench.qp import bench_qp, format_report
 
     table, overhead, steps = bench_qp(seed_sequence, ["daqp"])
-    assert list(overhead["backend"]) == ["daqp"] and overhead.columns[-1] == "target"
+    assert list(overhead["backend"]) == ["daqp"] and list(overhead.columns[-2:]) == [
+        "target", "verdict"]
+    assert overhead["verdict"].iloc[0] in ("PASS", "MISS")
     text = format_report(seed_sequence, table, overhead, steps)
+    # every line stating a target says whether it was met
+    targeted = [line for line in text.splitlines() if "(target" in line]
+    assert len(targeted) == 2 and all(line.startswith(("PASS ", "MISS ")) for line in targeted)
     for column in ("update_api_us", "wrapper_vs_update_api_us", "ratio_vs_update_api", "plain_us",
                    "wrapper_vs_plain_us", "ratio_vs_plain"):
         assert column in text and np.isfinite(overhead[column].iloc[0])

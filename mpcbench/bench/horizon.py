@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from mpcbench.bench.targets import marked
+
 __all__ = ["HORIZONS", "bench_horizon", "crossovers", "fit_exponents", "format_horizon",
            "plot_horizon", "qp_bytes"]
 
@@ -326,8 +328,8 @@ def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *,
     if len(sparse):
         big = sparse[sparse.Np == sparse.Np.max()]
         per = (big["build_median_us"] / big["Np"]).median()
-        per_stage = (f"Sparse build per stage: {per:.2f} us at N_p = {int(big.Np.max())} (median "
-                     f"over backends and N_c; target <= 5 us).")
+        per_stage = marked(f"Sparse build per stage: {per:.2f} us at N_p = {int(big.Np.max())} "
+                           f"(median over backends and N_c; target <= 5 us).", per, 5.0)
     best = []
     ok = df[df.get("status", pd.Series(dtype=str)) == "ok"] if "status" in df else df.iloc[:0]
     for (nc, Np), g in ok.groupby(["nc", "Np"], sort=True):

@@ -20,6 +20,7 @@ import pandas as pd
 from mpcbench.backends.base import Backend
 from mpcbench.backends.population import DEFAULT_EVALUATIONS
 from mpcbench.backends.registry import get_solver, solver_class
+from mpcbench.bench.targets import marked
 from mpcbench.core.problems import reference_solution
 from mpcbench.core.qp import QP
 from mpcbench.core.scoring import score
@@ -216,15 +217,17 @@ def meta_report(n_qps: int = 20, presets: Sequence[str] = ("seed", "tuned"),
                      + df.to_markdown(floatfmt=".3g") + "\n")
         if preset == presets[0]:
             ssa = df.loc[("ssa", "as-posed")]
-            lines.append(f"ssa median {ssa['median_ms']:.3f} ms per solve (target <= 1 ms)")
+            lines.append(marked(f"ssa median {ssa['median_ms']:.3f} ms per solve (target <= 1 "
+                                f"ms)", ssa["median_ms"], 1.0))
             for n in ("ga", "pso"):
-                lines.append(f"{n}: {df.loc[(n, 'as-posed'), 'time_vs_ssa']:.2f}x ssa's time "
-                             f"(target <= 2x)")
+                ratio = df.loc[(n, "as-posed"), "time_vs_ssa"]
+                lines.append(marked(f"{n}: {ratio:.2f}x ssa's time (target <= 2x)", ratio, 2.0))
             if ("mealpy:originalssa", "as-posed") in df.index:
                 m = df.loc[("mealpy:originalssa", "as-posed")]
-                lines.append(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time (target >= "
-                             f"100x); median cost gap ssa {ssa['median_gap']:.3g} vs mealpy "
-                             f"{m['median_gap']:.3g}")
+                lines.append(marked(f"mealpy OriginalSSA: {m['time_vs_ssa']:.0f}x ssa's time "
+                                    f"(target >= 100x); median cost gap ssa "
+                                    f"{ssa['median_gap']:.3g} vs mealpy {m['median_gap']:.3g}",
+                                    m["time_vs_ssa"], 100.0, at_most=False))
         hold = df.loc[("hold", "as-posed"), "median_gap"]
         for label, _, _ in META_ROWS[:-1]:
             gaps = ", ".join(f"{kd} {df.loc[(label, kd), 'median_gap']:.3g}"

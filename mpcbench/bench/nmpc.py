@@ -198,6 +198,22 @@ TABLE_COLUMNS = ["status", "median_ms", "time_ratio_qrqp", "time_ratio_ipopt", "
                  "fallbacks", "rmse_x", "rmse_y", "rmse_z", "rmse_ratio", "max_distance_to_ipopt"]
 
 
+#: the RTI's targets: its median solve (ms), and its RMSE against IPOPT's
+RTI_MEDIAN_MS, RTI_RMSE_RATIO = 0.6, 1.10
+
+
 def format_table(df: pd.DataFrame) -> str:
-    """The benchmark's table as markdown (the columns ``mpcbench bench-nmpc`` prints)."""
-    return df[TABLE_COLUMNS].to_markdown(floatfmt=".4g")
+    """The benchmark's table as markdown (the columns ``mpcbench bench-nmpc`` prints), then
+    the RTI's targets, each marked PASS or MISS."""
+    from mpcbench.bench.targets import marked
+
+    text = df[TABLE_COLUMNS].to_markdown(floatfmt=".4g")
+    if "rti" in df.index:
+        rti = df.loc["rti"]
+        text += "\n\n" + marked(f"rti median {rti['median_ms']:.3g} ms per solve (target <= "
+                                f"{RTI_MEDIAN_MS:g} ms)", float(rti["median_ms"]), RTI_MEDIAN_MS)
+        if "ipopt" in df.index:
+            text += "\n" + marked(f"rti RMSE {rti['rmse_ratio']:.3g}x IPOPT's (target <= "
+                                 f"{RTI_RMSE_RATIO:.2f}x)", float(rti["rmse_ratio"]),
+                                 RTI_RMSE_RATIO)
+    return text

@@ -46,6 +46,7 @@ import numpy as np
 import pandas as pd
 
 from mpcbench.backends.base import Kind
+from mpcbench.bench.targets import marked
 from mpcbench.core.conversions import to_qpsolvers_problem
 from mpcbench.core.qp import QP
 from mpcbench.core.scoring import score
@@ -277,7 +278,8 @@ def bench_qp(seq: RecordedSequence, names: list[str] | None = None, *, warmup: i
 def _tables(rows, over, steps) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     table, overhead = pd.DataFrame(rows), pd.DataFrame(over)
     if len(overhead):  # the plainest call's columns (DAQP's only) before the target
-        overhead = overhead[[c for c in overhead.columns if c != "target"] + ["target"]]
+        last = ["target", "verdict"]
+        overhead = overhead[[c for c in overhead.columns if c not in last] + last]
     return table, overhead, pd.DataFrame(steps)
 
 
@@ -370,15 +372,17 @@ def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
         # the fastest among the backends whose every step's answer holds its certificate (a
         # backend that fails fast is not fast)
         good = steps[steps["certified"] >= 1.0] if "certified" in steps else steps
+        fastest = float(good["step_median_us"].min()) if len(good) else math.nan
         best = (f"fastest: {good.sort_values('step_median_us').iloc[0]['backend']} at "
-                f"{good['step_median_us'].min():.0f} us median" if len(good)
+                f"{fastest:.0f} us median" if len(good)
                 else "fastest: none (no backend's answers all held their certificates)")
         lines += ["## Full MPC step (QP build + warm solve)", "",
                   "certified: the fraction of the steps whose answer holds its certificate.", "",
                   steps.to_markdown(index=False, floatfmt=".3g"), "",
-                  f"{best} (target <= 100 us)", ""]
+                  marked(f"{best} (target <= 100 us)", fastest, 100.0), ""]
     if len(cert):
         us = float(cert["step_median_us"].iloc[0])
         lines += ["## Certificate (KKT residuals from the QP, outside every timed solve)", "",
-                  f"certificate: {us:.2f} us median per answer (target <= 5 us)", ""]
+                  marked(f"certificate: {us:.2f} us median per answer (target <= 5 us)", us,
+                         5.0), ""]
     return "\n".join(lines)

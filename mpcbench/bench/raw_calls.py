@@ -249,7 +249,14 @@ def measure_overhead(name: str, backend, qps, *, repeats: int = 5, warmup: int =
         row |= {f"{label}_us": mid[j], f"wrapper_vs_{label}_us": mid[0] - mid[j],
                 f"worst_pass_vs_{label}_us": float(excess.max()),
                 f"ratio_vs_{label}": mid[0] / mid[j]}
-    row["target"] = "wrapper <= 3 us" if name == "daqp" else "ratio <= 1.15"
+    from mpcbench.bench.targets import verdict
+
+    if name == "daqp":
+        row["target"] = "wrapper <= 3 us"
+        row["verdict"] = verdict(float(row["wrapper_vs_update_api_us"]), 3.0)
+    else:
+        row["target"] = "ratio <= 1.15"
+        row["verdict"] = verdict(float(row["ratio_vs_update_api"]), 1.15)
     return row
 
 

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from mpcbench.bench.targets import marked
 from mpcbench.control.standalone import StandaloneSMC
 from mpcbench.model.references import Helix
 from mpcbench.simulation.simulate import simulate
@@ -124,13 +125,15 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, control
         rtf[name] = duration / med
         where = "mpcbench's plant (compiled RK4)" if name == "mpcbench" else \
             "RotorPy's Multirotor (Multirotor.step, RK45)"
+        factor = (f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x "
+                  f"(best)")
         lines += [
             f"{label} on {where}, seed helix, {duration:g} s simulated, inner step "
             f"{dt * 1e3:g} ms ({round(duration / dt)} plant steps), status {status}",
             f"first call (compile or load from cache): {warm:.2f} s",
             f"wall time: best {best:.3f} s, median {med:.3f} s over {repeat} runs",
-            f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x (best)"
-            + (f"; target >= {target:g}x" if name == "mpcbench" else ""),
+            marked(f"{factor}; target >= {target:g}x", duration / med, target, at_most=False)
+            if name == "mpcbench" else factor,
         ]
     if "rotorpy" in rtf:
         ratio = rtf["rotorpy"] / rtf["mpcbench"]
@@ -167,5 +170,6 @@ def bench_runner(duration: float = 60.0, backend: str = "qpsolvers:clarabel") ->
         f"study of {n} runs ({duration:g} s each: MPC-SMC[{backend}], 2 presets x 4 scenarios)",
         f"1 worker:  {walls[1]:.1f} s ({n / walls[1]:.2f} runs/s)",
         f"2 workers: {walls[2]:.1f} s ({n / walls[2]:.2f} runs/s)",
-        f"throughput ratio 2 workers / 1 worker: {ratio:.2f}x; target >= 1.8x",
+        marked(f"throughput ratio 2 workers / 1 worker: {ratio:.2f}x; target >= 1.8x", ratio, 1.8,
+               at_most=False),
     ])

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpcbench.bench.targets import verdict
 from mpcbench.study.storage import RunsIndex, store_result
 
 __all__ = ["SIZES", "bench_large_store", "bench_store", "bench_study_scale", "tiny_study"]
@@ -71,7 +72,7 @@ def bench_store(sizes=SIZES, runs: int = 200) -> str:
              "| records | record (ms) | runs.csv write (s) | index interval (s) | per run now, "
              "back to back (ms) | per run before: index every run (ms) | before / now |",
              "|---|---|---|---|---|---|---|"]
-    verdict = ""
+    last = ""
     for n in sizes:
         with tempfile.TemporaryDirectory(prefix="mpcbench-bench-store-") as tmp:
             out = Path(tmp)
@@ -93,10 +94,9 @@ def bench_store(sizes=SIZES, runs: int = 200) -> str:
         lines.append(f"| {n:,} | {1e3 * record:.2f} | {write:.3g} | {interval:.3g} | "
                      f"{1e3 * now:.2f} | {1e3 * before:.1f} | {before / now:.3g} |")
         if n == max(sizes):
-            mark = "PASS" if now <= TARGET else "FAIL"
-            verdict = (f"{mark}: {1e3 * now:.2f} ms per run at {n:,} records "
-                       f"(target <= {1e3 * TARGET:g} ms)")
-    return "\n".join([*lines, "", verdict])
+            last = (f"{verdict(now, TARGET)}: {1e3 * now:.2f} ms per run at {n:,} records "
+                    f"(target <= {1e3 * TARGET:g} ms)")
+    return "\n".join([*lines, "", last])
 
 
 #: a study of tiny runs (the standalone SMC, 0.05 s of flight with sensor noise, so one run
@@ -166,7 +166,7 @@ def bench_study_scale(seeds: tuple[int, int] = (100, 1000), workers: int = 2) ->
                          f"{1e3 * steady:.2f} |")
     small, large = (per_run[k] for k in sorted(per_run))
     ratio = large / small
-    mark = "PASS" if abs(ratio - 1.0) <= SCALE_TOLERANCE else "FAIL"
+    mark = verdict(abs(ratio - 1.0), SCALE_TOLERANCE)
     return "\n".join([*lines, "", f"{mark}: {ratio:.3g}x the steady time per run at "
                        f"{max(per_run):,} runs against {min(per_run):,} (target: within "
                        f"{100 * SCALE_TOLERANCE:g} %)"])

@@ -103,7 +103,15 @@ def _with_degradation(summary: pd.DataFrame, baseline: str) -> pd.DataFrame:
 
 
 def _pct(v: float) -> str:
-    return "-" if v is None or not math.isfinite(v) else f"{100 * v:+.0f} %"
+    """A relative change ``v`` as a percentage, or as a ratio (``31x``, ``0.05x``) where the
+    ratio passes 10 or falls under 0.1: against a base near zero (an ideal hover's RMSE of
+    1e-14 m) a percentage such as +3131860690533 % says nothing a reader can use."""
+    if v is None or not math.isfinite(v):
+        return "-"
+    ratio = 1.0 + v
+    if ratio >= 10.0 or 0.0 <= ratio <= 0.1:
+        return f"{ratio:.3g}x" if 1e-3 <= ratio < 1e3 else f"{ratio:.2g}x"
+    return f"{100 * v:+.0f} %"
 
 
 def with_expected(summary: pd.DataFrame, runs: pd.DataFrame, study: Study,
@@ -208,7 +216,8 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                   _aggregate_note(t.metrics), ""]
         if t.baseline is not None:
             parts += [f"rmse_norm = sqrt(rmse_x^2 + rmse_y^2 + rmse_z^2); vs_{t.baseline}: its "
-                      f"change against the same controller in scenario '{t.baseline}'.", ""]
+                      f"change against the same controller in scenario '{t.baseline}' (a ratio "
+                      f"where it passes 10x or falls under 0.1x).", ""]
     failed = runs[runs["status"] != "completed"] if len(runs) else runs
     if len(failed):
         parts += ["## Runs that did not complete", "", "| run | status | t_end | reason |",
