@@ -742,3 +742,20 @@ def test_a_flight_of_more_plant_steps_than_the_limit_is_refused(tmp_path):
     (tmp_path / "file").write_text("")
     r = _cli("simulate", "--duration", "0.1", "--out", str(tmp_path / "file" / "o"), cwd=tmp_path)
     _one_line_exit_2(r, "--out")  # checked before the flight, not after it
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("text, needle", [
+    (BASE.replace("duration = 1.0", "duraton = 1.0"),
+     "study.duraton: expected one of the keys"),
+    (BASE.replace('type = "smc"', CASCADE.replace('"daqp"', '"daqpp"')),
+     "unknown backend 'daqpp' (did you mean 'daqp'?)"),
+    (BASE.replace('metrics = ["rmse_z"]', 'metrics = ["rmse_z", "rmse_xx"]'),
+     "tables[0].metrics[1]: expected a metric name (docs/metrics.md; did you mean 'rmse_x'?)"),
+    (BASE.replace('name = "hover"\nreference', 'name = "hover"\nreferense'),
+     "did you mean 'reference'?"),
+])
+def test_a_near_miss_gets_a_did_you_mean(text, needle):
+    msg = _fails(text, needle)
+    if "duraton" in text:
+        assert msg.endswith("(unknown key; did you mean 'duration'?)")

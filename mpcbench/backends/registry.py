@@ -157,8 +157,12 @@ def solver_class(name: str) -> type[Backend]:
                 return cls
             raise SolverNotFound(f"unknown backend '{name}': '{prefix}' has members "
                                  f"{', '.join(members) or 'none installed'}")
-    raise SolverNotFound(f"unknown backend '{name}'; available: "
-                         f"{', '.join(available_solvers(False))}")
+    import difflib
+
+    known = available_solvers(False)
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    raise SolverNotFound(f"unknown backend '{name}'{hint}; available: {', '.join(known)}")
 
 
 def get_solver(name: str, **options: Any) -> Backend:

@@ -38,6 +38,7 @@ from mpcbench.study.values import (
     MAX_PLANT_STEPS,
     Ctx,
     check_keys,
+    did_you_mean,
     distinct,
     expand_backends,
     is_number,
@@ -309,10 +310,11 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
         tname = safe_name(ctx, f"{key}.name", t["name"])
         metrics = str_list(ctx, f"{key}.metrics", t["metrics"])
         distinct(ctx, f"{key}.metrics", metrics, "metric names")
-        for m in metrics:
+        for i, m in enumerate(metrics):
             if m not in known_metrics:
-                ctx.fail(f"{key}.metrics", f"a metric name (docs/metrics.md; e.g. "
-                         f"{', '.join(list(known_metrics)[:6])})", m)
+                hint = did_you_mean(m, known_metrics) or (
+                    f"; e.g. {', '.join(list(known_metrics)[:6])}")
+                ctx.fail(f"{key}.metrics[{i}]", f"a metric name (docs/metrics.md{hint})", m)
         tsc = t.get("scenarios")
         if tsc is not None:
             tsc = str_list(ctx, f"{key}.scenarios", tsc)

@@ -23,6 +23,15 @@ class Ctx:
         raise StudyError(f"{self.path}: {key}: expected {expected}{found}")
 
 
+def did_you_mean(word: str, known) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known`` (difflib's ratio >= 0.6), else
+    ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
 def check_keys(ctx: Ctx, table: Any, where: str, keys: tuple[set[str], set[str]]) -> None:
     allowed, required = keys
     if not isinstance(table, dict):
@@ -30,7 +39,8 @@ def check_keys(ctx: Ctx, table: Any, where: str, keys: tuple[set[str], set[str]]
     for k in table:
         if k not in allowed:
             ctx.fail(f"{where}.{k}" if where else k,
-                     f"one of the keys {', '.join(sorted(allowed))} (unknown key)")
+                     f"one of the keys {', '.join(sorted(allowed))} (unknown key"
+                     f"{did_you_mean(k, allowed)})")
     for k in sorted(required):
         if k not in table:
             raise StudyError(f"{ctx.path}: {where + '.' if where else ''}{k}: missing required key")
