@@ -759,3 +759,23 @@ def test_a_near_miss_gets_a_did_you_mean(text, needle):
     msg = _fails(text, needle)
     if "duraton" in text:
         assert msg.endswith("(unknown key; did you mean 'duration'?)")
+
+
+def test_dry_run_checks_shows_the_grid_and_writes_nothing(tmp_path, study_file, capsys):
+    out = tmp_path / "o"
+    before = _tree(tmp_path)
+    assert main(["run", str(study_file), "--dry-run", "--workers", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "v: 1 runs of 1 s" in text and "| smc | tuned | - | 1 | 1 |" in text
+    assert "estimated wall time on 2 workers: about" in text and "nothing was run" in text
+    assert _tree(tmp_path) == before  # not even the results folder
+    # a bad study is refused as without --dry-run
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BASE.replace("duration = 1.0", "duraton = 1.0"))
+    _main_fails(capsys, ["run", str(bad), "--dry-run"], "did you mean 'duration'?")
+
+
+def test_studies_lists_an_expected_wall_time(capsys):
+    assert main(["studies"]) == 0
+    text = capsys.readouterr().out
+    assert "wall (2 cores, est.)" in text and "~" in text

@@ -62,6 +62,13 @@ def cmd_run(args) -> int:
                          f"give --max-runs {n_runs} to run them all")
     out = Path(args.out) if args.out else DEFAULT_OUT / study.name
     check_out(out, "--out" if args.out else "the results directory (see --out)")
+    if args.dry_run:  # everything checked; the grid and the estimate shown, nothing written
+        from mpcbench.study.plan import plan_text
+
+        stored = ({p.stem for p in (out / "runs").glob("*.json")}
+                  if (out / "runs").is_dir() else None)
+        print(plan_text(study, args.workers, stored))
+        return 0
     if args.resume and not any((out / "runs").glob("*.json")):
         # an interrupted runner may have stored nothing yet (killed while it started): resuming
         # nothing is starting, said in one line (stored runs of another study are still refused)
@@ -84,17 +91,21 @@ def cmd_studies(args) -> int:
     from tabulate import tabulate
 
     from mpcbench.study.parse import parse_study, shipped_studies
+    from mpcbench.study.plan import duration_text, estimate_seconds
 
-    rows: list[tuple[str, int | str, str, str]] = []
+    rows: list[tuple[str, int | str, str, str, str]] = []
     for name, res in shipped_studies().items():
         try:
             study = parse_study(res.read_text(), f"{name} (shipped study)")
             first = " ".join(study.description.split()).split(". ")[0].rstrip(".")
-            rows.append((name, len(study.runs()), f"{study.duration:g} s",
-                         first if len(first) <= 100 else first[:97] + "..."))
+            specs = study.runs()
+            rows.append((name, len(specs), f"{study.duration:g} s",
+                         f"~{duration_text(estimate_seconds(specs, 2))}",
+                         first if len(first) <= 90 else first[:87] + "..."))
         except MpcbenchError as exc:  # e.g. a backend it names is not installed
-            rows.append((name, "-", "-", f"not runnable here: {exc}"))
-    print(tabulate(rows, headers=["study", "runs", "duration", "description"]))
+            rows.append((name, "-", "-", "-", f"not runnable here: {exc}"))
+    print(tabulate(rows, headers=["study", "runs", "duration", "wall (2 cores, est.)",
+                                  "description"]))
     print("\nrun one by name: mpcbench run <study> (writes out/<study>/ unless --out is given)")
     return 0
 
@@ -212,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-runs", type=positive_int, default=MAX_RUNS, metavar="N",
                    help=f"refuse a study of more than N runs (default {MAX_RUNS}: a grid that "
                         f"large is more often a mistake than a plan)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="check the study and the arguments, print the run grid and an estimate "
+                        "of the wall time, and run or write nothing")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
