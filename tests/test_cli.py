@@ -37,6 +37,13 @@ def test_top_level_help_lists_subcommands(capsys):
     (["simulate", "--reference", "spiral"], "--reference"),
     (["bench", "sim", "--repeat", "0"], "--repeat"),
     (["nonsense"], "invalid choice"),
+    (["simulate", "--controller", "mpc-smc"], "--backend: missing required key"),
+    (["simulate", "--controller", "mpc-smc", "--backend", "daqpx"], "did you mean 'daqp'?"),
+    (["simulate", "--controller", "mpc-smc", "--backend", "nmpc-rti"], "--backend: expected a "
+                                                                         "backend of kind"),
+    (["simulate", "--controller", "se3", "--preset", "tuned"], "--preset: expected no presets"),
+    (["simulate", "--controller", "mpc-smc", "--backend", "daqp", "--gains", "seed"],
+     "--gains: only for --controller smc"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, needle):
     r = _run(*args)
@@ -50,6 +57,25 @@ def test_simulate_prints_metrics(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "rmse_x" in r.stdout
     assert (tmp_path / "metrics.csv").exists() and (tmp_path / "trajectory.png").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["--controller", "mpc-smc", "--preset", "tuned-attitude", "--backend", "daqp"],
+    ["--controller", "nmpc", "--backend", "nmpc-rti"],
+    ["--controller", "se3"],
+    ["--gains", "seed"],
+], ids=["mpc-smc", "nmpc", "se3", "smc-seed-gains"])
+def test_simulate_flies_every_controller_type(args):
+    import contextlib
+    import io
+
+    from mpcbench.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()) as buf:
+        assert main(["simulate", *args, "--reference", "hover", "--duration", "0.5"]) == 0
+    lines = buf.getvalue().splitlines()
+    status = next(line for line in lines if line.startswith("status"))
+    assert status.split()[-1] == "completed", buf.getvalue()
 
 
 def test_solvers_lists_backends():

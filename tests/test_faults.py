@@ -126,8 +126,8 @@ def _check_fault_statuses(out: Path, backends: list[str]) -> None:
     status, reason = runs["status"].to_dict(), runs["reason"].fillna("").to_dict()
     # the healthy backend beside them flies its run as always
     assert status["daqp"] == "completed" and runs.loc["daqp", "solver_failures"] == 0
-    # a step that never returns: the run's process killed at the hard limit (1 s + 5 s grace)
-    assert status["faulty-sleep"] == "time_limit" and "hard limit of 6 s" in reason["faulty-sleep"]
+    # a step that never returns: the run's process killed at the hard limit (3 s + 5 s grace)
+    assert status["faulty-sleep"] == "time_limit" and "hard limit of 8 s" in reason["faulty-sleep"]
     # a raising solver, NaN, SystemExit and a point far outside the bounds claimed optimal: each
     # solve from the 8th on is a recorded solver failure (the controller holds its last command)
     steps = 100  # 1 s at the MPC's 0.01 s
@@ -143,7 +143,7 @@ def _check_fault_statuses(out: Path, backends: list[str]) -> None:
     assert status["faulty-keyboard"] == "error"
     assert "KeyboardInterrupt raised inside the run" in reason["faulty-keyboard"]
     # allocating without bound: ended at the memory limit (Linux raises no MemoryError)
-    assert status["faulty-hog"] == "memory" and "memory limit of 1.5 GB" in reason["faulty-hog"]
+    assert status["faulty-hog"] == "memory" and "memory limit of 1 GB" in reason["faulty-hog"]
     # the report names every run that did not complete, with its reason
     md = (out / "summary.md").read_text()
     for fault in ("sleep", "segfault", "abort", "exit", "keyboard", "hog"):
@@ -153,16 +153,20 @@ def _check_fault_statuses(out: Path, backends: list[str]) -> None:
 
 
 FAULT_BACKENDS = ["daqp", *(f"faulty-{f}" for f in FAULTS), "faulty-hog"]
+#: the fault studies' time limit: the allocator must reach the 1 GB memory limit (128 MB a
+#: chunk) before its run's hard limit (this + 5 s) even on a slow, loaded machine (at 1 s, one
+#: CI run under load recorded it as time_limit)
+FAULT_TIME_LIMIT = 3.0
 
 
 def test_every_fault_costs_only_its_own_run(site, tmp_path):
-    study = _study(tmp_path, FAULT_BACKENDS)
+    study = _study(tmp_path, FAULT_BACKENDS, time_limit=FAULT_TIME_LIMIT)
     out = tmp_path / "out"
     r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
-                  "--memory-limit", "1.5", cwd=tmp_path)
+                  "--memory-limit", "1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     _check_fault_statuses(out, FAULT_BACKENDS)
-    assert json.loads((out / "provenance.json").read_text())["memory_limit_gb"] == 1.5
+    assert json.loads((out / "provenance.json").read_text())["memory_limit_gb"] == 1
 
     # --resume runs nothing: every run has its record, crashed ones included
     before = _record_times(out)
@@ -220,10 +224,10 @@ def test_every_fault_under_dask_is_recorded_as_the_local_executor_records_it(sit
     the hard limit, a crash or the memory limit is recorded once (never retried on the other
     workers: Dask's allowed-failures left at its default), the study finishes, every run has
     the local executor's status, and no child outlives the study's workers."""
-    study = _study(tmp_path, FAULT_BACKENDS)
+    study = _study(tmp_path, FAULT_BACKENDS, time_limit=FAULT_TIME_LIMIT)
     out = tmp_path / "out"
     args = ["run", str(study), "--executor", "dask", "--workers", "2", "--quiet", "--out",
-            str(out), "--memory-limit", "1.5"]
+            str(out), "--memory-limit", "1"]
     if where == "scheduler":
         address, workers = request.getfixturevalue("scheduler")
         args += ["--scheduler", address]
@@ -520,7 +524,7 @@ def test_bench_qp_sequence_survives_misbehaving_backends_each_in_its_worker(site
     backends = ["faulty-segfault", "daqp", "faulty-sleep", "faulty-keyboard", "faulty-hog",
                 "faulty-raise"]
     r = _mpcbench(site, "bench-qp", "--steps", "30", "--backends", ",".join(backends),
-                  "--time-limit", "1", "--memory-limit", "1", "--out", str(out), cwd=tmp_path)
+                  "--time-limit", "3", "--memory-limit", "1", "--out", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     table = pd.read_csv(out / "bench_qp_seed.csv")
     lost = table.set_index("backend")["lost"].fillna("").groupby(level=0).first().to_dict()

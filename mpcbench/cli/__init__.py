@@ -144,9 +144,15 @@ def cmd_simulate(args) -> int:
     if args.out is not None:
         check_out(Path(args.out), "--out")
 
-    single_run(controller=args.controller, gains=args.gains, reference=args.reference,
-               disturbance=args.disturbance, kappa=args.kappa, duration=args.duration, dt=args.dt,
-               out=Path(args.out) if args.out else None, echo=print)
+    if args.gains is not None and (args.controller != "smc" or args.preset is not None):
+        raise MpcbenchError("--gains: only for --controller smc, instead of --preset")
+    preset = args.preset or args.gains
+    if preset is None and args.controller in ("smc", "mpc-smc"):
+        preset = "tuned"
+    single_run(controller=args.controller, preset=preset, backend=args.backend,
+               reference=args.reference, disturbance=args.disturbance, kappa=args.kappa,
+               duration=args.duration, dt=args.dt, out=Path(args.out) if args.out else None,
+               echo=print)
     return 0
 
 
@@ -252,11 +258,24 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate",
                        help="one closed-loop run, metrics printed (and written with --out)",
                        description="Run one closed-loop simulation and print its metrics.")
-    s.add_argument("--controller", choices=["smc"], default="smc", help="controller (default smc)")
-    s.add_argument("--gains", choices=["tuned", "seed"], default="tuned",
-                   help="SMC gain preset (default tuned)")
-    s.add_argument("--reference", choices=["helix", "hover", "step", "lemniscate"], default="helix")
-    s.add_argument("--disturbance", choices=["none", "seed"], default="none")
+    s.add_argument("--controller", choices=["smc", "mpc-smc", "nmpc", "se3"], default="smc",
+                   help="controller type (default smc): the standalone SMC, the MPC-SMC cascade "
+                        "(needs --backend), the NMPC (needs an nmpc-* --backend) or the SE(3) "
+                        "geometric controller")
+    s.add_argument("--preset", default=None,
+                   help="the controller's preset: smc seed|tuned, mpc-smc seed|tuned|"
+                        "tuned-attitude (default tuned; nmpc and se3 have none)")
+    s.add_argument("--gains", choices=["tuned", "seed"], default=None,
+                   help="the same as --preset for the smc (kept for older scripts)")
+    s.add_argument("--backend", default=None,
+                   help="the optimisation backend of mpc-smc (daqp, osqp, ssa, ...; see "
+                        "`mpcbench solvers`) or nmpc (nmpc-rti, nmpc-ipopt, nmpc-fatrop)")
+    s.add_argument("--reference", choices=["helix", "hover", "step", "lemniscate"],
+                   default="helix", help="the reference with its default parameters "
+                                         "(default helix)")
+    s.add_argument("--disturbance", choices=["none", "seed"], default="none",
+                   help="external force and torque: none (default) or the seed's (metrics over "
+                        "10-60 s)")
     s.add_argument("--kappa", type=positive_float, default=None,
                    help="rotor drag-to-thrust ratio of plant and model (m; default 0.016)")
     s.add_argument("--duration", type=positive_float, default=60.0,
