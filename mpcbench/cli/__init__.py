@@ -81,10 +81,21 @@ def cmd_run(args) -> int:
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
                      progress=not args.quiet, memory_limit=args.memory_limit)
     write_report(out, study)
-    n_ok = int((runs["status"] == "completed").sum())
-    print((out / "summary.md").read_text())
-    print(f"{len(runs)} runs ({n_ok} completed) in {time.perf_counter() - t0:.1f} s; wrote {out}/")
+    print(run_summary(runs, time.perf_counter() - t0, out))
     return 0
+
+
+def run_summary(runs, seconds: float, out: Path) -> str:
+    """What ``run`` prints at the end: the runs by outcome (a diverged flight is a result of the
+    controller, not a failure of the tool), the time, and where the tables are (the whole
+    table is in summary.md, not on the terminal)."""
+    status = runs["status"].value_counts().to_dict() if len(runs) else {}
+    n_ok, n_div = status.pop("completed", 0), status.pop("diverged", 0)
+    failed = ", ".join(f"{n} {k}" for k, n in sorted(status.items())) or "none"
+    return (f"{len(runs)} runs in {seconds:.1f} s: {n_ok} completed, {n_div} diverged (the "
+            f"controller lost the quadrotor), failed or stopped: {failed}\n"
+            f"tables: {out}/summary.md (and summary.csv, runs.csv), figures: {out}/figures/; "
+            f"wrote {out}/")
 
 
 def cmd_studies(args) -> int:

@@ -347,23 +347,30 @@ def run_study(study: Study, out: Path, *, workers: int = 1, executor: str = "loc
                     memory_limit_gb=None if limit is None else round(limit / 1e9, 3))
         atomic_write(out / "provenance.json", json.dumps(prov, indent=1).encode())
         bar = _progress(len(specs), len(specs) - len(todo), progress)
-        failures = 0
+        outcomes = {"diverged": 0, "failed": 0}  # a diverged flight is not a failed run
         interrupts = Interrupts()
         index = RunsIndex(out, rows)
 
         def handle(result):
-            nonlocal failures
             if not study.traces:  # records only (the study's choice)
                 result = {**result, "trace": {}}
             with interrupts.held():  # a signal now is raised once the run is stored
                 store_result(out, result, rows, index)
-            if result["row"].get("status") != "completed":
-                failures += 1
+            status = result["row"].get("status")
+            if status == "diverged":
+                outcomes["diverged"] += 1
+            elif status != "completed":  # an error, a crash, a time or memory limit
+                outcomes["failed"] += 1
             bar.update(1)
-            bar.set_postfix(failures=failures, refresh=False)
+            bar.set_postfix(outcomes, refresh=False)
             if on_result:
                 on_result(result)
 
+        if progress and todo and executor != "inline":
+            n_warm = len({warm_key(s) for s in todo})
+            bar.write(f"warming up {n_warm} controller/backend combinations before the timed "
+                      f"runs (compiling kernels: on the first run on this machine about a "
+                      f"minute, then loaded from the cache)", file=sys.stderr)
         try:
             with interrupts.installed():
                 try:

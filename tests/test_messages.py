@@ -1,4 +1,5 @@
-"""Benchmark verdicts: a line with a target says PASS or MISS (mpcbench.bench.targets)."""
+"""What the commands say: benchmark verdicts (PASS or MISS, mpcbench.bench.targets), changes
+as ratios where the base is near zero, and the end-of-run summary."""
 
 from __future__ import annotations
 
@@ -35,3 +36,16 @@ def test_a_change_against_a_base_near_zero_is_a_ratio_not_a_percentage():
     assert _pct(0.06) == "+6 %" and _pct(-0.03) == "-3 %" and _pct(4.99) == "+499 %"
     assert _pct(348.18) == "349x" and _pct(31318606905.33) == "3.1e+10x"
     assert _pct(-0.95) == "0.05x" and _pct(math.nan) == "-"
+
+
+def test_run_ends_with_a_short_summary_that_separates_divergence_from_failure(tmp_path):
+    from mpcbench.cli import run_summary
+
+    runs = pd.DataFrame({"status": ["completed"] * 5 + ["diverged"] * 2 + ["crashed", "error"]})
+    text = run_summary(runs, 12.34, tmp_path)
+    first, second = text.splitlines()
+    assert first == ("9 runs in 12.3 s: 5 completed, 2 diverged (the controller lost the "
+                     "quadrotor), failed or stopped: 1 crashed, 1 error")
+    assert f"{tmp_path}/summary.md" in second
+    clean = run_summary(pd.DataFrame({"status": ["completed"]}), 1.0, tmp_path)
+    assert "failed or stopped: none" in clean
