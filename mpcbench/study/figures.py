@@ -15,8 +15,9 @@ import numpy as np
 
 from mpcbench.simulation.simulate import SimLog
 
-__all__ = ["Trace", "plot_by_scenario", "plot_position_error", "plot_trajectory_3d", "pyplot",
-           "save", "trace_of"]
+__all__ = ["AGREE_TOL", "MAX_SERIES", "Trace", "merge_agreeing", "plot_by_scenario",
+           "plot_position_error", "plot_trajectory_3d", "position_error_figure", "pyplot", "save",
+           "trace_of", "trajectory_figure"]
 
 
 @dataclass(frozen=True)
@@ -55,46 +56,99 @@ def save(fig, path: str | Path) -> Path:
 
 
 def _legend(ax, n: int) -> None:
-    """Inside the axes for a few runs, beside them for many."""
-    if n > 8:
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
-    else:
-        ax.legend(fontsize=7, loc="upper left")
+    """Inside the axes (at most :data:`MAX_SERIES` entries per axes, so it always fits)."""
+    ax.legend(fontsize=7 if n <= 6 else 6, loc="best", framealpha=0.8)
+
+
+#: the most series one axes carries; more go to further panels (small multiples)
+MAX_SERIES = 10
+#: runs whose positions agree within this (m, at every stored sample) are drawn as one line
+AGREE_TOL = 1e-4
+
+
+def merge_agreeing(traces: Mapping[str, Trace], tol: float = AGREE_TOL) -> dict[str, Trace]:
+    """``traces`` with the runs whose positions agree within ``tol`` at every sample (the
+    exact backends of one cascade fly the same flight) merged into one entry, labelled
+    ``"<first> and k more (within tol m)"``; the others as they are, in their order."""
+    groups: list[tuple[str, Trace, list[str]]] = []
+    for label, tr in traces.items():
+        for _, rep, members in groups:
+            if rep.pos.shape == tr.pos.shape and np.array_equal(rep.t, tr.t) and \
+                    float(np.max(np.abs(rep.pos - tr.pos), initial=0.0)) <= tol:
+                members.append(label)
+                break
+        else:
+            groups.append((label, tr, [label]))
+    out: dict[str, Trace] = {}
+    for label, tr, members in groups:
+        if len(members) > 1:
+            label = f"{label} and {len(members) - 1} more (within {tol:g} m)"
+        out[label] = tr
+    return out
+
+
+def _panels(n: int) -> list[slice]:
+    """Consecutive slices of at most :data:`MAX_SERIES` of ``n`` series (at least one)."""
+    k = max(1, -(-n // MAX_SERIES))
+    per = -(-n // k)
+    return [slice(i, min(n, i + per)) for i in range(0, max(n, 1), per)]
+
+
+def trajectory_figure(traces: Mapping[str, Trace], title: str = ""):
+    """The figure of :func:`plot_trajectory_3d` (one 3-D panel per ten merged series)."""
+    plt = pyplot()
+    merged = merge_agreeing(traces)
+    items = list(merged.items())
+    ref = max(traces.values(), key=lambda tr: tr.t.size).ref
+    panels = _panels(len(items))
+    cols = min(2, len(panels))
+    rows = -(-len(panels) // cols)
+    fig = plt.figure(figsize=(6.5 * cols, 5.5 * rows))
+    for k, part in enumerate(panels):
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
+        for label, tr in items[part]:
+            ax.plot(tr.pos[:, 0], tr.pos[:, 1], tr.pos[:, 2], lw=0.9, label=label)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        _legend(ax, len(items[part]) + 1)
+    if title:
+        fig.suptitle(title)
+    return fig
 
 
 def plot_trajectory_3d(traces: Mapping[str, Trace], path: str | Path, title: str = "") -> Path:
-    """3-D trajectories of several runs against the longest run's reference."""
+    """3-D trajectories of several runs against the longest run's reference: runs that agree
+    within :data:`AGREE_TOL` as one line, at most :data:`MAX_SERIES` per panel."""
+    return save(trajectory_figure(traces, title), path)
+
+
+def position_error_figure(traces: Mapping[str, Trace], title: str = ""):
+    """The figure of :func:`plot_position_error` (one panel per ten merged series, shared
+    axes)."""
     plt = pyplot()
-    fig = plt.figure(figsize=(7 + (3.5 if len(traces) > 8 else 0), 6))
-    ax = fig.add_subplot(projection="3d")
-    ref = max(traces.values(), key=lambda tr: tr.t.size).ref
-    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
-    for label, tr in traces.items():
-        ax.plot(tr.pos[:, 0], tr.pos[:, 1], tr.pos[:, 2], lw=0.9, label=label)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    _legend(ax, len(traces))
+    items = list(merge_agreeing(traces).items())
+    panels = _panels(len(items))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 3.6 * len(panels)), sharex=True,
+                             sharey=True, squeeze=False)
+    for ax, part in zip(axes[:, 0], panels, strict=True):
+        for label, tr in items[part]:
+            e = np.linalg.norm(tr.pos - tr.ref, axis=1)
+            ax.semilogy(tr.t, np.maximum(e, 1e-6), lw=0.9, label=label)
+        ax.set_ylabel("|position error| (m)")
+        ax.grid(True, which="both", alpha=0.3)
+        _legend(ax, len(items[part]))
+    axes[-1, 0].set_xlabel("t (s)")
     if title:
-        ax.set_title(title)
-    return save(fig, path)
+        axes[0, 0].set_title(title)
+    return fig
 
 
 def plot_position_error(traces: Mapping[str, Trace], path: str | Path, title: str = "") -> Path:
-    """Position error norm over time (log scale) for several runs."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8 + (3.5 if len(traces) > 8 else 0),
-                                    4 + 0.08 * max(0, len(traces) - 12)))
-    for label, tr in traces.items():
-        e = np.linalg.norm(tr.pos - tr.ref, axis=1)
-        ax.semilogy(tr.t, np.maximum(e, 1e-6), lw=0.9, label=label)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|position error| (m)")
-    ax.grid(True, which="both", alpha=0.3)
-    _legend(ax, len(traces))
-    if title:
-        ax.set_title(title)
-    return save(fig, path)
+    """Position error norm over time (log scale) for several runs, merged and paneled as
+    :func:`plot_trajectory_3d`."""
+    return save(position_error_figure(traces, title), path)
 
 
 def plot_by_scenario(df, metric: str, scenarios: list[str], path: str | Path,

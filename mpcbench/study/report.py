@@ -337,6 +337,7 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
         st = [(f"{_label(r)} [{r['preset']}]", tr["solve_time"][np.isfinite(tr["solve_time"])])
               for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
         if st:
+            st.sort(key=lambda nv: float(np.median(nv[1])), reverse=True)  # fastest at the top
             fig, ax = plt.subplots(figsize=(8, 0.5 + 0.4 * len(st)))
             ax.boxplot([v * 1e3 for _, v in st], vert=False, whis=(5, 95), showfliers=False)
             ax.set_yticks(range(1, len(st) + 1), [n for n, _ in st], fontsize=7)

@@ -1,0 +1,57 @@
+"""Figures one can read: agreeing runs drawn as one line, at most ten series per axes (small
+multiples beyond), legends inside the figure, solve-time boxes sorted by median."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mpcbench.study.figures import (
+    MAX_SERIES,
+    Trace,
+    merge_agreeing,
+    position_error_figure,
+    pyplot,
+    trajectory_figure,
+)
+
+
+def _traces(identical: int = 11, distinct: int = 14) -> dict[str, Trace]:
+    t = np.linspace(0.0, 10.0, 201)
+    ref = np.stack([np.sin(t), np.cos(t), 0.1 * t], axis=1)
+    out = {}
+    for k in range(identical):  # one flight, up to 1e-6 m of noise: the exact backends
+        out[f"exact-{k}"] = Trace(t, ref + 0.01 + 1e-6 * k, ref)
+    for k in range(distinct):
+        out[f"other-{k}"] = Trace(t, ref + 0.05 * (k + 1) * np.sin(3 * t)[:, None], ref)
+    return out
+
+
+def test_runs_that_agree_are_one_line_and_the_rest_stay():
+    merged = merge_agreeing(_traces())
+    assert len(merged) == 15
+    assert "exact-0 and 10 more (within 0.0001 m)" in merged
+
+
+@pytest.mark.parametrize("make", [position_error_figure, trajectory_figure])
+def test_no_axes_carries_more_than_ten_series_and_no_legend_is_cut(make):
+    fig = make(_traces(), "a title")
+    fig.canvas.draw()
+    axes = [ax for ax in fig.axes if ax.get_legend() is not None]
+    assert len(axes) == 2  # 15 merged series: two panels
+    shown = 0
+    for ax in axes:
+        lines = [ln for ln in ax.get_lines() if ln.get_label() != "reference"]
+        assert len(lines) <= MAX_SERIES
+        shown += len(lines)
+        box = ax.get_legend().get_window_extent()
+        assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1 and fig.bbox.y0 <= box.y0 \
+            and box.y1 <= fig.bbox.y1, (box, fig.bbox)
+    assert shown == 15
+    pyplot().close(fig)
+
+
+def test_a_few_runs_stay_on_one_panel():
+    fig = position_error_figure(_traces(identical=2, distinct=3))
+    assert len(fig.axes) == 1 and len(fig.axes[0].get_lines()) == 4
+    pyplot().close(fig)
