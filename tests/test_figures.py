@@ -55,3 +55,25 @@ def test_a_few_runs_stay_on_one_panel():
     fig = position_error_figure(_traces(identical=2, distinct=3))
     assert len(fig.axes) == 1 and len(fig.axes[0].get_lines()) == 4
     pyplot().close(fig)
+
+
+def test_the_frontier_joins_each_budget_sweep_and_finds_the_pareto_front():
+    import pandas as pd
+
+    from mpcbench.study.frontier import _pareto, _sweeps
+
+    rows = [{"backend": "ssa", "scenario": "helix", "use_warm_start": False,
+             "evaluations": e, "population": p, "solve_time_median": t}
+            for e, p, t in ((110, 20, 1e-4), (330, 20, 3e-4), (1120, 20, 1e-3),
+                            (1120, 10, 9e-4), (1120, 50, 8e-4))]
+    rows.append({**rows[0], "use_warm_start": True, "solve_time_median": 2e-4})
+    rows.append({**rows[0], "use_warm_start": True, "evaluations": 330,
+                 "solve_time_median": 4e-4})
+    sweeps = _sweeps(pd.DataFrame(rows))
+    lengths = sorted(len(s) for s in sweeps)
+    # the evaluations sweep at population 20 (3 points), the warm-started one (2); the
+    # population points (1120 evaluations at 10 and 50) are no sweep of evaluations
+    assert lengths == [2, 3], lengths
+    assert all(s["solve_time_median"].is_monotonic_increasing for s in sweeps)
+    front = _pareto(np.array([1.0, 2.0, 3.0, 4.0]), np.array([5.0, 6.0, 2.0, 2.0]))
+    assert front.tolist() == [[1.0, 5.0], [3.0, 2.0]]

@@ -159,6 +159,46 @@ def _describe(r) -> str:
     return ", ".join(parts)
 
 
+def _budget(r, knobs) -> str:
+    """A point's budget as its label in the figure: its values of ``knobs`` (those that vary
+    along its sweep)."""
+    parts = [f"{k}={r[k]:g}" if isinstance(r[k], (int, float)) and not isinstance(r[k], bool)
+             else f"{k}={r[k]}" for k in knobs if r.get(k) is not None
+             and not (isinstance(r[k], float) and math.isnan(r[k]))]
+    return ", ".join(parts) or "defaults"
+
+
+def _sweeps(points: pd.DataFrame) -> list[pd.DataFrame]:
+    """The budget sweeps among ``points``, each in order of step time: per backend, scenario and
+    warm start, the knob with the most values is the budget, and the points that agree on every
+    other knob form one sweep (a population sweep and an evaluations sweep are two lines)."""
+    out = []
+    warm = points["use_warm_start"].fillna(False).astype(bool) if "use_warm_start" in points \
+        else pd.Series(False, index=points.index)
+    for _, g in points.groupby([points["backend"], points["scenario"], warm], sort=False):
+        knobs = [k for k in KNOBS if k in g and k != "use_warm_start"]
+        if not knobs:
+            continue
+        budget = max(knobs, key=lambda k: g[k].map(str).nunique())
+        rest = [k for k in knobs if k != budget]
+        key = g[rest].map(str).agg("|".join, axis=1) if rest else pd.Series("", g.index)
+        for _, sweep in g.groupby(key, sort=False):
+            if len(sweep) > 1:
+                out.append(sweep.sort_values("solve_time_median"))
+    return out
+
+
+def _pareto(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The points (x, y) not dominated by another (faster and at least as accurate), by x."""
+    order = np.lexsort((y, x))
+    front, best = [], math.inf
+    for i in order:
+        if y[i] < best:
+            front.append((x[i], y[i]))
+            best = y[i]
+    return np.array(front).reshape(-1, 2)
+
+
 def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
     from mpcbench.study.figures import pyplot, save
 
@@ -171,14 +211,33 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
                for i, sc in enumerate(sorted(df["scenario"].unique()))}
     for ax, metric, name in ((axes[0], "rmse_norm", "closed-loop RMSE norm (m), completed runs"),
                              (axes[1], "cost_gap_median", "median cost gap")):
-        for _, r in df.iterrows():
+        shown = df[np.isfinite(df[metric].astype(float)) & (df[metric].astype(float) > 0)
+                   & np.isfinite(df["solve_time_median"].astype(float))]
+        for _, r in shown.iterrows():
             y = r[metric]
-            if not np.isfinite(y) or y <= 0 or not np.isfinite(r["solve_time_median"]):
-                continue
             x, x95 = 1e3 * r["solve_time_median"], 1e3 * r["solve_time_p95"]
             ax.plot([x, x95], [y, y], "-", color=colours[r["backend"]], lw=0.8, alpha=0.6)
             ax.plot(x, y, markers[r["scenario"]], color=colours[r["backend"]], ms=5,
                     mfc="none" if r.get("use_warm_start") else colours[r["backend"]])
+        # each optimiser's sweep (per scenario and warm start) joined in order of step time,
+        # its two ends labelled with the budget that varies along it
+        for g in _sweeps(shown):
+            colour = colours[g["backend"].iloc[0]]
+            ax.plot(1e3 * g["solve_time_median"], g[metric], "-", color=colour, lw=0.7, alpha=0.8)
+            varying = [k for k in KNOBS if k in g and g[k].map(str).nunique() > 1]
+            for r in (g.iloc[0], g.iloc[-1]):
+                ax.annotate(_budget(r, varying), (1e3 * r["solve_time_median"], r[metric]),
+                            fontsize=5.5, xytext=(3, 3), textcoords="offset points",
+                            color=colour)
+        missing = sorted(set(df["backend"]) - set(shown["backend"]))
+        if missing:
+            ax.text(0.02, 0.02, "not drawn (no completed run with a positive value): "
+                    + ", ".join(missing), transform=ax.transAxes, fontsize=7, va="bottom")
+        front = _pareto(1e3 * shown["solve_time_median"].to_numpy(float),
+                        shown[metric].to_numpy(float))
+        if len(front) > 1:
+            ax.step(front[:, 0], front[:, 1], where="post", color="k", lw=2.0, alpha=0.25,
+                    zorder=0)
         ts = df["Ts"].iloc[0] if len(df) else math.nan
         if np.isfinite(ts):
             ax.axvline(1e3 * ts, color="k", ls="--", lw=1)
@@ -194,6 +253,8 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
                 for s, m in markers.items()]
     handles.append(plt.Line2D([], [], color="black", marker="o", mfc="none", ls="",
                               label="warm-started"))
+    handles.append(plt.Line2D([], [], color="black", lw=2.0, alpha=0.25,
+                              label="Pareto front (every scenario)"))
     axes[1].legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(f"accuracy against step time, {preset}")
     return save(fig, path)
