@@ -272,45 +272,53 @@ def crossovers(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
-    """Log-log median step time (build + solve) against N_p, one panel per N_c."""
-    import matplotlib
+    """Log-log median step time (build + solve) against N_p: one panel per (N_c mode,
+    formulation), so that no axes carries more than one line per backend (at most ten), and in
+    each the fastest backend at every horizon marked by a thick grey line beneath."""
+    from mpcbench.study.figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5), sharey=True)
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9), sharex=True, sharey=True, squeeze=False)
     backends = sorted(df["backend"].unique())
     colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(backends)}
-    for ax, nc in zip(axes, NC_MODES, strict=True):
-        for (b, f), g in df[df.nc == nc].groupby(["backend", "formulation"], sort=True):
-            g = g.sort_values("Np")
-            part = g[(g.status != "ok") & g["step_median_us"].notna()] \
-                if "step_median_us" in g else g.iloc[:0]
-            ls = "-" if f == "condensed" else "--"
-            ax.plot(g["Np"], g.get("step_median_us"), ls, color=colours[b], marker="o",
-                    ms=3, label=f"{b} ({f})")
-            ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
-        ax.axhline(1e4, color="grey", lw=0.8, ls=":")
-        ax.text(df["Np"].min(), 1.1e4, "Ts = 10 ms", fontsize=8, color="grey")
-        if not np.isfinite(df[df.nc == nc]["step_median_us"].astype(float)).any():
-            # nothing finished in this panel: axes a log scale can take, and say so
-            ax.set_xlim(0.8 * df["Np"].min(), 1.25 * df["Np"].max())
-            ax.set_ylim(1e1, 1e6)
-            ax.text(0.5, 0.5, "no configuration finished", transform=ax.transAxes,
-                    ha="center", color="grey")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("prediction horizon N_p")
-        ax.set_title("N_c = 5" if nc == "5" else "N_c = N_p")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("median MPC step (build + solve), us")
-    axes[1].legend(fontsize=7, ncol=2, loc="upper left")
+    for row, nc in enumerate(NC_MODES):
+        for col, form in enumerate(FORMULATIONS):
+            ax = axes[row, col]
+            panel = df[(df.nc == nc) & (df.formulation == form)]
+            times = panel["step_median_us"].astype(float) if "step_median_us" in panel \
+                else pd.Series(dtype=float)
+            done = panel[np.isfinite(times)]
+            ok = done[done.status == "ok"] if len(done) else done
+            if len(ok):  # the fastest finished backend per horizon
+                best = ok.loc[ok.groupby("Np")["step_median_us"].idxmin()].sort_values("Np")
+                ax.plot(best["Np"], best["step_median_us"], "-", color="grey", lw=6,
+                        alpha=0.3, label="fastest per horizon", zorder=0)
+            for b, g in panel.groupby("backend", sort=True):
+                g = g.sort_values("Np")
+                part = g[(g.status != "ok") & g["step_median_us"].notna()] \
+                    if "step_median_us" in g else g.iloc[:0]
+                ax.plot(g["Np"], g.get("step_median_us"), "-", color=colours[b], marker="o",
+                        ms=3, label=b)
+                ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
+            ax.axhline(1e4, color="grey", lw=0.8, ls=":")
+            ax.text(df["Np"].min(), 1.1e4, "Ts = 10 ms", fontsize=8, color="grey")
+            if not len(done):  # nothing finished here: axes a log scale can take, and say so
+                ax.set_xlim(0.8 * df["Np"].min(), 1.25 * df["Np"].max())
+                ax.set_ylim(1e1, 1e6)
+                ax.text(0.5, 0.5, "no configuration finished", transform=ax.transAxes,
+                        ha="center", color="grey")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_title(f"{'N_c = 5' if nc == '5' else 'N_c = N_p'}, {form}", fontsize=10)
+            ax.grid(True, which="both", alpha=0.3)
+            if row == 1:
+                ax.set_xlabel("prediction horizon N_p")
+            if col == 0:
+                ax.set_ylabel("median MPC step (build + solve), us")
+            if len(panel):
+                ax.legend(fontsize=6.5, ncol=2, loc="upper left")
     fig.suptitle(title or "Horizon scaling (x: stopped at the time budget)")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *, steps: int,
