@@ -1,5 +1,7 @@
 """The documentation is held to the code: metric tables, the study schema, the backend contract,
-the README's layout, and every Python block of the README and of docs/backends.md runs."""
+the README's layout, and every Python block of the README, docs/backends.md and docs/usage.md
+runs. The README stays a short entry page (a table of contents, no internal references, the real
+installation), and every relative link of the README and of docs/*.md leads to a file."""
 
 from __future__ import annotations
 
@@ -137,6 +139,15 @@ def test_every_python_block_of_the_readme_runs(tmp_path):
     _run_blocks(README, tmp_path)
 
 
+def test_every_python_block_of_the_usage_page_runs(tmp_path):
+    _run_blocks(DOCS / "usage.md", tmp_path)
+
+
+def test_the_usage_page_example_study_is_valid():
+    (text,) = [b for b in _blocks(DOCS / "usage.md", "toml") if "[study]" in b]
+    assert parse_study(text, "docs/usage.md").runs()
+
+
 # ------------------------------------------------------------------------------ README
 def test_readme_plugin_example_is_the_packaged_example():
     """The README shows docs/plugin_example as it is (the package the tests install)."""
@@ -172,3 +183,60 @@ def test_readme_layout_matches_the_tree():
         | {p.stem for p in (ROOT / "solvers").glob("*.py")}
     named = set(re.findall(r"\b([a-z_]+)\.py\b", tree))
     assert named <= modules, f"modules in the README's layout that do not exist: {named - modules}"
+
+
+# ------------------------------------------------------------------- README as an entry page
+README_MAX_LINES = 260
+
+
+def _without_code(text: str) -> str:
+    return re.sub(r"```.*?```", "", text, flags=re.S)
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces as hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_readme_is_short_and_opens_with_a_table_of_contents():
+    text = README.read_text()
+    lines = text.splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines"
+    prose = _without_code(text).splitlines()
+    anchors = {_anchor(line[3:]) for line in prose if line.startswith("## ")}
+    linked = set(re.findall(r"\]\(#([^)\s]+)\)", _without_code(text)))
+    assert not linked - anchors, f"links to no section of README.md: {linked - anchors}"
+    first = next(i for i, line in enumerate(prose) if line.startswith("## "))
+    toc = [line for line in prose[:first] if line.lstrip().startswith("- ")]
+    contents = set(re.findall(r"\]\(#([^)\s]+)\)", "\n".join(toc)))
+    assert len(contents & anchors) >= 6, f"table of contents before the first section: {contents}"
+
+
+@pytest.mark.parametrize("page", ["README.md", "docs/results.md", "docs/verdicts.md",
+                                  "docs/performance.md", "docs/reliability.md", "docs/usage.md"])
+def test_no_internal_references(page):
+    """Issue numbers and the seed's internal notes mean nothing to a reader."""
+    text = (ROOT / page).read_text()
+    assert not re.findall(r".{0,40}\bissue \d.{0,20}", text, flags=re.I)
+    assert not re.findall(r".{0,40}seed-notes.{0,20}", text)
+
+
+def test_readme_describes_the_real_installation():
+    """mpcbench is not on PyPI: the README installs the wheel built from the clone."""
+    text = README.read_text()
+    wrong = [line for line in text.splitlines() if re.search(r"pip install mpcbench\b", line)
+             and ".whl" not in line and "dist/" not in line]
+    assert not wrong, wrong
+    assert "python -m pip wheel --no-deps -w dist ." in text
+    assert "pip install dist/mpcbench-*.whl" in text
+
+
+def _relative_links(path: Path) -> list[str]:
+    targets = re.findall(r"\]\(([^)\s]+)\)", _without_code(path.read_text()))
+    return [t for t in targets if not t.startswith(("http://", "https://", "mailto:", "#"))]
+
+
+@pytest.mark.parametrize("path", [README, *sorted(DOCS.glob("*.md"))], ids=lambda p: p.name)
+def test_every_relative_link_leads_to_a_file(path):
+    broken = [t for t in _relative_links(path) if not (path.parent / t.split("#")[0]).exists()]
+    assert not broken, f"{path.name} links to missing files: {broken}"

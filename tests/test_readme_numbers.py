@@ -1,6 +1,8 @@
-"""The numbers the README's results sections quote are the results files' numbers at this commit:
-each quoted table row and range is computed here from the committed CSV it comes from and must
-appear in the README as written (regenerate the results and the README together)."""
+"""The numbers the documentation quotes are the results files' numbers at this commit: each quoted
+table row and range is computed here from the committed file it comes from and must appear as
+written on every page that quotes it (the results in docs/results.md, the certificates' verdicts
+in docs/verdicts.md, the store's benchmarks in docs/performance.md, and the optimisers table that
+README.md repeats as its headline table; regenerate the results and those pages together)."""
 
 from __future__ import annotations
 
@@ -11,7 +13,6 @@ import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-README = (ROOT / "README.md").read_text()
 RESULTS = ROOT / "results"
 
 
@@ -138,7 +139,8 @@ def horizon_table() -> list[str]:
 
 
 def uncertified_counts() -> list[str]:
-    """The closed loop's uncertified steps the README quotes (optimisers study, tuned, helix)."""
+    """The closed loop's uncertified steps that docs/verdicts.md quotes (optimisers study, tuned,
+    helix)."""
     runs = pd.read_csv(RESULTS / "optimisers" / "runs.csv").set_index("run_id")
     n = {b: int(runs.loc[f"mpc-smc.tuned.{b}.helix", "uncertified_steps"])
          for b in ("piqp", "hpipm")}
@@ -168,9 +170,18 @@ def store_rows() -> list[str]:
             f"`frontier` {large['frontier']:.0f} s"]
 
 
-@pytest.mark.parametrize("make", [optimiser_rows, horizon_ranges, horizon_table, verdict_rows,
-                                  agreement_rows, uncertified_counts, store_rows])
-def test_readme_quotes_the_results_files(make):
-    missing = [line for line in make() if line not in README]
-    assert not missing, "README.md differs from the results files; expected:\n" \
-        + "\n".join(missing)
+#: each maker and the pages that quote its lines
+QUOTED_ON = {optimiser_rows: ("docs/results.md", "README.md"),
+             horizon_ranges: ("docs/results.md",), horizon_table: ("docs/results.md",),
+             verdict_rows: ("docs/verdicts.md",), agreement_rows: ("docs/verdicts.md",),
+             uncertified_counts: ("docs/verdicts.md",), store_rows: ("docs/performance.md",)}
+
+
+@pytest.mark.parametrize("make", list(QUOTED_ON), ids=lambda make: make.__name__)
+def test_the_docs_quote_the_results_files(make):
+    expected = make()
+    for page in QUOTED_ON[make]:
+        text = (ROOT / page).read_text()
+        missing = [line for line in expected if line not in text]
+        assert not missing, f"{page} differs from the results files; expected:\n" \
+            + "\n".join(missing)
