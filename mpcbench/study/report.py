@@ -239,6 +239,12 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                 order = list(t.scenarios or [s.name for s in study.scenarios])
                 plot_by_scenario(_with_degradation(summary, t.baseline), "rmse_norm", order,
                                  out / "figures" / f"{t.name}_by_scenario.png", t.title)
+    from mpcbench.study.html import write_html
+
+    known = (set(runs["run_id"]) if len(runs) else set()) | {
+        line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
+    write_html(out, study, runs, summary, corrupt,
+               [s.run_id for s in specs if s.run_id not in known][:MISSING_LISTED])
     return summary
 
 
