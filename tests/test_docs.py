@@ -212,8 +212,8 @@ def test_readme_is_short_and_opens_with_a_table_of_contents():
     assert len(contents & anchors) >= 6, f"table of contents before the first section: {contents}"
 
 
-@pytest.mark.parametrize("page", ["README.md", "docs/results.md", "docs/verdicts.md",
-                                  "docs/performance.md", "docs/reliability.md", "docs/usage.md"])
+@pytest.mark.parametrize("page", ["README.md", *sorted(
+    str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md"))])
 def test_no_internal_references(page):
     """Issue numbers and the seed's internal notes mean nothing to a reader."""
     text = (ROOT / page).read_text()
