@@ -254,3 +254,39 @@ def test_metrics_on_a_known_run():
     assert math.isnan(m["solve_time_mean"])  # no optimiser in this controller
     late = compute_metrics(log, window=(100.0, 200.0))
     assert math.isnan(late["rmse_x"])
+
+
+# every shipped reference at its defaults with every tuned preset (the SMC, and the cascade
+# with DAQP); the `seed` presets are the paper's own numbers, which diverge within seconds on a
+# moving reference (docs/deviations.md, 7): a result the presets study reports, not refused
+FLYABLE = [("smc", "tuned", None), ("mpc-smc", "tuned", "daqp"),
+           ("mpc-smc", "tuned-attitude", "daqp")]
+
+
+@pytest.mark.parametrize("reference", ["helix", "hover", "step", "lemniscate"])
+@pytest.mark.parametrize("controller, preset, backend", FLYABLE,
+                         ids=[f"{c}-{p}" for c, p, _ in FLYABLE])
+def test_every_shipped_reference_flies_with_every_preset(reference, controller, preset,
+                                                         backend):
+    from mpcbench.study.parse import parse_study
+    from mpcbench.study.runner import _simulate
+
+    backends = f'backends = ["{backend}"]' if backend else ""
+    study = parse_study(f"""
+        [study]
+        name = "fly"
+        duration = 20.0
+        [[controllers]]
+        type = "{controller}"
+        presets = ["{preset}"]
+        {backends}
+        [[scenarios]]
+        name = "s"
+        reference = "{reference}"
+        [[tables]]
+        name = "t"
+        metrics = ["rmse_x"]
+    """.replace("\n        ", "\n"), "fly")
+    (spec,) = study.runs()
+    log, _ = _simulate(spec)
+    assert log.status is ExitStatus.COMPLETED, (log.status, log.reason, log.t[-1])

@@ -176,11 +176,13 @@ class Step(Reference):
 @dataclass(frozen=True)
 class Lemniscate(Reference):
     """Lemniscate of Gerono at constant height: ``x = a sin(w t), y = (a/2) sin(2 w t), z = h``,
-    yaw fixed."""
+    yaw fixed. ``height`` 0 by default: like the helix, it starts where the vehicle rests (the
+    origin), so the first second is tracking a moving point, not a 2 m climb at 4 m/s that the
+    tuned cascades answered with a tilt past 1.4 rad (diverged at 4.7 s and 2.5 s with DAQP)."""
 
     amplitude: float = 10.0
     omega: float = 0.3
-    height: float = 2.0
+    height: float = 0.0
     yaw: float = 0.0
     name: str = "lemniscate"
 
