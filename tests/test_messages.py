@@ -49,3 +49,11 @@ def test_run_ends_with_a_short_summary_that_separates_divergence_from_failure(tm
     assert f"{tmp_path}/summary.md" in second
     clean = run_summary(pd.DataFrame({"status": ["completed"]}), 1.0, tmp_path)
     assert "failed or stopped: none" in clean
+
+
+def test_bench_nmpc_says_which_method_it_is_flying():
+    from mpcbench.bench.nmpc import bench_nmpc
+
+    lines: list[str] = []
+    df = bench_nmpc(0.3, methods=("rti",), transient=0.0, progress=lines.append)
+    assert lines == ["bench-nmpc: rti (1/1), 0.3 s of flight"] and list(df.index) == ["rti"]

@@ -184,8 +184,8 @@ MEALPY_ROWS = ("mealpy:originalssa", "mealpy:originalpso", "mealpy:basega")
 
 
 def meta_report(n_qps: int = 20, presets: Sequence[str] = ("seed", "tuned"),
-                coordinates: Sequence[str] = ("as-posed", "shifted", "rotated")
-                ) -> tuple[str, dict[str, pd.DataFrame]]:
+                coordinates: Sequence[str] = ("as-posed", "shifted", "rotated"),
+                progress=None) -> tuple[str, dict[str, pd.DataFrame]]:
     """``mpcbench bench meta``: every metaheuristic and ``hold`` on ``n_qps`` MPC QPs recorded
     along the helix (sampled evenly from 2000 consecutive steps) of each preset's QP, as posed
     and in the invariance sets, at the common budget; mealpy's reference implementations as
@@ -203,7 +203,11 @@ def meta_report(n_qps: int = 20, presets: Sequence[str] = ("seed", "tuned"),
              f"hold_gap = (J - J*) / (J(hold) - J*): 1 = no better than holding.\n"]
     frames: dict[str, pd.DataFrame] = {}
     lines: list[str] = []
-    for preset in presets:
+    for k, preset in enumerate(presets, start=1):
+        if progress is not None:
+            progress(f"bench meta: preset {preset} ({k}/{len(presets)}): recording 2000 QPs, "
+                     f"then {len(META_ROWS)} optimisers x {len(coordinates)} coordinates"
+                     + (f" and {len(mealpy)} mealpy references" if mealpy else ""))
         seq = record_qps(2000, preset)
         idx = np.linspace(0, len(seq.qps) - 1, n_qps).astype(int)
         qps = [seq.qps[i] for i in idx]

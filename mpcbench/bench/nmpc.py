@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -78,7 +79,7 @@ def bench_nmpc(duration: float = 20.0, *,
                reference: Reference | None = None, disturbance: Disturbance | str | None = None,
                plant: QuadrotorParams | None = None, believed: QuadrotorParams | None = None,
                transient: float = 5.0, dt: float = 1e-3, compare: bool = False,
-               **options: Any) -> pd.DataFrame:
+               progress: Callable[[str], None] | None = None, **options: Any) -> pd.DataFrame:
     """Run the NMPC with each method on one closed loop and tabulate time and tracking.
 
     Parameters
@@ -101,6 +102,8 @@ def bench_nmpc(duration: float = 20.0, *,
         Start of the RMSE window (s).
     dt : float
         Simulator step (s).
+    progress : callable, optional
+        Called with one line before each method's flight (the command prints it on stderr).
     compare : bool
         Also run ``ipopt`` and ``rti`` with ``disturbance_estimation=False`` (rows
         ``<method>-no-est``), and the variants ``rti-hpipm`` and ``rti-vm``.
@@ -128,7 +131,9 @@ def bench_nmpc(duration: float = 20.0, *,
     if compare:
         runs += [(f"{m}-no-est", m, {"disturbance_estimation": False})
                  for m in ("ipopt", "rti") if m in methods]
-    for label, method, extra in runs:
+    for k, (label, method, extra) in enumerate(runs, start=1):
+        if progress is not None:
+            progress(f"bench-nmpc: {label} ({k}/{len(runs)}), {duration:g} s of flight")
         ctrl = make_nmpc(method, believed=believed, **{**options, **extra})
         step_times: list[float] = []
         step = ctrl.step

@@ -128,7 +128,12 @@ def cmd_report(args) -> int:
     if not (out / "study.toml").exists() or not (out / "runs").is_dir():
         raise StudyError(f"{out}: not a study results directory (expected study.toml and runs/)")
     check_out(out, "the study folder", runs=False)  # the tables and figures go there
+    n = sum(1 for _ in (out / "runs").glob("*.json"))
+    _progress_line(f"mpcbench report: {n} records in {out}: checking them, then the tables, "
+                   f"{'the figures, ' if not args.no_figures else ''}summary.md and report.html")
+    t0 = time.perf_counter()
     write_report(out, figures=not args.no_figures)
+    _progress_line(f"mpcbench report: done in {time.perf_counter() - t0:.1f} s")
     print((out / "summary.md").read_text())
     return 0
 
@@ -174,9 +179,14 @@ def cmd_bench_nmpc(args) -> int:
     params = QuadrotorParams(kappa=args.kappa) if args.kappa is not None else None
     df = bench_nmpc(args.duration, disturbance=args.disturbance, transient=args.transient,
                     horizon=args.horizon, step=args.step, plant=params, believed=params,
-                    compare=args.compare)
+                    compare=args.compare, progress=_progress_line)
     print(format_table(df))
     return 0
+
+
+def _progress_line(text: str) -> None:
+    """A long command's progress, one line on stderr (the results go to stdout)."""
+    print(text, file=sys.stderr, flush=True)
 
 
 def cmd_solvers(args) -> int:

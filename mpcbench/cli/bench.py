@@ -25,7 +25,9 @@ def cmd_bench(args) -> int:
 
         if args.out:
             check_out(Path(args.out), "--out", runs=False)
-        text, frames = meta_report(n_qps=args.qps)
+        from mpcbench.cli import _progress_line
+
+        text, frames = meta_report(n_qps=args.qps, progress=_progress_line)
         print(text)
         if args.out:
             out = Path(args.out)
