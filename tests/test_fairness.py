@@ -183,14 +183,15 @@ def test_the_deadline_mode_stops_within_the_limit(name):
     limit = 0.004
     backend = get_solver(name, evaluations=10_000_000, time_limit=limit)
     backend.solve(qp)  # compilation
-    results = [backend.solve(qp) for _ in range(5)]
+    results = [backend.solve(qp) for _ in range(25)]
     for r in results:
         assert r.status is Status.TIME_LIMIT and r.ok
         assert 0 < r.iterations < backend.options.iterations
         assert r.evaluations == backend.options.evaluations_for(r.iterations)
-    # stops at the limit, not long before nor after it: the best of the five solves (a solve
+    # stops at the limit, not long before nor after it: the best of 25 solves (a solve
     # descheduled by a busy machine, as under pytest-xdist beside other tests, overruns in wall
-    # time whatever the code does), within three of its own iterations of the limit
+    # time whatever the code does; on a loaded clean-clone run all of 5 did, 100 ms of load),
+    # within three of its own iterations of the limit
     best = min(results, key=lambda r: r.wall_time)
     per_iteration = best.wall_time / best.iterations
     assert 0.5 * limit < best.wall_time < limit + max(1e-3, 3 * per_iteration)
