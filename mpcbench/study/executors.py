@@ -150,9 +150,25 @@ def resident_bytes() -> int | None:
 _TASK = threading.Event()
 
 
+#: this process's memory limit (bytes), once :func:`memory_watchdog` has started
+_LIMIT: list[int] = []
+
+
+def _over_limit() -> None:
+    """End this process now if its resident size passes the limit (the watchdog's test)."""
+    rss = resident_bytes()
+    if _LIMIT and rss is not None and rss > _LIMIT[0]:
+        os.write(2, f"mpcbench worker: resident {rss / 1e9:.2f} GB over the memory limit of "
+                    f"{_LIMIT[0] / 1e9:.2f} GB: ended\n".encode())
+        os._exit(MEMORY_EXIT)
+
+
 def watched(fn: Callable[..., Any], *args: Any) -> Any:
-    """``fn(*args)`` as a task under the memory watchdog (pass this to the pool)."""
+    """``fn(*args)`` as a task under the memory watchdog (pass this to the pool); a process
+    already over the limit when the task starts is ended at once (a task shorter than the
+    watchdog's period would otherwise finish unseen)."""
     _TASK.set()
+    _over_limit()
     try:
         return fn(*args)
     finally:
@@ -165,19 +181,17 @@ def _watch_memory(limit: int) -> None:
     process later, so the limit is watched (RLIMIT_AS would count the address space that
     OpenBLAS, LLVM and thread stacks reserve but never touch, and refuse legitimate runs)."""
     while True:
-        rss = resident_bytes()
-        if rss is None:
+        if resident_bytes() is None:
             return
-        if rss > limit and _TASK.is_set():
-            os.write(2, f"mpcbench worker: resident {rss / 1e9:.2f} GB over the memory limit of "
-                        f"{limit / 1e9:.2f} GB: ended\n".encode())
-            os._exit(MEMORY_EXIT)
+        if _TASK.is_set():
+            _over_limit()
         time.sleep(MEMORY_POLL)
 
 
 def memory_watchdog(limit: int | None) -> None:
     """Start the thread of :func:`_watch_memory` in this process (nothing for None)."""
     if limit is not None:
+        _LIMIT[:] = [limit]
         threading.Thread(target=_watch_memory, args=(limit,), daemon=True,
                          name="watch-memory").start()
 
