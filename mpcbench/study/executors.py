@@ -175,8 +175,9 @@ def watched(fn: Callable[..., Any], *args: Any) -> Any:
         _TASK.clear()
 
 
-def _watch_memory(limit: int) -> None:
-    """End this worker (exit code MEMORY_EXIT) once its resident size passes ``limit``: Linux
+def _watch_memory() -> None:
+    """End this worker (exit code MEMORY_EXIT) once its resident size passes its limit (set by
+    :func:`memory_watchdog`), checked every :data:`MEMORY_POLL` s while a task runs: Linux
     raises no MemoryError for an allocation that overcommits, it lets the OOM killer end some
     process later, so the limit is watched (RLIMIT_AS would count the address space that
     OpenBLAS, LLVM and thread stacks reserve but never touch, and refuse legitimate runs)."""
@@ -192,7 +193,7 @@ def memory_watchdog(limit: int | None) -> None:
     """Start the thread of :func:`_watch_memory` in this process (nothing for None)."""
     if limit is not None:
         _LIMIT[:] = [limit]
-        threading.Thread(target=_watch_memory, args=(limit,), daemon=True,
+        threading.Thread(target=_watch_memory, daemon=True,
                          name="watch-memory").start()
 
 
