@@ -212,26 +212,16 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
 def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float,
             memory_limit: int | None = None) -> dict:
     """A finished configuration's row, or the row of a worker that was ended or died."""
-    from concurrent.futures import TimeoutError as FutureTimeout
-
-    from pebble import ProcessExpired
-
-    from mpcbench.study.executors import MEMORY_EXIT, _exit_reason, memory_reason
+    from mpcbench.bench.supervised import failure
 
     # the worker's exception as a value: a KeyboardInterrupt raised by a backend in the worker
     # is that configuration's error, not the user's Ctrl-C (which the worker ignores)
     exc = fut.exception()
     if exc is None:
         return fut.result()
-    lost = {**_row(*job, steps), "steps_done": 0}
-    if isinstance(exc, FutureTimeout):
-        return {**lost, "status": f"killed: one step outlived the {cap:g} s budget by "
-                                  f"{KILL_GRACE:g} s"}
-    if isinstance(exc, ProcessExpired):
-        if exc.exitcode == MEMORY_EXIT:
-            return {**lost, "status": f"memory: {memory_reason(memory_limit)}"}
-        return {**lost, "status": f"crashed: {_exit_reason(exc.exitcode, 'its worker')}"}
-    return {**lost, "status": f"error: {type(exc).__name__}: {exc}"[:160]}
+    why, _ = failure(exc, memory_limit,
+                     f"killed: one step outlived the {cap:g} s budget by {KILL_GRACE:g} s")
+    return {**_row(*job, steps), "steps_done": 0, "status": why}
 
 
 def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFrame:

@@ -180,16 +180,8 @@ def _supervised(problems, names, settings, time_limit: float, keep,
                 memory: int | None = None) -> None:
     import concurrent.futures as cf
 
-    from pebble import ProcessExpired
-
-    from mpcbench.bench.supervised import new_pool
-    from mpcbench.study.executors import (
-        MEMORY_EXIT,
-        _exit_reason,
-        default_memory_limit,
-        memory_reason,
-        watched,
-    )
+    from mpcbench.bench.supervised import failure, new_pool
+    from mpcbench.study.executors import default_memory_limit, watched
 
     first = problems[0][1]
     limit = 2 * time_limit + KILL_GRACE  # a fresh worker's warm-up solve, then the timed one
@@ -212,19 +204,12 @@ def _supervised(problems, names, settings, time_limit: float, keep,
                     exc = fut.exception()
                     if exc is None:
                         row, lost = fut.result(), 0
-                    elif isinstance(exc, cf.TimeoutError):
-                        row = _lost_row(pname, name, setting, time_limit,
-                                        f"killed: no answer within {limit:g} s (time limit "
-                                        f"{time_limit:g} s, a worker's warm-up included)")
-                        lost += 1
-                    elif isinstance(exc, ProcessExpired):
-                        why = (f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
-                               else f"crashed: {_exit_reason(exc.exitcode, 'its worker')}")
+                    else:  # a lost worker, or raised by the backend (KeyboardInterrupt too)
+                        why, worker_lost = failure(
+                            exc, memory, f"killed: no answer within {limit:g} s (time limit "
+                                         f"{time_limit:g} s, a worker's warm-up included)")
                         row = _lost_row(pname, name, setting, time_limit, why)
-                        lost += 1
-                    else:  # raised by the backend in the worker, a KeyboardInterrupt included
-                        row = _lost_row(pname, name, setting, time_limit,
-                                        f"error: {type(exc).__name__}: {exc}"[:160])
+                        lost += worker_lost
                     keep(row)
     except BaseException:
         pool.stop()  # a Ctrl-C: end the worker now; the rows kept so far stand

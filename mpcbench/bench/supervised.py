@@ -15,7 +15,7 @@ import concurrent.futures as cf
 import time
 from typing import Any
 
-__all__ = ["Lost", "allow", "new_pool", "payload", "wait"]
+__all__ = ["Lost", "allow", "failure", "new_pool", "payload", "wait"]
 
 #: set in a supervised worker: the shared deadline (CLOCK_MONOTONIC, system-wide on Linux) and
 #: what the benchmark handed every worker once (a recorded QP sequence)
@@ -70,14 +70,26 @@ def allow(seconds: float) -> None:
         _DEADLINE.value = time.monotonic() + seconds
 
 
-def wait(future, deadline, memory: int | None, first: float) -> Any:
-    """The result of ``future`` (a task of :func:`new_pool`'s pool); the worker is ended once
-    the shared deadline passes (``first`` s from now until the worker first moves it), and a
-    lost task raises :class:`Lost`. A Ctrl-C here is the user's: it propagates."""
+def failure(exc: BaseException, memory: int | None, killed: str) -> tuple[str, bool]:
+    """The one-line reason of a pebble task that raised ``exc`` (``killed``: the text of a
+    timeout), and whether its worker was lost (killed, crashed, over ``memory`` bytes) rather
+    than the task raising inside it (a KeyboardInterrupt from the code included)."""
     from pebble import ProcessExpired
 
     from mpcbench.study.executors import MEMORY_EXIT, _exit_reason, memory_reason
 
+    if isinstance(exc, ProcessExpired):
+        return (f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
+                else f"crashed: {_exit_reason(exc.exitcode, 'its worker')}"), True
+    if isinstance(exc, cf.TimeoutError):
+        return killed, True
+    return f"error: {type(exc).__name__}: {exc}"[:160], False
+
+
+def wait(future, deadline, memory: int | None, first: float) -> Any:
+    """The result of ``future`` (a task of :func:`new_pool`'s pool); the worker is ended once
+    the shared deadline passes (``first`` s from now until the worker first moves it), and a
+    lost task raises :class:`Lost`. A Ctrl-C here is the user's: it propagates."""
     deadline.value = time.monotonic() + first
     while True:
         done, _ = cf.wait([future], timeout=0.2)
@@ -91,9 +103,4 @@ def wait(future, deadline, memory: int | None, first: float) -> Any:
     exc = future.exception()
     if exc is None:
         return future.result()
-    if isinstance(exc, ProcessExpired):
-        raise Lost(f"memory: {memory_reason(memory)}" if exc.exitcode == MEMORY_EXIT
-                   else f"crashed: {_exit_reason(exc.exitcode, 'its worker')}", True)
-    if isinstance(exc, cf.TimeoutError):
-        raise Lost("killed: over the task's time limit", True)
-    raise Lost(f"error: {type(exc).__name__}: {exc}"[:160], False)
+    raise Lost(*failure(exc, memory, "killed: over the task's time limit"))
