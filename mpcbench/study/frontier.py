@@ -265,7 +265,7 @@ def write_frontier(out: Path, figures: bool = True) -> str:
     return the markdown."""
     from mpcbench.errors import MpcbenchError, StudyError
     from mpcbench.study.parse import load_study
-    from mpcbench.study.report import _store_section
+    from mpcbench.study.report import _store_section, missing_runs
     from mpcbench.study.storage import runs_table
 
     out = Path(out)
@@ -276,7 +276,8 @@ def write_frontier(out: Path, figures: bool = True) -> str:
         raise StudyError(f"{out}: nothing to draw, no readable run stored{why}")
     try:  # the runs the study defines, to name the missing ones (as the report does)
         study = load_study(out / "study.toml")
-        store = _store_section(out, study, runs_table(rows), corrupt)
+        store = _store_section(out, corrupt,
+                               missing_runs(study.runs(), runs_table(rows), corrupt))
     except MpcbenchError:  # e.g. a backend it names is not installed here: the damaged only
         store = ["## Runs not in the tables", ""] + [f"- unreadable, left out: `{line}`"
                                                      for line in corrupt] + [""] if corrupt else []

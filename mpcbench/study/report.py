@@ -228,7 +228,8 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                          f"{str(r.get('reason', '')).replace('|', '/')} |")
         parts.append("")
     parts += _failure_section(runs)
-    parts += _store_section(out, study, runs, corrupt, specs)
+    not_stored = missing_runs(specs, runs, corrupt)
+    parts += _store_section(out, corrupt, not_stored)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
         _figures(out, runs, study)
@@ -241,10 +242,7 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                                  out / "figures" / f"{t.name}_by_scenario.png", t.title)
     from mpcbench.study.html import write_html
 
-    known = (set(runs["run_id"]) if len(runs) else set()) | {
-        line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
-    write_html(out, study, runs, summary, corrupt,
-               [s.run_id for s in specs if s.run_id not in known][:MISSING_LISTED])
+    write_html(out, study, runs, summary, corrupt, not_stored[:MISSING_LISTED])
     return summary
 
 
@@ -288,14 +286,18 @@ def _failure_section(runs: pd.DataFrame) -> list[str]:
 MISSING_LISTED = 20
 
 
-def _store_section(out: Path, study: Study, runs: pd.DataFrame, corrupt: list[str],
-                   specs: list | None = None) -> list[str]:
+def missing_runs(specs: list, runs: pd.DataFrame, corrupt: list[str]) -> list[str]:
+    """The run ids of ``specs`` with neither a record in ``runs`` nor an unreadable file named
+    in ``corrupt`` (one set of what is known: a study may hold 100,000 runs)."""
+    known = (set(runs["run_id"]) if len(runs) else set()) | {
+        line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
+    return [s.run_id for s in specs if s.run_id not in known]
+
+
+def _store_section(out: Path, corrupt: list[str], missing: list[str]) -> list[str]:
     """summary.md's section on what the store lacks: files that could not be read, runs the
-    study defines that have no record (none of either: no section)."""
-    unreadable = {line.split(": ", 1)[0].rsplit(".", 1)[0] for line in corrupt}
-    known = (set(runs["run_id"]) if len(runs) else set()) | unreadable  # once: 100k runs
-    missing = [s.run_id for s in (study.runs() if specs is None else specs)
-               if s.run_id not in known]
+    study defines that have no record (``missing``, :func:`missing_runs`; none of either: no
+    section)."""
     if not (corrupt or missing):
         return []
     lines = ["## Runs not in the tables", "",
