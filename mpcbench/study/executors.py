@@ -48,8 +48,8 @@ from mpcbench.errors import MpcbenchError
 from mpcbench.study.schema import RunSpec
 
 __all__ = ["EXECUTORS", "HARD_LIMIT_GRACE", "MEMORY_EXIT", "THREAD_VARIABLES", "WARM_UP_LIMIT",
-           "dask_run", "default_memory_limit", "failed_result", "hard_limit", "memory_watchdog",
-           "run_dask", "run_inline", "run_local", "watched", "worker_threads"]
+           "dask_run", "default_memory_limit", "failed_result", "hard_limit", "killed_result",
+           "memory_watchdog", "run_dask", "run_inline", "run_local", "watched", "worker_threads"]
 
 EXECUTORS = ("local", "dask", "inline")
 #: seconds (or this fraction of the limit, whichever is larger) a run may overrun its time_limit
@@ -79,6 +79,13 @@ def failed_result(spec: RunSpec, status: str, reason: str) -> dict[str, Any]:
 
     return {"row": {**spec.key(), "status": status, "reason": reason, "spec_hash": spec_hash(spec)},
             "trace": {}}
+
+
+def killed_result(spec: RunSpec) -> dict[str, Any]:
+    """The stored result of a run whose process was killed at its hard limit (every
+    executor)."""
+    return failed_result(spec, "time_limit", f"killed at the hard limit of {hard_limit(spec):g} "
+                                             f"s (a controller step did not return)")
 
 
 def _exit_reason(code: int | None, who: str = "the run's process") -> str:
@@ -242,9 +249,7 @@ def run_local(todo: Iterable[RunSpec], workers: int, handle: Handle,
             try:
                 result = fut.result()
             except cf.TimeoutError:
-                result = failed_result(spec, "time_limit",
-                                       f"killed at the hard limit of {hard_limit(spec):g} s "
-                                       f"(a controller step did not return)")
+                result = killed_result(spec)
             except ProcessExpired as exc:
                 result = (failed_result(spec, "memory", memory_reason(memory_limit))
                           if exc.exitcode == MEMORY_EXIT else
@@ -308,8 +313,7 @@ def dask_run(spec: RunSpec, memory_limit: int | None) -> dict[str, Any]:
         return child.call(execute_run, spec, timeout=hard_limit(spec))
     except Lost as lost:
         if lost.status == "time_limit":
-            return failed_result(spec, "time_limit", f"killed at the hard limit of "
-                                 f"{hard_limit(spec):g} s (a controller step did not return)")
+            return killed_result(spec)
         return failed_result(spec, lost.status, lost.reason)
 
 
