@@ -21,8 +21,8 @@ from typing import Any
 from mpcbench.backends.base import Backend, BackendFamily, provider_of_module
 from mpcbench.errors import SolverNotFound, SolverNotInstalled
 
-__all__ = ["ENTRY_POINT_GROUP", "BackendInfo", "available_solvers", "get_solver", "solver_class",
-           "solver_info"]
+__all__ = ["ENTRY_POINT_GROUP", "BackendInfo", "available_solvers", "backend_info", "get_solver",
+           "solver_class", "solver_info"]
 
 ENTRY_POINT_GROUP = "mpcbench.solvers"
 
@@ -211,6 +211,12 @@ def _info(cls: type[Backend]) -> BackendInfo:
                        cls.warm_starts, cls.stochastic, not missing,
                        _package(cls.provider(), cls.__module__),
                        cls.install_hint(missing[0]) if missing else "", cls.warm_start_note)
+
+
+def backend_info(name: str) -> BackendInfo:
+    """The :class:`BackendInfo` of one backend (a family member by its full name), importing only
+    that backend's library: what a study's provenance records for each backend it runs."""
+    return _info(solver_class(name))
 
 
 def solver_info(installed_only: bool = False) -> list[BackendInfo]:

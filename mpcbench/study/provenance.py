@@ -46,7 +46,7 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
     from importlib import metadata
 
     from mpcbench import __version__
-    from mpcbench.backends.registry import solver_info
+    from mpcbench.study.schema import NO_BACKEND
 
     libs: dict[str, str | None] = {}
     for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite",
@@ -60,14 +60,31 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
         "mpcbench_version": __version__, "git_commit": _git_commit(),
         "python": sys.version.split()[0], "platform": platform.platform(), "cpu": cpu_description(),
         "libraries": libs,
-        "backends": {i.name: {"version": i.version, "package": i.package}
-                     for i in solver_info(installed_only=True)},
+        # the backends this study runs (listing every installed one would import every library,
+        # mealpy's alone 1.7 s, for versions of backends that produced nothing here)
+        "backends": _backends(sorted({b for g in study.controllers for b in g.backends}
+                                     - {NO_BACKEND})),
         "study_file": str(study.path), "study_sha256": study.sha256, "seeds": list(study.seeds),
         "executor": executor, "workers": workers, "started": datetime.now(UTC).isoformat(),
         "nmpc_codegen": _codegen_status(),
         # whether the compiled code is the host CPU's or the portable one (mpcbench.portable)
         "portable": is_portable(),
     }
+
+
+def _backends(names: list[str]) -> dict[str, dict[str, str]]:
+    """Version and package of each named backend; one that cannot be loaded says why (its runs
+    record the failure; provenance must not stop the study)."""
+    from mpcbench.backends.registry import backend_info
+
+    out = {}
+    for name in names:
+        try:
+            info = backend_info(name)
+            out[info.name] = {"version": info.version, "package": info.package}
+        except Exception as exc:  # noqa: BLE001 - a broken plugin is recorded, not raised
+            out[name] = {"version": "-", "package": f"not loadable: {exc}"}
+    return out
 
 
 def _codegen_status() -> dict[str, Any]:
