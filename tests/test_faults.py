@@ -1,6 +1,7 @@
 """The runner under faults: misbehaving backends (the test plugin ``tests/plugins/mpcbench_faulty``,
 installed as a package so that spawned workers and Dask workers find it), a runner killed
-(``kill -9``, SIGTERM, SIGINT) at random moments, and an empty numba cache.
+(``kill -9``, SIGTERM, SIGINT) at random moments. (An empty numba cache is a fault case of
+tests/test_packaging.py, whose fresh install starts with one.)
 
 What must hold: a fault costs only its own run, recorded with its status and reason; the study
 goes on and its report is written; nothing finished is lost; ``--resume`` runs exactly what is
@@ -56,14 +57,21 @@ def _env(site: Path | None, **extra: str) -> dict[str, str]:
     return env
 
 
+def _bare(args: tuple[str, ...]) -> list[str]:
+    """A ``run`` draws no figures here: these tests judge what is stored, and half of a small
+    study's time is its figures (tests/test_study.py and test_figures.py draw them)."""
+    return [*args, "--no-figures"] if args[:1] == ("run",) else list(args)
+
+
 def _mpcbench(site: Path | None, *args: str, cwd: Path, timeout: float = 600,
               **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=_env(site, **env), timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *_bare(args)],
+                          capture_output=True, text=True, cwd=cwd, env=_env(site, **env),
+                          timeout=timeout)
 
 
 def _popen(site: Path | None, *args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mpcbench.cli", *args], cwd=cwd,
+    return subprocess.Popen([sys.executable, "-m", "mpcbench.cli", *_bare(args)], cwd=cwd,
                             env=_env(site), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 
@@ -421,45 +429,6 @@ def test_resume_with_nothing_stored_starts_the_study(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "--resume: no run of this study is stored in" in r.stderr
     assert len(pd.read_csv(out / "runs.csv")) == 4
-
-
-# --------------------------------------------------------------- empty numba cache
-def test_an_empty_numba_cache_compiles_outside_the_timed_steps(tmp_path):
-    """A fresh clone: numba compiles every kernel on first use (about a minute here). The
-    untimed warm-up must take it all: no timed step of any run, first ones included, may be far
-    above that run's own median (compilation is seconds; a step is 0.1 ms)."""
-    study = tmp_path / "cold.toml"
-    study.write_text(textwrap.dedent("""
-        [study]
-        name = "cold"
-        duration = 1.0
-
-        [[controllers]]
-        type = "mpc-smc"
-        presets = ["tuned"]
-        backends = ["daqp", "ssa"]
-
-        [[scenarios]]
-        name = "helix"
-        reference = "helix"
-
-        [[tables]]
-        name = "t"
-        metrics = ["rmse_x", "solve_time_max"]
-    """))
-    cache = tmp_path / "numba-cache"
-    out = tmp_path / "out"
-    r = _mpcbench(None, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
-                  cwd=tmp_path, timeout=1200, NUMBA_CACHE_DIR=str(cache))
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert any(cache.rglob("*.nbi")), "numba did not compile into the empty cache"
-    runs = _runs(out)
-    assert set(runs["status"]) == {"completed"}
-    for backend, row in runs.iterrows():
-        assert row["solve_time_max"] < 1000 * row["solve_time_median"], backend
-        assert row["build_time_max"] < 1000 * row["build_time_mean"], backend
-    prov = json.loads((out / "provenance.json").read_text())
-    assert prov["warm_up_steps"] >= 1
 
 
 # ------------------------------------------------------------------ bench-qp --problems

@@ -49,6 +49,8 @@ def test_run_ends_with_a_short_summary_that_separates_divergence_from_failure(tm
     assert f"{tmp_path}/summary.md" in second
     clean = run_summary(pd.DataFrame({"status": ["completed"]}), 1.0, tmp_path)
     assert "failed or stopped: none" in clean
+    bare = run_summary(pd.DataFrame({"status": ["completed"]}), 1.0, tmp_path, figures=False)
+    assert f"no figures (mpcbench report {tmp_path} draws them)" in bare and "figures/" not in bare
 
 
 def test_bench_nmpc_says_which_method_it_is_flying():

@@ -3,6 +3,7 @@ which the shipped studies run by name from an empty directory."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -54,7 +55,10 @@ def fresh_env(wheel, tmp_path_factory) -> Path:
     after the project's own install)."""
     env = tmp_path_factory.mktemp("venv")
     subprocess.run([sys.executable, "-m", "venv", str(env)], check=True, timeout=300)
-    done = subprocess.run([str(env / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
+    # --no-compile: no byte-compiling of every installed module (55 s -> 22 s here); Python
+    # compiles the ones it imports
+    done = subprocess.run([str(env / "bin" / "python"), "-m", "pip", "install", "-q",
+                           "--no-compile", str(wheel)],
                           capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stderr[-3000:]
     return env
@@ -66,8 +70,16 @@ def _clean_environ() -> dict[str, str]:
     return env
 
 
+@pytest.mark.fault  # the empty numba cache of a fresh clone
 def test_a_shipped_study_runs_by_name_from_an_empty_directory(fresh_env, tmp_path):
+    """A fresh install runs the shipped smoke study by name. Its numba cache starts empty, as in
+    a fresh clone: numba compiles every kernel on first use (tens of seconds), and the untimed
+    warm-up must take it all, so no timed step of any run, first ones included, is far above
+    that run's own median (compilation is seconds; a step is 0.1 ms)."""
+    import pandas as pd
+
     mpcbench = str(fresh_env / "bin" / "mpcbench")
+    cache = tmp_path / "numba-cache"
     where = subprocess.run([str(fresh_env / "bin" / "python"), "-c",
                             "import mpcbench, mpcbench_solvers; print(mpcbench.__file__, "
                             "mpcbench_solvers.__file__)"],
@@ -87,12 +99,20 @@ def test_a_shipped_study_runs_by_name_from_an_empty_directory(fresh_env, tmp_pat
            and not ("horizon" in line and "mpcbench[qp]" in line)]
     assert not bad, listed.stdout
     run = subprocess.run([mpcbench, "run", "smoke", "--workers", "1", "--quiet"],
-                         capture_output=True, text=True, cwd=tmp_path, env=_clean_environ(),
-                         timeout=900)
+                         capture_output=True, text=True, cwd=tmp_path,
+                         env={**_clean_environ(), "NUMBA_CACHE_DIR": str(cache)}, timeout=1200)
     assert run.returncode == 0, run.stderr[-3000:]
+    assert any(cache.rglob("*.nbi")), "numba did not compile into the empty cache"
     out = tmp_path / "out" / "smoke"
-    assert (out / "summary.md").exists() and (out / "runs.csv").exists()
+    assert (out / "summary.md").exists() and (out / "figures").is_dir()
     assert "3 runs, 3 completed" in (out / "summary.md").read_text()
+    runs = pd.read_csv(out / "runs.csv").set_index("run_id")
+    assert (runs["status"] == "completed").all()
+    for run_id, row in runs[runs["backend"] != "-"].iterrows():
+        assert row["solve_time_max"] < 1000 * row["solve_time_median"], run_id
+        assert row["build_time_max"] < 1000 * row["build_time_mean"], run_id
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["warm_up_steps"] >= 1 and set(prov["backends"]) == {"daqp", "ssa"}
     bad = subprocess.run([mpcbench, "run", "no-such-study"], capture_output=True, text=True,
                          cwd=tmp_path, env=_clean_environ(), timeout=120)
     assert bad.returncode == 2 and "shipped: " in bad.stderr and "Traceback" not in bad.stderr

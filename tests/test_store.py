@@ -66,8 +66,11 @@ def _write(path: Path, text: str) -> Path:
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+    """The command, drawing no figures (these tests judge the store; half of a small study's
+    time is its figures, which test_study.py and test_figures.py draw)."""
+    bare = ["--no-figures"] if args[:1] in (("run",), ("report",), ("frontier",)) else []
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args, *bare],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
 def _stable(df: pd.DataFrame) -> pd.DataFrame:

@@ -700,13 +700,15 @@ def test_an_unreachable_scheduler_is_one_line_before_anything_is_written(tmp_pat
 
 
 @pytest.mark.bad_input
-def test_a_failed_dask_connection_is_an_mpcbench_error(tmp_path):
+def test_a_failed_dask_connection_is_an_mpcbench_error(tmp_path, monkeypatch):
     """The runner's own connection (after the CLI's check, or from Python) fails with one line."""
     pytest.importorskip("distributed")
     import dask
 
+    from mpcbench.study import executors
     from mpcbench.study.runner import run_study
 
+    monkeypatch.setattr(executors, "SCHEDULER_TIMEOUT", "1s")  # not the runner's 10 s
     study = parse_study(BASE)
     with dask.config.set({"distributed.comm.timeouts.connect": "1s"}), \
             pytest.raises(MpcbenchError, match="cannot connect") as exc:

@@ -80,12 +80,12 @@ def cmd_run(args) -> int:
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,
                      progress=not args.quiet, memory_limit=args.memory_limit)
-    write_report(out, study)
-    print(run_summary(runs, time.perf_counter() - t0, out))
+    write_report(out, study, figures=not args.no_figures)
+    print(run_summary(runs, time.perf_counter() - t0, out, figures=not args.no_figures))
     return 0
 
 
-def run_summary(runs, seconds: float, out: Path) -> str:
+def run_summary(runs, seconds: float, out: Path, figures: bool = True) -> str:
     """What ``run`` prints at the end: the runs by outcome (a diverged flight is a result of the
     controller, not a failure of the tool), the time, and where the tables are (the whole
     table is in summary.md, not on the terminal)."""
@@ -94,8 +94,10 @@ def run_summary(runs, seconds: float, out: Path) -> str:
     failed = ", ".join(f"{n} {k}" for k, n in sorted(status.items())) or "none"
     return (f"{len(runs)} runs in {seconds:.1f} s: {n_ok} completed, {n_div} diverged (the "
             f"controller lost the quadrotor), failed or stopped: {failed}\n"
-            f"tables: {out}/summary.md (and summary.csv, runs.csv), figures: {out}/figures/; "
-            f"wrote {out}/")
+            f"tables: {out}/summary.md (and summary.csv, runs.csv), "
+            + (f"figures: {out}/figures/; " if figures
+               else f"no figures (mpcbench report {out} draws them); ")
+            + f"wrote {out}/")
 
 
 def cmd_studies(args) -> int:
@@ -253,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dry-run", action="store_true",
                    help="check the study and the arguments, print the run grid and an estimate "
                         "of the wall time, and run or write nothing")
+    r.add_argument("--no-figures", action="store_true",
+                   help="tables and report.html only, no figures (about half the time of a small "
+                        "study; 'mpcbench report' draws them later from the stored traces)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 

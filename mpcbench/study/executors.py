@@ -317,6 +317,10 @@ def dask_run(spec: RunSpec, memory_limit: int | None) -> dict[str, Any]:
         return failed_result(spec, lost.status, lost.reason)
 
 
+#: how long the runner tries to reach a given Dask scheduler before it gives up
+SCHEDULER_TIMEOUT = "10s"
+
+
 def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: Handle,
              memory_limit: int | None = None) -> None:
     """Every run of ``todo`` on a Dask ``distributed`` cluster (a local one without
@@ -333,7 +337,7 @@ def run_dask(todo: list[RunSpec], workers: int, scheduler: str | None, handle: H
     try:
         if scheduler:
             try:
-                client = Client(scheduler, timeout="10s")
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
             except (OSError, ValueError) as exc:  # unreachable, or not an address Dask parses
                 raise MpcbenchError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
         else:
