@@ -3,6 +3,8 @@ ranking that must survive a change that should not matter (issue 10)."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -183,16 +185,25 @@ def test_the_deadline_mode_stops_within_the_limit(name):
     limit = 0.004
     backend = get_solver(name, evaluations=10_000_000, time_limit=limit)
     backend.solve(qp)  # compilation
-    results = [backend.solve(qp) for _ in range(25)]
+    # a solve descheduled by a busy machine (as under pytest-xdist beside other tests, or on a
+    # machine with fewer cores than processes) overruns in wall time whatever the code does: the
+    # solves judged are those that kept the CPU, whose wall time is within 0.5 ms of this
+    # thread's CPU time (on a loaded clean-clone run all of 5 consecutive solves overran)
+    undisturbed, results = [], []
+    while len(undisturbed) < 5 and len(results) < 1000:
+        wall, cpu = time.perf_counter(), time.thread_time()
+        r = backend.solve(qp)
+        wall, cpu = time.perf_counter() - wall, time.thread_time() - cpu
+        results.append(r)
+        if wall - cpu < 5e-4:
+            undisturbed.append(r)
     for r in results:
         assert r.status is Status.TIME_LIMIT and r.ok
         assert 0 < r.iterations < backend.options.iterations
         assert r.evaluations == backend.options.evaluations_for(r.iterations)
-    # stops at the limit, not long before nor after it: the best of 25 solves (a solve
-    # descheduled by a busy machine, as under pytest-xdist beside other tests, overruns in wall
-    # time whatever the code does; on a loaded clean-clone run all of 5 did, 100 ms of load),
-    # within three of its own iterations of the limit
-    best = min(results, key=lambda r: r.wall_time)
+    assert undisturbed, "no solve kept the CPU in 1000 (4 s)"
+    # stops at the limit, not long before nor after it: within three of its own iterations
+    best = min(undisturbed, key=lambda r: r.wall_time)
     per_iteration = best.wall_time / best.iterations
     assert 0.5 * limit < best.wall_time < limit + max(1e-3, 3 * per_iteration)
     # without a limit the budget ends the search, as before

@@ -34,11 +34,14 @@ import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from mpcbench.bench.targets import marked
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["HORIZONS", "bench_horizon", "crossovers", "fit_exponents", "format_horizon",
            "plot_horizon", "qp_bytes"]
@@ -144,6 +147,8 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     workers) is ended and its configuration recorded as ``memory``."""
     import concurrent.futures as cf
 
+    import pandas as pd
+
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
     from mpcbench.bench.qp import record_qps
@@ -227,6 +232,8 @@ def _result(fut, job: tuple[str, int, str, str], steps: int, cap: float,
 def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFrame:
     """Growth exponent of ``column`` in N_p per (backend, formulation, nc), over the horizons
     with a measured time (at least three; else NaN)."""
+    import pandas as pd  # here: the command line imports this module for its defaults
+
     out = []
     for (b, f, nc), g in df.groupby(["backend", "formulation", "nc"], sort=True):
         g = g[np.isfinite(g.get(column, pd.Series(dtype=float)).astype(float))]
@@ -246,6 +253,8 @@ def fit_exponents(df: pd.DataFrame, column: str = "step_median_us") -> pd.DataFr
 def crossovers(df: pd.DataFrame) -> pd.DataFrame:
     """Per backend and nc: the smallest N_p from which the sparse step is faster than the
     condensed one at every larger horizon measured (NaN: never, within the horizons run)."""
+    import pandas as pd
+
     out = []
     for (b, nc), g in df.groupby(["backend", "nc"], sort=True):
         t = g.pivot_table(index="Np", columns="formulation", values="step_median_us")
@@ -265,6 +274,8 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
     """Log-log median step time (build + solve) against N_p: one panel per (N_c mode,
     formulation), so that no axes carries more than one line per backend (at most ten), and in
     each the fastest backend at every horizon marked by a thick grey line beneath."""
+    import pandas as pd
+
     from mpcbench.study.figures import pyplot, save
 
     plt = pyplot()
@@ -314,6 +325,7 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
 def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *, steps: int,
                    cap: float) -> str:
     """The markdown report: per-configuration table, exponents, crossovers."""
+    import pandas as pd
     from tabulate import tabulate
 
     cols = ["backend", "formulation", "nc", "Np", "Nc", "n", "m", "qp_bytes", "steps_done",

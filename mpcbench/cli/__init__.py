@@ -38,8 +38,6 @@ DEFAULT_OUT = Path("out")
 # ------------------------------------------------------------------- commands
 def cmd_run(args) -> int:
     from mpcbench.study.parse import load_study
-    from mpcbench.study.report import write_report
-    from mpcbench.study.runner import run_study
 
     # every argument, the study file and the output folder are checked before anything is written
     if args.resume and args.overwrite:
@@ -76,6 +74,9 @@ def cmd_run(args) -> int:
               f"starting it", file=sys.stderr)
     if args.scheduler is not None:
         check_scheduler_reachable(args.scheduler)
+    from mpcbench.study.report import write_report  # pandas and the runner: after the checks
+    from mpcbench.study.runner import run_study
+
     t0 = time.perf_counter()
     runs = run_study(study, out, workers=args.workers, executor=args.executor,
                      scheduler=args.scheduler, resume=args.resume, overwrite=args.overwrite,

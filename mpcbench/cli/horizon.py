@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import pandas as pd
-
 from mpcbench.cli.arguments import add_memory_limit, positive_float, positive_int, workers
 from mpcbench.errors import MpcbenchError
 
@@ -52,11 +50,15 @@ def cmd_bench_horizon(args) -> int:
 
     rows: list[dict] = []
 
+    import pandas as pd
+
+    from mpcbench.study.storage import write_table
+
     def progress(row) -> None:  # each configuration's row kept (and written) as it finishes
         rows.append(row)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            pd.DataFrame(rows).to_csv(out / "horizon.csv", index=False)
+            write_table(pd.DataFrame(rows), out / "horizon.csv")
         if not args.quiet:
             print(f"{row['backend']:>10} {row['formulation']:>9} Nc={row['nc']:>2} "
                   f"Np={row['Np']:>3}: {row.get('status')}", file=sys.stderr)
@@ -75,8 +77,8 @@ def cmd_bench_horizon(args) -> int:
     print(text)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        df.to_csv(out / "horizon.csv", index=False)
-        fits.to_csv(out / "horizon_fit.csv", index=False)
+        write_table(df, out / "horizon.csv")
+        write_table(fits, out / "horizon_fit.csv")
         (out / "horizon.md").write_text(text)
         plot_horizon(df, out / "horizon.png")
         print(f"wrote {out}/horizon.csv, horizon_fit.csv, horizon.md, horizon.png")

@@ -37,13 +37,15 @@ def cmd_bench_qp(args) -> int:
     out = Path(args.out) if args.out else None
     done: list[int] = []
 
+    from mpcbench.study.storage import write_table
+
     def write(table, over, steps) -> None:  # after every backend: an interruption keeps them
         done.append(1)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            table.to_csv(out / f"bench_qp_{args.preset}.csv", index=False)
-            over.to_csv(out / f"bench_qp_{args.preset}_overhead.csv", index=False)
-            steps.to_csv(out / f"bench_qp_{args.preset}_step.csv", index=False)
+            write_table(table, out / f"bench_qp_{args.preset}.csv")
+            write_table(over, out / f"bench_qp_{args.preset}_overhead.csv")
+            write_table(steps, out / f"bench_qp_{args.preset}_step.csv")
 
     try:  # each backend in a supervised worker
         table, over, steps = bench_qp(seq, names, isolate=True, time_limit=args.time_limit,

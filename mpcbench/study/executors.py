@@ -188,9 +188,9 @@ def _watch_memory() -> None:
     raises no MemoryError for an allocation that overcommits, it lets the OOM killer end some
     process later, so the limit is watched (RLIMIT_AS would count the address space that
     OpenBLAS, LLVM and thread stacks reserve but never touch, and refuse legitimate runs)."""
+    if resident_bytes() is None:  # no /proc here: nothing to watch
+        return
     while True:
-        if resident_bytes() is None:
-            return
         if _TASK.is_set():
             _over_limit()
         time.sleep(MEMORY_POLL)

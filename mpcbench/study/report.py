@@ -314,10 +314,24 @@ def _label(r) -> str:
         else f"{r['controller']}:{r['backend']}"
 
 
+def _series(run) -> str:
+    """A run's name in every figure: controller or backend, preset, and its status unless it
+    completed (a diverged flight's times and gaps are drawn, and must say so)."""
+    return (f"{_label(run)} [{run['preset']}]"
+            + ("" if run["status"] == "completed" else f" ({run['status']})"))
+
+
 def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
     if runs.empty:
         return
-    from mpcbench.study.figures import Trace, plot_position_error, plot_trajectory_3d, pyplot, save
+    from mpcbench.study.figures import (
+        Trace,
+        _legend,
+        plot_position_error,
+        plot_trajectory_3d,
+        pyplot,
+        save,
+    )
 
     plt = pyplot()
     fig_dir = out / "figures"
@@ -334,15 +348,13 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
             # else the traces are not here (a clone: results/.gitignore keeps them out of git):
             # the figures drawn from them when the study ran stay as they are
             continue
-        named = {f"{_label(r)} [{r['preset']}]"
-                 + ("" if r["status"] == "completed" else f" ({r['status']})"):
-                 Trace(tr["t"], tr["pos"], tr["ref"]) for r, tr in traces}
+        named = {_series(r): Trace(tr["t"], tr["pos"], tr["ref"]) for r, tr in traces}
         plot_trajectory_3d(named, fig_dir / f"trajectory_{scenario}.png",
                            f"trajectories, {scenario}")
         plot_position_error(named, fig_dir / f"position_error_{scenario}.png",
                             f"position error, {scenario}")
         # solve-time distribution per backend
-        st = [(f"{_label(r)} [{r['preset']}]", tr["solve_time"][np.isfinite(tr["solve_time"])])
+        st = [(_series(r), tr["solve_time"][np.isfinite(tr["solve_time"])])
               for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
         if st:
             st.sort(key=lambda nv: float(np.median(nv[1])), reverse=True)  # fastest at the top
@@ -356,7 +368,7 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
             ax.set_title(f"solve time, {scenario} (red: Ts = 10 ms)")
             save(fig, fig_dir / f"solve_time_{scenario}.png")
         # cost gap per step for the metaheuristics
-        cg = [(f"{_label(r)} [{r['preset']}]", tr["outer_t"], tr["info_cost_gap"])
+        cg = [(_series(r), tr["outer_t"], tr["info_cost_gap"])
               for r, tr in traces if "info_cost_gap" in tr]
         if cg:
             fig, ax = plt.subplots(figsize=(8, 4))
@@ -365,6 +377,6 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
             ax.set_xlabel("t (s)")
             ax.set_ylabel("relative cost gap to the exact optimum")
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=7)
+            _legend(ax, len(cg))
             ax.set_title(f"cost gap per MPC step, {scenario}")
             save(fig, fig_dir / f"cost_gap_{scenario}.png")

@@ -76,6 +76,12 @@ def atomic_write(path: Path, data: bytes, sync: bool = True) -> None:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
+def write_table(df, path: Path, index: bool = False) -> None:
+    """``df`` as CSV at ``path``, replaced whole (:func:`atomic_write` without fsync): a table
+    rewritten as work finishes is never seen half-written, by a reader or after a kill."""
+    atomic_write(Path(path), df.to_csv(index=index).encode(), sync=False)
+
+
 def _json_default(o):
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
