@@ -48,6 +48,7 @@ from mpcbench.backends.population import (
     PopulationOptions,
     SearchProblem,
     argmin,
+    copy_row,
     evaluate,
     init_population,
     past_deadline,
@@ -123,11 +124,11 @@ def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
                 c = randint(rng, n_pop)
                 if F[c] < F[best]:
                     best = c
-            P[i, :] = X[best]
+            copy_row(P[i], X[best])
         # SBX on consecutive pairs (an odd last parent is copied)
         for i in range(0, n_pop, 2):
             if i + 1 >= n_pop:
-                C[i, :] = P[i]
+                copy_row(C[i], P[i])
                 continue
             cross = rng.random() < pc
             for j in range(d):

@@ -36,6 +36,7 @@ from mpcbench.backends.population import (
     PopulationOptions,
     SearchProblem,
     argmin,
+    copy_row,
     evaluate,
     init_population,
     past_deadline,
@@ -116,9 +117,9 @@ def pso_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         for i in range(n_pop):
             if F[i] < PF[i]:
                 PF[i] = F[i]
-                P[i, :] = X[i]
+                copy_row(P[i], X[i])
         gb = argmin(PF)
-        G[:] = P[gb]
+        copy_row(G, P[gb])
     return G, PF[gb], nfe, done
 
 

@@ -69,6 +69,7 @@ from mpcbench.backends.population import (
     argmax,
     argmin,
     clip_row,
+    copy_row,
     evaluate,
     init_population,
     past_deadline,
@@ -131,7 +132,7 @@ def _greedy(X, F, idx, Xn, Fn):
         i = idx[k]
         if Fn[k] < F[i]:
             F[i] = Fn[k]
-            X[i, :] = Xn[k, :]
+            copy_row(X[i], Xn[k])
 
 
 @numba.njit(cache=True)
@@ -190,8 +191,8 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         nfe += n_prod
         _greedy(X, F, prod_idx, Xp, Fp)
         # 2. scroungers
-        XP[:] = X[argmin(F[:n_prod])]
-        Xw[:] = X[argmax(F)]
+        copy_row(XP, X[argmin(F[:n_prod])])
+        copy_row(Xw, X[argmax(F)])
         for k in range(n_scr):
             i = n_prod + k
             rank = i + 1
@@ -217,8 +218,8 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
             w = argmax(F)
             fg = F[b]
             fw = F[w]
-            Xb[:] = X[b]
-            Xw[:] = X[w]
+            copy_row(Xb, X[b])
+            copy_row(Xw, X[w])
             chosen = sample_without_replacement(rng, n_pop, n_scout)
             for k in range(n_scout):
                 i = chosen[k]
@@ -273,13 +274,13 @@ def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
         X = X[order]
         F = F[order]
         w = argmax(F)
-        Xw[:] = X[w]
+        copy_row(Xw, X[w])
         fw = F[w]
         # 1. producers, from the previous positions
         _producers(rng, X, Xn, n_prod, n_iter, st, lo, hi)
         evaluate(Xn[:n_prod], H, g, AgT, lg, ug, mu, l1, Fn[:n_prod])
         nfe += n_prod
-        XP[:] = Xn[argmin(Fn[:n_prod])]
+        copy_row(XP, Xn[argmin(Fn[:n_prod])])
         # 2. scroungers, from the previous positions
         for i in range(n_prod, n_pop):
             rank = i + 1
@@ -316,16 +317,16 @@ def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
             nfe += n_scout
             for k in range(n_scout):
                 i = chosen[k]
-                Xn[i, :] = Xc[k, :]
+                copy_row(Xn[i], Xc[k])
                 Fn[i] = Fc[k]
         # one greedy selection per sparrow
         for i in range(n_pop):
             if Fn[i] < F[i]:
                 F[i] = Fn[i]
-                X[i, :] = Xn[i, :]
+                copy_row(X[i], Xn[i])
             if F[i] < best_f:
                 best_f = F[i]
-                best_x[:] = X[i]
+                copy_row(best_x, X[i])
     return best_x, best_f, nfe, done
 
 

@@ -15,7 +15,7 @@ import time
 import numba
 import numpy as np
 
-__all__ = ["DEADLINE_RESERVE", "argmax", "argmin", "clock", "past_deadline", "randint",
+__all__ = ["DEADLINE_RESERVE", "argmax", "argmin", "clock", "copy_row", "past_deadline", "randint",
            "sample_without_replacement", "start_clock"]
 
 
@@ -69,6 +69,14 @@ def past_deadline(deadline, t_last):
     now = clock()
     it = now - t_last
     return now + it + max(it, DEADLINE_RESERVE) > deadline, now
+
+
+@numba.njit(cache=True)
+def copy_row(dst, src):
+    """``dst[:] = src`` for 1-D arrays of one length, by a loop: a slice assignment makes numba
+    compile its shape-mismatch messages, seconds of every first run on a machine."""
+    for j in range(dst.shape[0]):
+        dst[j] = src[j]
 
 
 @numba.njit(cache=True)

@@ -73,6 +73,7 @@ from mpcbench.backends.kernels import (  # re-exported: plugins' kernels import 
     argmax,
     argmin,
     clock,
+    copy_row,
     past_deadline,
     randint,
     sample_without_replacement,
@@ -82,7 +83,8 @@ from mpcbench.core.conversions import BoundRows
 from mpcbench.core.qp import QP
 
 __all__ = ["DEADLINE_RESERVE", "DEFAULT_EVALUATIONS", "PopulationBackend", "PopulationOptions",
-           "SearchProblem", "argmax", "argmin", "clip_row", "clock", "evaluate", "init_population",
+           "SearchProblem", "argmax", "argmin", "clip_row", "clock", "copy_row", "evaluate",
+           "init_population",
            "past_deadline", "penalised_fitness", "prepare", "randint",
            "sample_without_replacement", "start_clock"]
 

@@ -191,12 +191,15 @@ def nb_zoh(Ac, Bc, ts, Ad, Bd):
     for _ in range(squarings):
         # [[A, B],[0, I]]^2 = [[A A, A B + B],[0, I]]
         _nb_matmul(Ad, Bd, tmp)
+        # copied by loops: a slice assignment compiles numba's shape-mismatch messages, 4 s of a
+        # first run
         for i in range(n):
             for j in range(n):
-                tmp[i, j] += Bd[i, j]
-        Bd[:, :] = tmp
+                Bd[i, j] = tmp[i, j] + Bd[i, j]
         _nb_matmul(Ad, Ad, tmp)
-        Ad[:, :] = tmp
+        for i in range(n):
+            for j in range(n):
+                Ad[i, j] = tmp[i, j]
 
 
 @_jit
@@ -257,7 +260,10 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
     n0 = Np - Nc  # first recorded n
     for d in range(Nc):
         if n0 + 1 >= _BLAS_MIN_TERMS:
-            C[:, :] = np.dot(S[6 * d:6 * (d + n0 + 1)].T, QS[0:6 * (n0 + 1)])
+            D = np.dot(S[6 * d:6 * (d + n0 + 1)].T, QS[0:6 * (n0 + 1)])
+            for a in range(6):  # copied by a loop (see nb_zoh)
+                for b in range(6):
+                    C[a, b] = D[a, b]
             n_start = n0 + 1
             j2 = Nc - 1
             if j2 >= d:
