@@ -5,3 +5,35 @@ purpose and checks that both give the same step)."""
 import os
 
 os.environ.setdefault("MPCBENCH_NMPC_CODEGEN", "0")
+
+
+def cli(*args: str, cwd=None):
+    """``mpcbench *args`` through the command line's own entry point, ``mpcbench.cli.main``, in
+    this process (the bad-input matrices call it hundreds of times: a fresh interpreter each time
+    would cost half a second of imports per case). Returns what ``subprocess.run`` would:
+    ``returncode``, ``stdout``, ``stderr``. An exception that escapes ``main`` (a traceback on
+    the command line) is written to ``stderr`` as the interpreter would, with exit code 1.
+    tests/test_cli.py runs the installed console script in real processes."""
+    import contextlib
+    import io
+    import subprocess
+    import traceback
+
+    from mpcbench.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exc:  # argparse's errors and --help
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            except Exception:  # noqa: BLE001 - what the interpreter would print
+                traceback.print_exc()
+                code = 1
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import cli
 
 from mpcbench import StudyError
 from mpcbench.simulation.metrics import timing_metrics
@@ -253,8 +254,7 @@ def test_malformed_study_files_get_one_line_errors(tmp_path, case):
         load_study(path)
     msg = str(exc.value)
     assert msg.startswith(str(path)) and needle in msg and "\n" not in msg
-    r = subprocess.run([sys.executable, "-m", "mpcbench.cli", "run", str(path), "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True)
+    r = cli("run", path, "--out", tmp_path / "o")  # the entry point, in this process
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr
 

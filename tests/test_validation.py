@@ -5,14 +5,13 @@ or the argument, exit code 2, and nothing on disk."""
 
 import os
 import socket
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli
 
 from mpcbench import StudyError
 from mpcbench.cli import MAX_WORKERS, main
@@ -79,8 +78,7 @@ def _fails(text, needle, path="bad.toml"):
 
 
 def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd)
+    return cli(*args, cwd=cwd)  # the command line's entry point, in this process (conftest.py)
 
 
 def _one_line_exit_2(r, needle):
