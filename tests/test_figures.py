@@ -77,3 +77,13 @@ def test_the_frontier_joins_each_budget_sweep_and_finds_the_pareto_front():
     assert all(s["solve_time_median"].is_monotonic_increasing for s in sweeps)
     front = _pareto(np.array([1.0, 2.0, 3.0, 4.0]), np.array([5.0, 6.0, 2.0, 2.0]))
     assert front.tolist() == [[1.0, 5.0], [3.0, 2.0]]
+
+
+def test_a_series_is_named_by_its_run_with_its_status_and_no_empty_preset():
+    from mpcbench.study.report import _series
+
+    run = {"controller": "mpc-smc", "preset": "tuned", "backend": "daqp", "status": "completed"}
+    assert _series(run) == "mpc-smc:daqp [tuned]"
+    assert _series({**run, "status": "diverged"}) == "mpc-smc:daqp [tuned] (diverged)"
+    nmpc = {"controller": "nmpc", "preset": "-", "backend": "nmpc-rti", "status": "completed"}
+    assert _series(nmpc) == "nmpc:nmpc-rti"

@@ -18,7 +18,7 @@ import pandas as pd
 
 from mpcbench.simulation.metrics import metric_table
 from mpcbench.study.parse import load_study
-from mpcbench.study.schema import NO_BACKEND, Study
+from mpcbench.study.schema import NO_BACKEND, NO_PRESET, Study
 from mpcbench.study.storage import (
     ID_COLUMNS,
     TRACE_RATE,
@@ -317,7 +317,8 @@ def _label(r) -> str:
 def _series(run) -> str:
     """A run's name in every figure: controller or backend, preset, and its status unless it
     completed (a diverged flight's times and gaps are drawn, and must say so)."""
-    return (f"{_label(run)} [{run['preset']}]"
+    preset = "" if run["preset"] == NO_PRESET else f" [{run['preset']}]"
+    return (f"{_label(run)}{preset}"
             + ("" if run["status"] == "completed" else f" ({run['status']})"))
 
 
