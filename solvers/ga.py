@@ -95,8 +95,10 @@ class GAOptions(PopulationOptions):
             raise ValueError(f"option 'elites' must be in [0, population), got {self.elites}")
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True)
-def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
+def ga_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,  # noqa: C901
               n_pop, n_iter, k_tour, pc, eta_c, pm, eta_m, n_elite, deadline):
     """The whole GA run; returns (best x, best fitness, evaluations, iterations made)."""
     d = lo.shape[0]

@@ -239,8 +239,10 @@ def ssa_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
     return X[b].copy(), F[b], nfe, done
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True)
-def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,
+def ssa_reference_kernel(rng, H, g, AgT, lg, ug, mu, l1, lo, hi, x0, has_x0,  # noqa: C901
                          n_pop, n_iter, n_prod, n_scout, st, deadline):
     """SSA as Xue & Shen's code runs it; returns (best x, best fitness, evaluations, iterations).
 

@@ -32,8 +32,10 @@ import numpy as np
 __all__ = ["lq_factor", "lq_solve", "solve_lq"]
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_factor(H, D, J, HN, DN, P, Y, L):  # pragma: no cover - compiled
+def lq_factor(H, D, J, HN, DN, P, Y, L):  # pragma: no cover - compiled  # noqa: C901
     """Backward Riccati factorisation of the LQ problem with stage Hessians ``H_k + diag(D_k)``.
 
     With ``M_k = H_k + D_k + J_k' P_{k+1} J_k`` and ``M_uu = L_k L_k'`` (Cholesky), writes
@@ -87,8 +89,10 @@ def lq_factor(H, D, J, HN, DN, P, Y, L):  # pragma: no cover - compiled
     return True
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True, fastmath=True, boundscheck=False)
-def lq_solve(q, qN, c, x0, J, P, Y, L, Z, nu_dyn, nu0):  # pragma: no cover - compiled
+def lq_solve(q, qN, c, x0, J, P, Y, L, Z, nu_dyn, nu0):  # pragma: no cover - compiled  # noqa: C901
     """Solve the factorised LQ problem for the linear terms ``q`` (N, ny), ``qN`` (nz), the
     dynamics offsets ``c`` (N, nz) (``x_{k+1} = J_k z_k + c_k``) and the initial state ``x0``:
     writes ``Z`` (N+1, ny; stage N's inputs zero), the dynamics' multipliers ``nu_dyn`` (N, nz;

@@ -39,8 +39,10 @@ __all__ = ["solve_box_qp"]
 _ROUND = 1e-13
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True, boundscheck=False)
-def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pragma: no cover
+def _residuals(H, g, J, b, HN, gN, jptr, jcol, Z, nu_dyn, ll, lu, rp, rd):  # pragma: no cover  # noqa: C901
     """Dynamics residuals ``rp`` (N, nz) and stationarity residuals ``rd`` (N+1, ny); returns the
     sizes of the terms they sum, ``(primal, dual)`` (states' and gradients' units), and of the
     objective's terms ``max(|z'Hz|, |g'z|, sum |b nu|)`` (the scales of the stopping tests)."""
@@ -144,8 +146,10 @@ def _bound_steps(dZ, rlp, rup, sl, su, ll, lu, ml, mu_, rlc, ruc, dsl, dsu, dll,
     return a
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @numba.njit(cache=True)
-def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,
+def solve_box_qp(H, g, J, b, HN, gN, lo, hi, ml, mu_, jptr, jcol, Z, tol,  # noqa: C901
                  max_iter, s0, l0, ll, lu, dual, nu_dyn):  # pragma: no cover - compiled
     """The QP of the module doc from the start ``Z`` (N+1, ny; overwritten with the solution),
     slacks from the bounds' distances, at least ``s0``; the bounds' multipliers ``ll``/``lu``

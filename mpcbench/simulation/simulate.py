@@ -149,8 +149,10 @@ class SimLog:
         return self.state[:, :3] - self.reference.pos
 
 
+# kept (C901) until one simulation loop for every system replaces this loop and its
+# twin in external.py (state and logs in named buffers)
 @nb.njit(cache=True, nogil=True)
-def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,
+def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,  # noqa: C901
             attlog, sp, noise, ks, est, ulog, elog, plog):
     """Run n_sub inner steps from global inner index k0; log rows k0+1..k0+n_sub.
     Returns the number of steps completed (< n_sub if the state diverged). With sensors
@@ -216,7 +218,9 @@ def _log_estimate(k, est, ks, elog, plog):
         plog[k, i] = ks[KS_COV + i]
 
 
-def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
+# kept (C901) until one simulation loop for every system replaces this loop and its
+# twin in external.py (state and logs in named buffers)
+def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,  # noqa: C901
              disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
              state0=None, limits: DivergenceLimits | None = None,
              time_limit: float | None = None, sensors: SensorModel | None = None,

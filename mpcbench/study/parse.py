@@ -2,7 +2,8 @@
 
 The study is validated completely before anything runs; every error is one line naming
 the file, the key and what was expected (:class:`~mpcbench.errors.StudyError`). What a
-controller entry may contain (presets, backends and their kinds) comes from its controller
+controller entry may contain (presets, backends and their kinds; parsed by
+:mod:`mpcbench.study.controller_table`) comes from its controller
 type (:mod:`mpcbench.control.registry`), the metric names of a table from the metric table
 (:func:`mpcbench.simulation.metrics.metric_table`). The schema, key by key, is
 ``docs/studies.md``.
@@ -18,12 +19,11 @@ from typing import Any
 
 from mpcbench.backends.base import Kind
 from mpcbench.errors import MpcbenchError, StudyError
+from mpcbench.study.controller_table import controller_group
 from mpcbench.study.plant_table import sensor_table, validate_plant_model, validate_sensors
 from mpcbench.study.schema import (
     BELIEF_KEYS,
-    CONTROLLER_KEYS,
     NO_BACKEND,
-    NO_PRESET,
     SCENARIO_KEYS,
     STUDY_KEYS,
     TABLE_KEYS,
@@ -32,7 +32,6 @@ from mpcbench.study.schema import (
     Scenario,
     Study,
     TableSpec,
-    sweep_label,
 )
 from mpcbench.study.values import (
     MAX_PLANT_STEPS,
@@ -40,23 +39,16 @@ from mpcbench.study.values import (
     check_keys,
     did_you_mean,
     distinct,
-    expand_backends,
     is_number,
     named_table,
     number,
     safe_name,
     seed_list,
-    settings_table,
     str_list,
-    sweep_table,
     time_window,
 )
 
 __all__ = ["load_study", "parse_study", "shipped_studies"]
-
-#: a backend name in a study that stands for every installed backend of a kind
-BACKEND_ALIASES = {"exact": Kind.EXACT_QP}
-
 
 def _validate_scenario_objects(ctx, key, sc: Scenario):
     """Build the reference, disturbance and parameters once, to fail before running."""
@@ -109,106 +101,9 @@ def _validate_gains(ctx, key, gains: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
 
 
-def _validate_backend(ctx, key, name: str, ctype, options: dict,
-                      presets: tuple[str, ...] = ()) -> None:
-    """An installed backend of a kind ``ctype`` takes, with valid settings and options."""
-    from mpcbench.backends.registry import solver_class
-
-    try:
-        cls = solver_class(name)
-        cls.check_installed()
-    except MpcbenchError as exc:
-        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
-    if cls.kind not in ctype.backend_kinds:
-        kinds = " or ".join(sorted(k.value for k in ctype.backend_kinds))
-        ctx.fail(key, f"a backend of kind {kinds} for an {ctype.name} controller ('{name}' is "
-                      f"{cls.kind.value})")
-    own, options = ctype.split_options(options)
-    try:
-        cls.parse_options(dict(options))
-        if ctype.check_settings is not None:
-            for preset in presets:
-                ctype.check_settings(preset, name, own)
-    except MpcbenchError as exc:
-        raise StudyError(f"{ctx.path}: {key}: {exc}") from None
-
-
-def _controller_group(ctx: Ctx, key: str, c: Any) -> ControllerGroup:
-    from mpcbench.control.registry import controller_types
-
-    check_keys(ctx, c, key, CONTROLLER_KEYS)
-    types = controller_types()
-    if not isinstance(c["type"], str) or c["type"] not in types:
-        ctx.fail(f"{key}.type", f"one of {', '.join(types)}", c["type"])
-    ctype = types[c["type"]]
-    if not ctype.presets:
-        if "presets" in c:
-            ctx.fail(f"{key}.presets",
-                     f"no presets for an {ctype.name} controller (set its backend options)")
-        presets: tuple[str, ...] = (NO_PRESET,)
-    else:
-        presets = str_list(ctx, f"{key}.presets", c.get("presets", list(ctype.default_presets)))
-        for p in presets:
-            if p not in ctype.presets:
-                ctx.fail(f"{key}.presets", f"presets among {', '.join(ctype.presets)}", p)
-        distinct(ctx, f"{key}.presets", presets, "presets")
-    settings = settings_table(ctx, key, c.get("settings", {}), ctype)
-    options = c.get("options", {})
-    if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
-        ctx.fail(f"{key}.options", "a table of per-backend option tables", options)
-    # backend names are case-insensitive (as in the registry): the registered, lower-case name
-    # is what run ids and the options use
-    normalised: dict[str, dict] = {}
-    for b, o in options.items():
-        nb = _backend_key(b)
-        if nb in normalised:
-            ctx.fail(f"{key}.options.{b}", f"one option table per backend ('{nb}' has two; "
-                                           f"backend names ignore case)")
-        normalised[nb] = o
-    options = normalised
-    if not ctype.backend_kinds:
-        if "backends" in c:
-            ctx.fail(f"{key}.backends",
-                     f"no backends for an {ctype.name} controller (it has no optimiser)",
-                     c["backends"])
-        if options:
-            ctx.fail(f"{key}.options",
-                     f"no options for an {ctype.name} controller (it has no backends)", options)
-        backends: tuple[str, ...] = ()
-    else:
-        if "backends" not in c:
-            raise StudyError(f"{ctx.path}: {key}.backends: missing required key "
-                             f"(a {ctype.name} controller needs backends)")
-        raw = str_list(ctx, f"{key}.backends", c["backends"])
-        distinct(ctx, f"{key}.backends", [_backend_key(b) for b in raw],
-                  "backend names (ignoring case)")
-        backends = tuple(expand_backends([_backend_key(b) for b in raw], BACKEND_ALIASES))
-        if not backends:
-            ctx.fail(f"{key}.backends", "at least one installed backend", list(raw))
-        for j, b in enumerate(backends):
-            _validate_backend(ctx, f"{key}.backends[{j}]", b, ctype,
-                              {**settings, **options.get(b, {})}, presets)
-    for b, o in options.items():
-        for name in set(o) & set(ctype.settings):
-            ctx.fail(f"{key}.options.{b}.{name}", f"the controller's setting '{name}' in "
-                     f"{key}.settings (or its sweep), not in a backend's options")
-        if b in BACKEND_ALIASES:
-            ctx.fail(f"{key}.options.{b}", f"options under each backend's own name ('{b}' stands "
-                                           f"for several backends and takes no options)")
-        if b not in backends:
-            ctx.fail(f"{key}.options.{b}",
-                     f"options only for the listed backends ({', '.join(backends) or 'none'})")
-    group = ControllerGroup(ctype.name, presets, backends,
-                            {k: dict(v) for k, v in options.items()},
-                            sweep_table(ctx, key, c.get("sweep"), ctype), dict(settings))
-    for b in backends:
-        for point in group.points() if group.sweep else ():
-            _validate_backend(ctx, f"{key}.sweep ({sweep_label(b, point)})", b, ctype,
-                              {**settings, **options.get(b, {}), **point}, presets)
-    return group
-
-
-def parse_study(text: str, path: str | Path = "<study>") -> Study:
+# kept (C901) until studies name their system, whose sections it will then parse in
+# turn; each check is one line naming the key
+def parse_study(text: str, path: str | Path = "<study>") -> Study:  # noqa: C901
     """Parse and validate a study from TOML text (``path`` is used in messages)."""
     path = Path(path)
     ctx = Ctx(path)
@@ -242,7 +137,7 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     ctrls = data["controllers"]
     if not isinstance(ctrls, list) or not ctrls:
         ctx.fail("controllers", "a non-empty array of tables [[controllers]]", ctrls)
-    groups = [_controller_group(ctx, f"controllers[{i}]", c) for i, c in enumerate(ctrls)]
+    groups = [controller_group(ctx, f"controllers[{i}]", c) for i, c in enumerate(ctrls)]
     for i, g in enumerate(groups):
         _check_periods(ctx, f"controllers[{i}]", g, dt)
 
@@ -336,11 +231,6 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:
     if not study.runs():
         ctx.fail("controllers", "a grid with at least one run")
     return study
-
-
-def _backend_key(name: str) -> str:
-    """A backend name as the registry keys it (``" DAQP"`` -> ``"daqp"``)."""
-    return name.strip().lower()
 
 
 def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float,

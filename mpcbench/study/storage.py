@@ -125,27 +125,33 @@ def _check_row(row: Any, run_id: str) -> None:
     if row.get("status") not in STATUSES:
         raise ValueError(f"status {row.get('status')!r} is not one of {', '.join(STATUSES)}")
     for key, value in row.items():
-        if key in _TEXT:
-            if not isinstance(value, str):
-                raise ValueError(f"'{key}' is {value!r}, not a string")
-        elif key == "seed":
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ValueError(f"'seed' is {value!r}, not an integer")
-        elif key == "failure_messages":
-            if not (isinstance(value, list) and all(isinstance(m, str) for m in value)):
-                raise ValueError("'failure_messages' is not a list of strings")
-        elif key == "spec":
-            if not isinstance(value, dict):
-                raise ValueError("'spec' is not a JSON object")
-        elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-            raise ValueError(f"metric '{key}' is {value!r}, not a number")
-        elif isinstance(value, float) and math.isnan(value):  # the store writes NaN as null
-            raise ValueError(f"metric '{key}' is NaN, which the store never writes (null)")
+        _check_value(key, value)
     if row["status"] == "completed":  # a completed flight has its tracking errors
         for key in _COMPLETED_FINITE:
             value = row.get(key)
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"completed run without a finite '{key}' ({value!r})")
+
+
+def _check_value(key: str, value: Any) -> None:
+    """Raise ValueError unless ``value`` has the type a record's ``key`` holds: text, the seed,
+    the failure messages, the spec, or else a metric (a number or null, never NaN)."""
+    if key in _TEXT:
+        if not isinstance(value, str):
+            raise ValueError(f"'{key}' is {value!r}, not a string")
+    elif key == "seed":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"'seed' is {value!r}, not an integer")
+    elif key == "failure_messages":
+        if not (isinstance(value, list) and all(isinstance(m, str) for m in value)):
+            raise ValueError("'failure_messages' is not a list of strings")
+    elif key == "spec":
+        if not isinstance(value, dict):
+            raise ValueError("'spec' is not a JSON object")
+    elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+        raise ValueError(f"metric '{key}' is {value!r}, not a number")
+    elif isinstance(value, float) and math.isnan(value):  # the store writes NaN as null
+        raise ValueError(f"metric '{key}' is NaN, which the store never writes (null)")
 
 
 def load_store(out: Path) -> tuple[dict[str, dict], list[str]]:

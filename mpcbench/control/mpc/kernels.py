@@ -145,8 +145,10 @@ def _nb_matmul(X, Y, out):
             out[i, j] = s
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @_jit
-def nb_zoh(Ac, Bc, ts, Ad, Bd):
+def nb_zoh(Ac, Bc, ts, Ad, Bd):  # noqa: C901
     """Exact ZOH discretisation by the matrix-exponential series with scaling and squaring."""
     n = Ac.shape[0]
     nrm = 0.0
@@ -229,8 +231,10 @@ def nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lo, hi):
 _BLAS_MIN_TERMS = 8
 
 
+# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
+# bit by the committed studies, and a split would only add calls for LLVM to inline
 @_jit
-def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE,
+def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE,  # noqa: C901
              H, g, lb, ub):
     """H, g, lb, ub (written in place) of the seed's QP for the discrete model (Ad, Bd).
 
