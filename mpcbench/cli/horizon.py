@@ -25,6 +25,8 @@ def _horizons(text: str) -> tuple[int, ...]:
 
 
 def cmd_bench_horizon(args) -> int:
+    import pandas as pd
+
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import solver_class
     from mpcbench.bench.horizon import (
@@ -35,6 +37,7 @@ def cmd_bench_horizon(args) -> int:
         plot_horizon,
     )
     from mpcbench.cli.arguments import backend_names, check_out, memory_bytes
+    from mpcbench.study.storage import write_table
 
     names = None
     if args.backends is not None:
@@ -49,10 +52,6 @@ def cmd_bench_horizon(args) -> int:
         check_out(out, "--out")
 
     rows: list[dict] = []
-
-    import pandas as pd
-
-    from mpcbench.study.storage import write_table
 
     def progress(row) -> None:  # each configuration's row kept (and written) as it finishes
         rows.append(row)

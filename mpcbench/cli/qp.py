@@ -24,6 +24,7 @@ __all__ = ["add_parser", "cmd_bench_qp"]
 
 def cmd_bench_qp(args) -> int:
     from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
+    from mpcbench.study.storage import write_table
 
     names = None
     if args.backends is not None:
@@ -36,8 +37,6 @@ def cmd_bench_qp(args) -> int:
     seq = record_qps(args.steps, args.preset)
     out = Path(args.out) if args.out else None
     done: list[int] = []
-
-    from mpcbench.study.storage import write_table
 
     def write(table, over, steps) -> None:  # after every backend: an interruption keeps them
         done.append(1)

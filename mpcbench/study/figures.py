@@ -15,7 +15,7 @@ import numpy as np
 
 from mpcbench.simulation.simulate import SimLog
 
-__all__ = ["AGREE_TOL", "MAX_SERIES", "Trace", "merge_agreeing", "plot_by_scenario",
+__all__ = ["AGREE_TOL", "MAX_SERIES", "Trace", "legend", "merge_agreeing", "plot_by_scenario",
            "plot_position_error", "plot_trajectory_3d", "position_error_figure", "pyplot", "save",
            "trace_of", "trajectory_figure"]
 
@@ -55,7 +55,7 @@ def save(fig, path: str | Path) -> Path:
     return path
 
 
-def _legend(ax, n: int) -> None:
+def legend(ax, n: int) -> None:
     """Inside the axes (at most :data:`MAX_SERIES` entries per axes, so it always fits)."""
     ax.legend(fontsize=7 if n <= 6 else 6, loc="best", framealpha=0.8)
 
@@ -112,7 +112,7 @@ def trajectory_figure(traces: Mapping[str, Trace], title: str = ""):
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
-        _legend(ax, len(items[part]) + 1)
+        legend(ax, len(items[part]) + 1)
     if title:
         fig.suptitle(title)
     return fig
@@ -138,7 +138,7 @@ def position_error_figure(traces: Mapping[str, Trace], title: str = ""):
             ax.semilogy(tr.t, np.maximum(e, 1e-6), lw=0.9, label=label)
         ax.set_ylabel("|position error| (m)")
         ax.grid(True, which="both", alpha=0.3)
-        _legend(ax, len(items[part]))
+        legend(ax, len(items[part]))
     axes[-1, 0].set_xlabel("t (s)")
     if title:
         axes[0, 0].set_title(title)
@@ -167,6 +167,6 @@ def plot_by_scenario(df, metric: str, scenarios: list[str], path: str | Path,
     ax.set_yscale("log")
     ax.set_ylabel(metric)
     ax.grid(True, which="both", alpha=0.3)
-    _legend(ax, df.groupby(["controller", "preset", "backend"]).ngroups)
+    legend(ax, df.groupby(["controller", "preset", "backend"]).ngroups)
     ax.set_title(title)
     return save(fig, path)

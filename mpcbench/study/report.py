@@ -327,7 +327,7 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
         return
     from mpcbench.study.figures import (
         Trace,
-        _legend,
+        legend,
         plot_position_error,
         plot_trajectory_3d,
         pyplot,
@@ -378,6 +378,6 @@ def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
             ax.set_xlabel("t (s)")
             ax.set_ylabel("relative cost gap to the exact optimum")
             ax.grid(True, which="both", alpha=0.3)
-            _legend(ax, len(cg))
+            legend(ax, len(cg))
             ax.set_title(f"cost gap per MPC step, {scenario}")
             save(fig, fig_dir / f"cost_gap_{scenario}.png")

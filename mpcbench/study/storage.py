@@ -76,10 +76,11 @@ def atomic_write(path: Path, data: bytes, sync: bool = True) -> None:
         raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
-def write_table(df, path: Path, index: bool = False) -> None:
-    """``df`` as CSV at ``path``, replaced whole (:func:`atomic_write` without fsync): a table
-    rewritten as work finishes is never seen half-written, by a reader or after a kill."""
-    atomic_write(Path(path), df.to_csv(index=index).encode(), sync=False)
+def write_table(df, path: Path, index: bool = False, sync: bool = False) -> None:
+    """``df`` as CSV at ``path``, replaced whole (:func:`atomic_write`, by default without
+    fsync): a table rewritten as work finishes is never seen half-written, by a reader or after
+    a kill."""
+    atomic_write(Path(path), df.to_csv(index=index).encode(), sync=sync)
 
 
 def _json_default(o):
@@ -349,7 +350,7 @@ def write_runs_csv(out: Path, rows: dict[str, dict]) -> None:
     """Rewrite ``out/runs.csv``, the table of the records ``rows`` (a derived view: never read
     back by the runner), without their tracebacks and full definitions (in the records)."""
     df = runs_table(rows).drop(columns=["traceback", "spec"], errors="ignore")
-    atomic_write(Path(out) / "runs.csv", df.to_csv(index=False).encode())
+    write_table(df, Path(out) / "runs.csv", sync=True)
 
 
 def load_trace(out: Path, run_id: str) -> dict[str, np.ndarray] | None:
