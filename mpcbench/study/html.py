@@ -91,9 +91,10 @@ def _plots(runs: pd.DataFrame) -> list[str]:
 
     if runs.empty or "solve_time_median" not in runs:
         return []
+    from mpcbench.study.report import run_name
+
     df = runs.copy()
-    df["label"] = df["backend"].where(df["backend"] != "-", df["controller"]) + " [" \
-        + df["preset"].astype(str) + "]"
+    df["label"] = [run_name(r) for _, r in df.iterrows()]  # as the figures name the runs
     if {"rmse_x", "rmse_y", "rmse_z"} <= set(df):
         df["rmse_norm"] = np.sqrt(df["rmse_x"] ** 2 + df["rmse_y"] ** 2 + df["rmse_z"] ** 2)
     done = df[(df["status"] == "completed") & df["solve_time_median"].notna()]

@@ -28,7 +28,8 @@ from mpcbench.study.storage import (
     write_runs_csv,
 )
 
-__all__ = ["GROUP_COLUMNS", "MISSING_LISTED", "summarise", "with_expected", "write_report"]
+__all__ = ["GROUP_COLUMNS", "MISSING_LISTED", "missing_runs", "run_name", "summarise",
+           "with_expected", "write_report"]
 
 GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
 _NON_METRIC = {*ID_COLUMNS, "status", "reason", "traceback", "failure_messages"}
@@ -314,12 +315,17 @@ def _label(r) -> str:
         else f"{r['controller']}:{r['backend']}"
 
 
-def _series(run) -> str:
-    """A run's name in every figure: controller or backend, preset, and its status unless it
-    completed (a diverged flight's times and gaps are drawn, and must say so)."""
+def run_name(run) -> str:
+    """A run's group as the figures and report.html name it: controller or backend, and its
+    preset where the controller has presets."""
     preset = "" if run["preset"] == NO_PRESET else f" [{run['preset']}]"
-    return (f"{_label(run)}{preset}"
-            + ("" if run["status"] == "completed" else f" ({run['status']})"))
+    return f"{_label(run)}{preset}"
+
+
+def _series(run) -> str:
+    """A run's name in every figure: :func:`run_name`, and its status unless it completed (a
+    diverged flight's times and gaps are drawn, and must say so)."""
+    return run_name(run) + ("" if run["status"] == "completed" else f" ({run['status']})")
 
 
 def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
