@@ -37,3 +37,15 @@ def cli(*args: str, cwd=None):
     finally:
         os.chdir(here)
     return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+
+
+#: the commands that draw figures unless told not to
+_DRAWING = ("run", "report", "frontier")
+
+
+def without_figures(args) -> list[str]:
+    """``args`` with ``--no-figures`` where the command draws figures: tests that judge what is
+    stored skip them (half of a small study's time; tests/test_study.py and test_figures.py
+    draw them)."""
+    args = [str(a) for a in args]
+    return [*args, "--no-figures"] if args[:1] and args[0] in _DRAWING else args

@@ -25,6 +25,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
+from conftest import without_figures
 
 from mpcbench.simulation.metrics import timing_metrics
 
@@ -57,21 +58,15 @@ def _env(site: Path | None, **extra: str) -> dict[str, str]:
     return env
 
 
-def _bare(args: tuple[str, ...]) -> list[str]:
-    """A ``run`` draws no figures here: these tests judge what is stored, and half of a small
-    study's time is its figures (tests/test_study.py and test_figures.py draw them)."""
-    return [*args, "--no-figures"] if args[:1] == ("run",) else list(args)
-
-
 def _mpcbench(site: Path | None, *args: str, cwd: Path, timeout: float = 600,
               **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *_bare(args)],
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *without_figures(args)],
                           capture_output=True, text=True, cwd=cwd, env=_env(site, **env),
                           timeout=timeout)
 
 
 def _popen(site: Path | None, *args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mpcbench.cli", *_bare(args)], cwd=cwd,
+    return subprocess.Popen([sys.executable, "-m", "mpcbench.cli", *without_figures(args)], cwd=cwd,
                             env=_env(site), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 

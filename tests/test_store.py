@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import without_figures
 
 from mpcbench import StudyError
 from mpcbench.simulation.metrics import timing_metrics
@@ -66,10 +67,8 @@ def _write(path: Path, text: str) -> Path:
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    """The command, drawing no figures (these tests judge the store; half of a small study's
-    time is its figures, which test_study.py and test_figures.py draw)."""
-    bare = ["--no-figures"] if args[:1] in (("run",), ("report",), ("frontier",)) else []
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args, *bare],
+    """The command, drawing no figures (these tests judge the store)."""
+    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *without_figures(args)],
                           capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
