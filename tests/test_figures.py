@@ -87,3 +87,34 @@ def test_a_series_is_named_by_its_run_with_its_status_and_no_empty_preset():
     assert _series({**run, "status": "diverged"}) == "mpc-smc:daqp [tuned] (diverged)"
     nmpc = {"controller": "nmpc", "preset": "-", "backend": "nmpc-rti", "status": "completed"}
     assert _series(nmpc) == "nmpc:nmpc-rti"
+
+
+def test_the_frontier_labels_no_two_budgets_on_top_of_each_other(monkeypatch, tmp_path):
+    """On the committed budgets study, whose exact backends' tolerance sweeps lie on top of one
+    another: no two budget labels' points closer than LABEL_GAP (in decades), and the note on
+    what is not drawn beneath the axes, not over the points."""
+    import math
+    from pathlib import Path
+
+    from mpcbench.study import figures
+    from mpcbench.study.frontier import LABEL_GAP, _figure, frontier_table
+
+    drawn = []
+    monkeypatch.setattr(figures, "save", lambda fig, path: drawn.append(fig) or Path(path))
+    table = frontier_table(Path(__file__).resolve().parent.parent / "results" / "budgets")
+    for preset in sorted(table["preset"].unique()):
+        _figure(table, preset, tmp_path / f"{preset}.png")
+    assert drawn
+    labelled = 0
+    for fig in drawn:
+        for ax in fig.axes[:2]:
+            at = [(math.log10(a.xy[0]), math.log10(a.xy[1])) for a in ax.texts
+                  if hasattr(a, "xy")]
+            labelled += len(at)
+            for i, (u, v) in enumerate(at):
+                for x, y in at[i + 1:]:
+                    assert abs(u - x) >= LABEL_GAP[0] or abs(v - y) >= LABEL_GAP[1]
+            notes = [t for t in ax.texts if t.get_text().startswith("not drawn")]
+            assert all(t.get_position()[1] < 0 for t in notes)
+        figures.pyplot().close(fig)
+    assert labelled > 10  # the budgets are labelled, only not on top of each other

@@ -199,6 +199,10 @@ def _pareto(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array(front).reshape(-1, 2)
 
 
+#: the least distance (decades of step time, of the metric) between two budget labels' points
+LABEL_GAP = (0.35, 0.06)
+
+
 def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
     from mpcbench.study.figures import pyplot, save
 
@@ -220,19 +224,27 @@ def _figure(table: pd.DataFrame, preset: str, path: Path) -> Path:
             ax.plot(x, y, markers[r["scenario"]], color=colours[r["backend"]], ms=5,
                     mfc="none" if r.get("use_warm_start") else colours[r["backend"]])
         # each optimiser's sweep (per scenario and warm start) joined in order of step time,
-        # its two ends labelled with the budget that varies along it
+        # its two ends labelled with the budget that varies along it, unless a label already
+        # sits there (the exact backends' tolerance sweeps lie on top of one another)
+        placed: list[tuple[float, float]] = []
         for g in _sweeps(shown):
             colour = colours[g["backend"].iloc[0]]
             ax.plot(1e3 * g["solve_time_median"], g[metric], "-", color=colour, lw=0.7, alpha=0.8)
             varying = [k for k in KNOBS if k in g and g[k].map(str).nunique() > 1]
             for r in (g.iloc[0], g.iloc[-1]):
-                ax.annotate(_budget(r, varying), (1e3 * r["solve_time_median"], r[metric]),
-                            fontsize=5.5, xytext=(3, 3), textcoords="offset points",
-                            color=colour)
+                x, y = 1e3 * r["solve_time_median"], r[metric]
+                at = (math.log10(x), math.log10(y))
+                if any(abs(at[0] - u) < LABEL_GAP[0] and abs(at[1] - v) < LABEL_GAP[1]
+                       for u, v in placed):
+                    continue
+                placed.append(at)
+                ax.annotate(_budget(r, varying), (x, y), fontsize=5.5, xytext=(3, 3),
+                            textcoords="offset points", color=colour)
         missing = sorted(set(df["backend"]) - set(shown["backend"]))
         if missing:
-            ax.text(0.02, 0.02, "not drawn (no completed run with a positive value): "
-                    + ", ".join(missing), transform=ax.transAxes, fontsize=7, va="bottom")
+            # beneath the axes, where no point can lie under it
+            ax.text(0.0, -0.14, "not drawn (no completed run with a positive value): "
+                    + ", ".join(missing), transform=ax.transAxes, fontsize=7, va="top")
         front = _pareto(1e3 * shown["solve_time_median"].to_numpy(float),
                         shown[metric].to_numpy(float))
         if len(front) > 1:
