@@ -22,7 +22,8 @@ PLUGINS = ROOT / "solvers"
 MODULES = sorted(PACKAGE.rglob("*.py"))
 
 # The layers of the framework, lowest first: a module may import its own layer and those below it.
-LAYERS = ["errors", "core", "backends", "model", "control", "simulation", "study", "bench", "cli"]
+LAYERS = ["errors", "core", "backends", "model", "control", "systems", "simulation", "study",
+          "bench", "cli"]
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:

@@ -64,7 +64,7 @@ def closed_loop_poles(settings: MPCSettings, eta_d=None, vartheta_d=None) -> np.
 
 
 def condense(ocp) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """``(H, g, A, lb, ub, offset)`` of ``ocp`` (a :class:`~mpcbench.control.mpc.ocp.LinearOCP`)
+    """``(H, g, A, lb, ub, offset)`` of ``ocp`` (a :class:`~mpcbench.control.mpc.ocp.VelocityOCP`)
     condensed with explicit prediction matrices: the textbook construction the compiled builder
     must reproduce (``tests/test_formulations.py``)."""
     Np, Nc = ocp.Np, ocp.Nc

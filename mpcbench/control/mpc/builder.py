@@ -1,7 +1,7 @@
 """The seed's velocity-loop MPC, posed once per step and handed over as a QP: :class:`QPBuilder`.
 
 ``QPBuilder(settings).pose(eta_e, u_prev, eta_d, vartheta_d)`` is the step's optimal-control
-problem (:class:`~mpcbench.control.mpc.ocp.LinearOCP`); ``build(...)`` returns it as a QP in the
+problem (:class:`~mpcbench.control.mpc.ocp.VelocityOCP`); ``build(...)`` returns it as a QP in the
 builder's formulation: ``"condensed"`` (default, the seed's QP in the increments ``dU``, ``6 N_c``
 variables, ``12 N_c`` rows) or ``"sparse"`` (states and increments, the dynamics as equality rows,
 :mod:`mpcbench.control.mpc.sparse`); in both, ``cost`` is the seed's J exactly. The maths
@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from mpcbench.control.mpc.kernels import nb_build, nb_jacobian, nb_velocity_rows, nb_zoh
-from mpcbench.control.mpc.ocp import FORMULATIONS, LinearOCP
+from mpcbench.control.mpc.ocp import FORMULATIONS, VelocityOCP
 from mpcbench.control.mpc.settings import MPCSettings
 from mpcbench.core.qp import QP
 from mpcbench.errors import ParameterError
@@ -129,7 +129,7 @@ class QPBuilder:
             from mpcbench.control.mpc.sparse import SparseFormulation
 
             self._sparse = SparseFormulation(Np, Nc, self._q, self._r)
-        self.last_ocp: LinearOCP | None = None
+        self.last_ocp: VelocityOCP | None = None
 
     def reset(self) -> None:
         """Validate the next QP built (with ``validate=False``)."""
@@ -155,7 +155,7 @@ class QPBuilder:
         self.A, self.B = A, B
         return A, B
 
-    def pose(self, eta_e, u_prev, eta_d, vartheta_d) -> LinearOCP:
+    def pose(self, eta_e, u_prev, eta_d, vartheta_d) -> VelocityOCP:
         """The step's optimal-control problem (arguments as :meth:`build`), also kept as
         :attr:`last_ocp`."""
         eta_e = np.asarray(eta_e, dtype=np.float64)
@@ -168,7 +168,7 @@ class QPBuilder:
         prev = np.tile(u_prev, self.Nc)  # bounds of sum dU -> bounds of vartheta_e = u_prev + sum
         lo += prev
         hi += prev
-        ocp = LinearOCP(A, B, np.concatenate([eta_e, u_prev]), self._q, self._r, self.Np,
+        ocp = VelocityOCP(A, B, np.concatenate([eta_e, u_prev]), self._q, self._r, self.Np,
                         self.Nc, lo, hi, self._db)
         self.last_ocp = ocp
         return ocp

@@ -1,4 +1,4 @@
-"""The velocity-loop MPC posed once, as a linear optimal-control problem: :class:`LinearOCP`.
+"""The velocity-loop MPC posed once, as a linear optimal-control problem: :class:`VelocityOCP`.
 
 The seed's MPC at one step is the OCP (``xi = [eta_e; vartheta_e(k-1)]``, 12 states; input the
 increment ``dU_k``, 6)::
@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["FORMULATIONS", "LinearOCP"]
+__all__ = ["FORMULATIONS", "VelocityOCP"]
 
 #: how the OCP is handed to a QP backend (``MPCSMC(formulation=...)``, a study's ``formulation``)
 FORMULATIONS = ("condensed", "sparse")
 
 
-class LinearOCP:
+class VelocityOCP:
     """One step's optimal-control problem (plain arrays; see the module docstring).
 
     Attributes

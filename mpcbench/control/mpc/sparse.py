@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from mpcbench.control.mpc.ocp import LinearOCP
+from mpcbench.control.mpc.ocp import VelocityOCP
 from mpcbench.core.qp import QP
 
 __all__ = ["SparseFormulation"]
@@ -117,7 +117,7 @@ class SparseFormulation:
         self._lb_template = np.zeros(self.m)
         self._ub_template = np.zeros(self.m)
 
-    def build(self, ocp: LinearOCP, *, validate: bool) -> QP:
+    def build(self, ocp: VelocityOCP, *, validate: bool) -> QP:
         """The sparse QP of ``ocp`` (validated by :class:`~mpcbench.QP` when ``validate``)."""
         AB = np.concatenate((ocp.A.reshape(-1), ocp.B.reshape(-1)))
         data = self._template.copy()
