@@ -240,3 +240,20 @@ def _relative_links(path: Path) -> list[str]:
 def test_every_relative_link_leads_to_a_file(path):
     broken = [t for t in _relative_links(path) if not (path.parent / t.split("#")[0]).exists()]
     assert not broken, f"{path.name} links to missing files: {broken}"
+
+
+def test_metrics_page_lists_the_metrics_of_a_system_run_and_each_systems_own():
+    from mpcbench.simulation.system_loop import SYSTEM_METRICS
+    from mpcbench.systems import available_systems, system_class
+
+    text = (DOCS / "metrics.md").read_text()
+    section = _section(text, "## Metrics of a run on another system")
+    rows = {r[0].strip("`"): r for r in _table(section)}
+    for name, unit, aggregate, timing, _ in SYSTEM_METRICS:
+        assert rows[name][1:4] == [unit or "-", aggregate, "yes" if timing else "no"], name
+    own = _table(section[section.index("Each system adds"):])
+    listed = {(r[0], r[1].strip("`")) for r in own}
+    for sname in available_systems():
+        if system_class(sname).__module__.startswith("mpcbench."):  # the shipped ones
+            for metric in system_class(sname).metrics:
+                assert (sname, metric) in listed, (sname, metric)

@@ -80,7 +80,7 @@ def test_the_frontier_joins_each_budget_sweep_and_finds_the_pareto_front():
 
 
 def test_a_series_is_named_by_its_run_with_its_status_and_no_empty_preset():
-    from mpcbench.study.report import _series
+    from mpcbench.study.run_figures import series_name as _series
 
     run = {"controller": "mpc-smc", "preset": "tuned", "backend": "daqp", "status": "completed"}
     assert _series(run) == "mpc-smc:daqp [tuned]"

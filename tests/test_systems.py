@@ -262,7 +262,7 @@ def test_metrics_of_a_flight():
     m = system_metrics(s, log)
     assert m["status"] == "completed" and m["t_end"] == pytest.approx(s.duration)
     assert m["attack_max"] <= 0.5 + 1e-6 and m["state_violation_max"] <= 1e-6
-    assert m["certified_fraction"] == 1.0 and m["fallbacks"] == 0
+    assert m["certified_fraction"] == 1.0 and m["solver_failures"] == 0
     assert 0 < m["pitch_rmse"] < 10.0
     # tracking_rmse measures the tracked states only (attack and pitch; the speed is free)
     e = log.x[1:, [1, 3]] - log.x_ref[1:, [1, 3]]

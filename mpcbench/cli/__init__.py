@@ -346,6 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_horizon(sub)
 
+    from mpcbench.cli.systems import add_parser as add_systems
+
+    add_systems(sub)
+
     so = sub.add_parser("solvers", help="list every registered backend",
                         description="List every registered backend with its version, kind and "
                                     "warm-start support.")

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mpcbench.cli.arguments import check_out, control_horizon, positive_float, positive_int
+from mpcbench.errors import MpcbenchError
 
 __all__ = ["add_parser", "cmd_bench"]
 
@@ -13,12 +14,25 @@ __all__ = ["add_parser", "cmd_bench"]
 def cmd_bench(args) -> int:
     from mpcbench.bench.sim import bench_sim
 
-    if args.what == "sim":
+    args.backend_given, args.duration_given = args.backend, args.duration
+
+    if args.what == "sim" and args.system is not None:
+        from mpcbench.bench.system_sim import bench_system_sim
+
+        if args.controller != "smc" or args.plant != "mpcbench" or args.formulation \
+                or args.prediction_horizon or args.control_horizon:
+            raise MpcbenchError("--system flies the linear MPC of a system of mpcbench.systems: "
+                                "--controller, --plant, --formulation and the horizons are the "
+                                "quadrotor's options")
+        print(bench_system_sim(args.system, backend=args.backend_given,
+                               duration=args.duration_given, repeat=args.repeat))
+    elif args.what == "sim":
         mpc = {k: v for k, v in (("formulation", args.formulation),
                                  ("prediction_horizon", args.prediction_horizon),
                                  ("control_horizon", args.control_horizon)) if v is not None}
-        print(bench_sim(duration=args.duration, dt=args.dt, repeat=args.repeat,
-                        controller=args.controller, backend=args.backend, plant=args.plant,
+        print(bench_sim(duration=args.duration or 60.0, dt=args.dt, repeat=args.repeat,
+                        controller=args.controller, backend=args.backend or "daqp",
+                        plant=args.plant,
                         mpc=mpc or None, preset=args.preset))
     elif args.what == "meta":
         from mpcbench.bench.meta import meta_report
@@ -38,11 +52,11 @@ def cmd_bench(args) -> int:
     elif args.what == "runner":
         from mpcbench.bench.sim import bench_runner
 
-        print(bench_runner(duration=args.duration))
+        print(bench_runner(duration=args.duration or 60.0))
     elif args.what == "portable":
         from mpcbench.bench.portable import bench_portable
 
-        print(bench_portable(duration=min(args.duration, 20.0)))
+        print(bench_portable(duration=min(args.duration or 60.0, 20.0)))
     elif args.what == "store":
         from mpcbench.bench.store import bench_large_store, bench_store, bench_study_scale
 
@@ -75,8 +89,8 @@ def add_parser(sub) -> None:
     b.add_argument("--qps", type=positive_int, default=20,
                    help="meta: number of recorded QPs (default 20)")
     b.add_argument("--out", help="meta: directory for bench_meta.md and bench_meta_<preset>.csv")
-    b.add_argument("--duration", type=positive_float, default=60.0,
-                   help="simulated seconds (default 60)")
+    b.add_argument("--duration", type=positive_float, default=None,
+                   help="simulated seconds (default 60; sim --system: the system's flight)")
     b.add_argument("--dt", type=positive_float, default=1e-3, help="inner step (s, default 0.001)")
     b.add_argument("--repeat", type=positive_int, default=3, help="timed repetitions (default 3)")
     b.add_argument("--controller", choices=["smc", "mpc-smc", "se3"], default="smc",
@@ -85,8 +99,12 @@ def add_parser(sub) -> None:
     b.add_argument("--plant", choices=["mpcbench", "rotorpy"], default="mpcbench",
                    help="sim: mpcbench's plant alone (default), or RotorPy's Multirotor (with "
                         "aerodynamics and motor dynamics) beside mpcbench's plant in one run")
-    b.add_argument("--backend", default="daqp",
-                   help="sim with mpc-smc: the QP backend (default daqp)")
+    b.add_argument("--backend", default=None,
+                   help="sim with mpc-smc: the QP backend (default daqp); sim --system: one "
+                        "backend instead of every exact one in both formulations")
+    b.add_argument("--system", default=None,
+                   help="sim: a system of mpcbench.systems (mpcbench systems) flown by the linear "
+                        "MPC with every exact backend (or --backend), against real time")
     b.add_argument("--preset", choices=["seed", "tuned", "tuned-attitude"], default="tuned",
                    help="sim with mpc-smc: the cascade's preset (default tuned)")
     b.add_argument("--formulation", choices=["condensed", "sparse"],

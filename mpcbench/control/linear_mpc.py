@@ -16,18 +16,19 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from mpcbench.backends.base import Backend, Kind
-from mpcbench.backends.registry import get_solver
+from mpcbench.backends.registry import get_solver, solver_class
 from mpcbench.core.ocp import FORMULATIONS, Poser
 from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.core.scoring import score
 from mpcbench.errors import ParameterError
 
-__all__ = ["LinearMPC"]
+__all__ = ["SETTINGS", "LinearMPC", "build_linear_mpc", "check_settings"]
 
 
 class LinearMPC:
@@ -99,6 +100,7 @@ class LinearMPC:
         if self.reference_backend is not None:
             self.reference_backend.reset()
         self.poser.reset()
+        self.system.prepare(self.horizon)
         self._x_prev: np.ndarray | None = None
         self._plan: np.ndarray | None = None  # (N, nu) inputs of the last accepted answer
 
@@ -153,3 +155,42 @@ class LinearMPC:
         return {"name": self.name, "period": self.period, "backend": self.backend.name,
                 "formulation": self.formulation, "horizon": self.horizon,
                 "warm_start": self.warm_start, "score_against": self.score_against}
+
+
+# ------------------------------------------- the linear-mpc controller type's pieces
+#: the generic linear MPC's own settings (``[[controllers]] settings`` of a ``linear-mpc`` entry)
+SETTINGS = {
+    "formulation": "how the OCP reaches the backend: 'condensed' (default) or 'sparse'",
+    "horizon": "stages of the OCP, replacing the system's default",
+    "warm_start": "pass the previous answer moved one stage on to the backend (default true)",
+}
+
+
+def check_settings(preset: str, backend: str, settings: Mapping[str, Any]) -> None:
+    """``ParameterError`` on a bad value of a linear-mpc run's own settings."""
+    formulation = settings.get("formulation", "condensed")
+    if formulation not in FORMULATIONS:
+        raise ParameterError(f"formulation must be one of {', '.join(map(repr, FORMULATIONS))}, "
+                             f"got {formulation!r}")
+    if formulation == "sparse" and solver_class(backend).kind is not Kind.EXACT_QP:
+        raise ParameterError(f"formulation 'sparse' needs an exact QP backend, got '{backend}' "
+                             f"(a search backend samples the inputs, which only the condensed "
+                             f"form parametrises)")
+    h = settings.get("horizon", 1)
+    if isinstance(h, bool) or not isinstance(h, int) or h < 1:
+        raise ParameterError(f"horizon must be an integer >= 1, got {h!r}")
+    if not isinstance(settings.get("warm_start", True), bool):
+        raise ParameterError(f"warm_start must be true or false, got {settings['warm_start']!r}")
+
+
+def build_linear_mpc(req) -> LinearMPC:
+    """The controller of a linear-mpc run (a :class:`~mpcbench.control.registry.SystemRequest`);
+    a backend that is not exact is scored against the first installed exact one."""
+    from mpcbench.control.registry import exact_reference
+
+    own = {k: v for k, v in req.options.items() if k in SETTINGS}
+    backend_options = {k: v for k, v in req.options.items() if k not in SETTINGS}
+    score = None if solver_class(req.backend).kind is Kind.EXACT_QP else exact_reference()
+    return LinearMPC(req.system, req.backend, formulation=own.get("formulation", "condensed"),
+                     horizon=own.get("horizon"), warm_start=own.get("warm_start", True),
+                     backend_options=backend_options, score_against=score)

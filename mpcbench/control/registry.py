@@ -24,9 +24,11 @@ from mpcbench.errors import ParameterError
 from mpcbench.model.params import QuadrotorParams
 from mpcbench.model.smc import SMCGains
 
-__all__ = ["EXACT_REFERENCES", "BuildRequest", "ControllerType", "StepInfo", "cascade_settings",
+__all__ = ["EXACT_REFERENCES", "BuildRequest", "ControllerType", "StepInfo", "SystemRequest",
+           "cascade_settings",
            "controller_type",
-           "controller_types", "register_controller_type", "unregister_controller_type"]
+           "controller_types", "exact_reference", "register_controller_type",
+           "unregister_controller_type"]
 
 #: exact backends that score a non-exact one in the cascade (``score_against``): the first installed
 EXACT_REFERENCES = ("daqp", "proxqp", "clarabel", "osqp")
@@ -72,6 +74,19 @@ class BuildRequest:
 
 
 @dataclass(frozen=True)
+class SystemRequest:
+    """What one run on a system of :mod:`mpcbench.systems` asks of a controller type."""
+
+    system: Any
+    """The :class:`~mpcbench.systems.System` instance the run flies (checked)."""
+    backend: str
+    """A registered backend name (``"-"`` for a type without backends)."""
+    options: dict[str, Any]
+    """The controller's settings and the backend's options (the runner adds ``seed`` for a
+    stochastic backend)."""
+
+
+@dataclass(frozen=True)
 class ControllerType:
     """One kind of controller a study can name in ``[[controllers]] type``."""
 
@@ -105,6 +120,14 @@ class ControllerType:
     with this preset, backend and backend options builds, without building it (a study's ``dt``
     must divide it; checked when the study is read). None: known only once built (checked when
     each run starts)."""
+    quadrotor: bool = True
+    """Whether the type flies the seed's quadrotor (with :attr:`build`)."""
+    system_build: Callable[[SystemRequest], Any] | None = None
+    """Builds the controller of a run on a system of :mod:`mpcbench.systems` (a
+    ``step(t, x) -> (u, info)`` object); None: the type flies the quadrotor only."""
+    needs: tuple[str, ...] = ()
+    """The optional methods of :class:`~mpcbench.systems.System` a system must implement for the
+    type to fly it (``"casadi_dynamics"`` for an NMPC)."""
 
     def split_options(self, options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
         """``(settings, backend options)`` of a run's options."""
@@ -190,7 +213,9 @@ def _se3_period(preset: str, backend: str, options: Mapping[str, Any]) -> float:
     return float(inspect.signature(GeometricController).parameters["period"].default)
 
 
-def _exact_reference() -> str:
+def exact_reference() -> str:
+    """The first installed backend of :data:`EXACT_REFERENCES` (what non-exact backends are
+    scored against)."""
     from mpcbench.backends.registry import available_solvers
 
     names = available_solvers()
@@ -240,7 +265,7 @@ def _build_cascade(req: BuildRequest) -> Controller:
     own = {k: v for k, v in req.options.items() if k in _CASCADE_SETTINGS}
     backend_options = {k: v for k, v in req.options.items() if k not in _CASCADE_SETTINGS}
     formulation, mpc = cascade_settings(req.preset, own)
-    score = None if solver_class(req.backend).kind is Kind.EXACT_QP else _exact_reference()
+    score = None if solver_class(req.backend).kind is Kind.EXACT_QP else exact_reference()
     return make_mpc_smc(preset=req.preset, backend=req.backend, believed=req.believed,
                         gains=req.gains, score_against=score, coordinates=req.coordinates,
                         formulation=formulation, settings=None if not own else mpc,
@@ -273,8 +298,21 @@ def _nmpc_period(preset: str, backend: str, options: Mapping[str, Any]) -> float
     return float(solver_class(backend).parse_options(dict(options)).step)
 
 
+_LINEAR_INFO = (
+    *(i for i in _CASCADE_INFO if i.name != "hold_gap"),
+    StepInfo("iterations", "", "solver iterations of the step's solve (metaheuristics: "
+             "generations)", aggregate="all"),
+)
+
+
+def _no_quadrotor(req: BuildRequest) -> Controller:
+    raise ParameterError("a linear-mpc controller flies the systems of mpcbench.systems, not the "
+                         "quadrotor (its MPC is the mpc-smc cascade)")
+
+
 def _builtin_types() -> list[ControllerType]:
     from mpcbench.control.cascade import PRESETS
+    from mpcbench.control.linear_mpc import SETTINGS, build_linear_mpc, check_settings
 
     return [
         ControllerType("smc",
@@ -299,6 +337,14 @@ def _builtin_types() -> list[ControllerType]:
                        "the geometric SE(3) tracking controller (Lee, Leok, McClamroch 2010) "
                        "commanding the rotor thrusts, no optimiser", _build_se3,
                        period=_se3_period),
+        ControllerType("linear-mpc",
+                       "MPC of any system of mpcbench.systems on its (linearised) LinearOCP, a QP "
+                       "backend (condensed or sparse)", _no_quadrotor,
+                       backend_kinds=frozenset({Kind.EXACT_QP, Kind.METAHEURISTIC,
+                                                Kind.BASELINE}),
+                       step_info=_LINEAR_INFO, settings=SETTINGS, check_settings=check_settings,
+                       code_settings=("formulation",), warm_settings={"horizon": 2},
+                       quadrotor=False, system_build=build_linear_mpc),
     ]
 
 

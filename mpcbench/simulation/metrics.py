@@ -112,8 +112,31 @@ def _table() -> dict[str, Metric]:
                 name = f"{info.name}_{stat}"
                 table[name] = Metric(name, info.unit, _R, info.aggregate, info.timing,
                                      f"{stat} over the run of: {info.description}")
+    _system_metrics(table)
     return table
 
+
+def _system_metrics(table: dict[str, Metric]) -> None:
+    """The metrics of runs on the systems of :mod:`mpcbench.systems`: their common ones, the
+    controller step's time, and every registered system's own (a broken system plugin adds
+    none; it is refused when a study names it)."""
+    from mpcbench.simulation.system_loop import SYSTEM_METRICS
+    from mpcbench.systems.registry import available_systems, system_class
+
+    for name, unit, aggregate, timing, description in SYSTEM_METRICS:
+        table[name] = Metric(name, unit, _R, aggregate, timing, description)
+    for stat in INFO_STATISTICS:
+        name = f"step_time_{stat}"
+        table[name] = Metric(name, "s", _R, _A, True, f"{stat} over the run of the controller "
+                             f"step's wall time (a system's run: linearisation, QP build, solve)")
+    for sname in available_systems():
+        try:
+            cls = system_class(sname)
+        except Exception:  # noqa: BLE001 - refused where a study names it
+            continue
+        for name, description in cls.metrics.items():
+            if name not in table:
+                table[name] = Metric(name, "", _R, _C, False, f"{sname}: {description}")
 
 def metric_table() -> dict[str, Metric]:
     """Every metric by name: :data:`BASE_METRICS`, then the per-step numbers of every

@@ -101,16 +101,35 @@ def fly(system: System, controller, *, duration: float | None = None, seed: int 
                      k_done * dt, wall)
 
 
-def _stats(name: str, v: np.ndarray) -> dict[str, float]:
+#: the metrics every system's run has beside the quadrotor's shared ones (solve times,
+#: deadline misses, solver failures, uncertified steps, t_end, wall time, real-time factor) and
+#: the per-step numbers' statistics: (name, unit, aggregate, timing, description)
+SYSTEM_METRICS = (
+    ("tracking_rmse", "", "completed", False,
+     "RMS over the steps of the norm of the tracked states' error (the system's units)"),
+    ("stage_cost", "", "completed", False,
+     "mean over the steps of the MPC's stage cost (x - x_ref)'Q(x - x_ref) + (u - u_ref)'R(u - "
+     "u_ref)"),
+    ("state_violation_max", "", "all", False,
+     "largest excess of a state over its bounds (the system's units; 0: none)"),
+    ("input_effort", "", "completed", False, "mean over the steps of |u|^2 (the system's units)"),
+    ("saturated_fraction", "", "completed", False,
+     "fraction of steps with an input at its limit"),
+    ("certified_fraction", "", "all", False,
+     "fraction of steps whose exact backend's answer held its certificate"),
+)
+
+
+def _stats(m: dict[str, Any], name: str, v: np.ndarray) -> None:
     v = v[np.isfinite(v)]
-    if not v.size:
-        return {f"{name}_mean": math.nan, f"{name}_p95": math.nan, f"{name}_max": math.nan}
-    return {f"{name}_mean": float(v.mean()), f"{name}_median": float(np.median(v)),
-            f"{name}_p95": float(np.percentile(v, 95)), f"{name}_max": float(v.max())}
+    for stat, f in (("mean", np.mean), ("median", np.median),
+                    ("p95", lambda a: np.percentile(a, 95)), ("max", np.max)):
+        m[f"{name}_{stat}"] = float(f(v)) if v.size else math.nan
 
 
 def system_metrics(system: System, log: SystemLog) -> dict[str, Any]:
-    """The common metrics of a flight and the system's own (``docs/systems.md``)."""
+    """The metrics of a flight (:data:`SYSTEM_METRICS`, the shared ones, the per-step numbers'
+    statistics) and the system's own (``docs/systems.md``)."""
     Q, R, _ = system.stage_weights()
     e = log.x[1:] - log.x_ref[1:]
     tracked = [system.state_names.index(n) for n in system.tracked] or list(range(system.nx))
@@ -120,30 +139,31 @@ def system_metrics(system: System, log: SystemLog) -> dict[str, Any]:
     over = np.maximum(np.maximum(x_lo - log.x[1:], log.x[1:] - x_hi), 0.0)
     lo, hi = system.input_bounds()
     K = len(log.t)
+    nan = math.nan
     m: dict[str, Any] = {
-        "status": log.status, "t_end": log.t_end, "steps": float(K),
-        "tracking_rmse": float(np.sqrt(np.mean(np.sum(et * et, axis=1)))) if K else math.nan,
+        "status": log.status, "t_end": log.t_end,
+        "tracking_rmse": float(np.sqrt(np.mean(np.sum(et * et, axis=1)))) if K else nan,
         "stage_cost": float(np.mean(np.einsum("ki,ij,kj->k", e, Q, e)
-                                    + np.einsum("ki,ij,kj->k", du, R, du))) if K else math.nan,
+                                    + np.einsum("ki,ij,kj->k", du, R, du))) if K else nan,
         "state_violation_max": float(over.max()) if over.size else 0.0,
-        "effort": float(np.mean(np.sum(log.u * log.u, axis=1))) if K else math.nan,
+        "input_effort": float(np.mean(np.sum(log.u * log.u, axis=1))) if K else nan,
         "saturated_fraction": float(np.mean(np.any((log.u <= lo) | (log.u >= hi), axis=1)))
-        if K else math.nan,
-        "wall_time": log.wall_time,
-        "real_time_factor": log.t_end / log.wall_time if log.wall_time > 0 else math.nan,
+        if K else nan,
     }
-    m.update(_stats("step_time", log.step_time))
-    for name in ("solve_time", "build_time"):
-        if name in log.info:
-            m.update(_stats(name, log.info[name]))
-    for name in ("fallback", "uncertified"):
-        if name in log.info:
-            m[f"{name}s"] = float(np.nansum(log.info[name]))
+    solve = log.info.get("solve_time", np.zeros(0))
+    _stats(m, "solve_time", solve)
+    st = solve[np.isfinite(solve)]
+    misses = float(np.sum(st > system.dt)) if st.size else nan
+    m.update(deadline_misses=misses, deadline_miss_rate=misses / st.size if st.size else nan)
+    if "fallback" in log.info:
+        m["solver_failures"] = float(np.nansum(log.info["fallback"]))
     if "uncertified" in log.info:
+        m["uncertified_steps"] = float(np.nansum(log.info["uncertified"]))
         m["certified_fraction"] = float(1.0 - np.nanmean(log.info["uncertified"]))
-    for name in ("cost_gap", "first_move_error"):
-        if name in log.info:
-            m.update(_stats(name, log.info[name]))
+    _stats(m, "step_time", log.step_time)
+    for name, arr in sorted(log.info.items()):
+        if name != "solve_time":
+            _stats(m, name, arr)
     if K:
         m.update(system.own_metrics(log.t, log.x, log.u))
     return m

@@ -91,7 +91,7 @@ def _plots(runs: pd.DataFrame) -> list[str]:
 
     if runs.empty or "solve_time_median" not in runs:
         return []
-    from mpcbench.study.report import run_name
+    from mpcbench.study.run_figures import run_name
 
     df = runs.copy()
     df["label"] = [run_name(r) for _, r in df.iterrows()]  # as the figures name the runs

@@ -24,6 +24,8 @@ from mpcbench.study.plant_table import sensor_table, validate_plant_model, valid
 from mpcbench.study.schema import (
     BELIEF_KEYS,
     NO_BACKEND,
+    QUADROTOR,
+    QUADROTOR_KEYS,
     SCENARIO_KEYS,
     STUDY_KEYS,
     TABLE_KEYS,
@@ -32,6 +34,7 @@ from mpcbench.study.schema import (
     Scenario,
     Study,
     TableSpec,
+    flies,
 )
 from mpcbench.study.values import (
     MAX_PLANT_STEPS,
@@ -101,9 +104,7 @@ def _validate_gains(ctx, key, gains: dict) -> None:
         raise StudyError(f"{ctx.path}: {key}: {exc}") from None
 
 
-# kept (C901) until studies name their system, whose sections it will then parse in
-# turn; each check is one line naming the key
-def parse_study(text: str, path: str | Path = "<study>") -> Study:  # noqa: C901
+def parse_study(text: str, path: str | Path = "<study>") -> Study:
     """Parse and validate a study from TOML text (``path`` is used in messages)."""
     path = Path(path)
     ctx = Ctx(path)
@@ -144,55 +145,25 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:  # noqa: C901
     scs = data["scenarios"]
     if not isinstance(scs, list) or not scs:
         ctx.fail("scenarios", "a non-empty array of tables [[scenarios]]", scs)
-    scenarios = []
-    for i, s in enumerate(scs):
-        key = f"scenarios[{i}]"
-        check_keys(ctx, s, key, SCENARIO_KEYS)
-        sname = safe_name(ctx, f"{key}.name", s["name"])
-        ref = named_table(ctx, f"{key}.reference", s["reference"])
-        dist = named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
-        plant = s.get("plant", {})
-        if not isinstance(plant, dict):
-            ctx.fail(f"{key}.plant", "a table of quadrotor parameters", plant)
-        belief = s.get("belief", {})
-        check_keys(ctx, belief, f"{key}.belief", BELIEF_KEYS)
-        belief = {k: number(ctx, f"{key}.belief.{k}", v, positive=True) for k, v in belief.items()}
-        sw = s.get("switching", "sat")
-        if sw not in ("sat", "sign"):
-            ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
-        win = time_window(ctx, f"{key}.window", s["window"], duration) if "window" in s else None
-        gains = s.get("gains", {})
-        if not isinstance(gains, dict):
-            ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
-        if "switching" in gains:
-            ctx.fail(f"{key}.gains.switching",
-                     f"the switching function in {key}.switching, not in gains")
-        _validate_gains(ctx, f"{key}.gains", gains)
-        from mpcbench.control.registry import controller_type
-        from mpcbench.core.transform import COORDINATES
-
-        coords = s.get("coordinates", "as-posed")
-        if coords not in COORDINATES:
-            ctx.fail(f"{key}.coordinates", f"one of {', '.join(map(repr, COORDINATES))}", coords)
-        if coords != "as-posed":
-            for i_g, grp in enumerate(groups):
-                if Kind.EXACT_QP not in controller_type(grp.type).backend_kinds:
-                    ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
-                             f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
-                             coords)
-        sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
-                      sensor_table(ctx, key, s))
-        _validate_scenario_objects(ctx, key, sc)
-        if "dt" in sc.plant:
-            for i_g, grp in enumerate(groups):
-                _check_periods(ctx, f"controllers[{i_g}]", grp, sc.plant_dt(dt),
-                               f"{key}.plant.dt")
-        scenarios.append(sc)
+    scenarios = [_scenario(ctx, f"scenarios[{i}]", s, groups, dt, duration)
+                 for i, s in enumerate(scs)]
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         ctx.fail("scenarios", "unique scenario names", names)
+    _check_flown(ctx, groups, scenarios)
 
-    tbs = data["tables"]
+    tables = _tables(ctx, data["tables"], names)
+
+    study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
+                  settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
+                  text, traces, memory_limit)
+    if not study.runs():
+        ctx.fail("controllers", "a grid with at least one run")
+    return study
+
+
+def _tables(ctx: Ctx, tbs: Any, names: list[str]) -> list[TableSpec]:
+    """The ``[[tables]]`` entries: known metric names, scenarios among the study's."""
     if not isinstance(tbs, list) or not tbs:
         ctx.fail("tables", "a non-empty array of tables [[tables]]", tbs)
     from mpcbench.simulation.metrics import metric_table
@@ -224,13 +195,111 @@ def parse_study(text: str, path: str | Path = "<study>") -> Study:  # noqa: C901
         if baseline is not None and baseline not in names:
             ctx.fail(f"{key}.baseline", f"a scenario name among {', '.join(names)}", baseline)
         tables.append(TableSpec(tname, title, metrics, tsc, baseline))
+    return tables
 
-    study = Study(path, name, description, duration, dt, tuple(seeds), time_limit, window,
-                  settle_tol, groups, scenarios, tables, hashlib.sha256(text.encode()).hexdigest(),
-                  text, traces, memory_limit)
-    if not study.runs():
-        ctx.fail("controllers", "a grid with at least one run")
-    return study
+
+def _scenario(ctx: Ctx, key: str, s: Any, groups: list[ControllerGroup], dt: float,
+              study_duration: float) -> Scenario:
+    """One ``[[scenarios]]`` entry, validated: a scenario of the quadrotor or of another system."""
+    check_keys(ctx, s, key, SCENARIO_KEYS)
+    sname = safe_name(ctx, f"{key}.name", s["name"])
+    sc_duration = None
+    if "duration" in s:
+        sc_duration = number(ctx, f"{key}.duration", s["duration"], positive=True)
+    system = named_table(ctx, f"{key}.system", s.get("system", QUADROTOR))
+    if system["name"] != QUADROTOR:
+        return _system_scenario(ctx, key, s, sname, system, sc_duration)
+    if "reference" not in s:
+        raise StudyError(f"{ctx.path}: {key}.reference: missing required key (a quadrotor "
+                         f"scenario names its reference)")
+    duration = sc_duration or study_duration
+    ref = named_table(ctx, f"{key}.reference", s["reference"])
+    dist = named_table(ctx, f"{key}.disturbance", s.get("disturbance", "none"))
+    plant = s.get("plant", {})
+    if not isinstance(plant, dict):
+        ctx.fail(f"{key}.plant", "a table of quadrotor parameters", plant)
+    belief = s.get("belief", {})
+    check_keys(ctx, belief, f"{key}.belief", BELIEF_KEYS)
+    belief = {k: number(ctx, f"{key}.belief.{k}", v, positive=True) for k, v in belief.items()}
+    sw = s.get("switching", "sat")
+    if sw not in ("sat", "sign"):
+        ctx.fail(f"{key}.switching", "'sat' or 'sign'", sw)
+    win = time_window(ctx, f"{key}.window", s["window"], duration) if "window" in s else None
+    gains = s.get("gains", {})
+    if not isinstance(gains, dict):
+        ctx.fail(f"{key}.gains", "a table of SMC gain overrides", gains)
+    if "switching" in gains:
+        ctx.fail(f"{key}.gains.switching",
+                 f"the switching function in {key}.switching, not in gains")
+    _validate_gains(ctx, f"{key}.gains", gains)
+    coords = _coordinates(ctx, key, s, groups)
+    sc = Scenario(sname, ref, dist, dict(plant), belief, sw, win, dict(gains), coords,
+                  sensor_table(ctx, key, s), duration=sc_duration)
+    _validate_scenario_objects(ctx, key, sc)
+    if "dt" in sc.plant:
+        for i_g, grp in enumerate(groups):
+            _check_periods(ctx, f"controllers[{i_g}]", grp, sc.plant_dt(dt), f"{key}.plant.dt")
+    return sc
+
+
+def _coordinates(ctx: Ctx, key: str, s: dict, groups: list[ControllerGroup]) -> str:
+    from mpcbench.control.registry import controller_type
+    from mpcbench.core.transform import COORDINATES
+
+    coords = s.get("coordinates", "as-posed")
+    if coords not in COORDINATES:
+        ctx.fail(f"{key}.coordinates", f"one of {', '.join(map(repr, COORDINATES))}", coords)
+    if coords != "as-posed":
+        for i_g, grp in enumerate(groups):
+            if Kind.EXACT_QP not in controller_type(grp.type).backend_kinds:
+                ctx.fail(f"{key}.coordinates", f"'as-posed' in a study with a "
+                         f"'{grp.type}' controller (controllers[{i_g}]), which solves no QP",
+                         coords)
+    return str(coords)
+
+
+def _system_scenario(ctx: Ctx, key: str, s: dict, sname: str, system: dict,
+                     duration: float | None) -> Scenario:
+    """A scenario of a registered system: its parameters checked by building it (the System
+    contract's checks included), the quadrotor's keys refused."""
+    from mpcbench.systems.registry import get_system
+
+    name = system.pop("name")
+    for k in (*QUADROTOR_KEYS, "window"):
+        if k in s:
+            ctx.fail(f"{key}.{k}", f"no '{k}' in a scenario of the system '{name}' (a "
+                                   f"quadrotor key; the system's metrics cover the whole flight "
+                                   f"and its parameters go in {key}.system)")
+    try:
+        sys_ = get_system(name, **system)
+    except MpcbenchError as exc:
+        raise StudyError(f"{ctx.path}: {key}.system: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a system plugin's constructor that raises
+        raise StudyError(f"{ctx.path}: {key}.system: system '{name}' could not be built: "
+                         f"{type(exc).__name__}: {exc}") from None
+    length = duration or float(sys_.duration)
+    return Scenario(sname, {}, {}, {}, {}, "sat", (0.0, length), system=name,
+                    system_params=dict(system), duration=length)
+
+
+def _check_flown(ctx: Ctx, groups: list[ControllerGroup], scenarios: list[Scenario]) -> None:
+    """Every controller entry flies some scenario's system, and every scenario is flown."""
+    from mpcbench.control.registry import controller_type
+
+    systems = sorted({sc.system for sc in scenarios})
+    for i, g in enumerate(groups):
+        if not any(flies(g.type, sc) for sc in scenarios):
+            ct = controller_type(g.type)
+            what = "the quadrotor only" if ct.system_build is None else (
+                "the systems of mpcbench.systems only" if not ct.quadrotor else
+                "systems that have " + ", ".join(ct.needs))
+            ctx.fail(f"controllers[{i}].type", f"a controller type that flies a system of the "
+                     f"study's scenarios ({', '.join(systems)}); '{g.type}' flies {what}")
+    for i, sc in enumerate(scenarios):
+        if not any(flies(g.type, sc) for g in groups):
+            types = ", ".join(sorted({g.type for g in groups}))
+            ctx.fail(f"scenarios[{i}].system", f"a system one of the study's controller types "
+                     f"({types}) flies, got '{sc.system}'")
 
 
 def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float,

@@ -18,17 +18,15 @@ import pandas as pd
 
 from mpcbench.simulation.metrics import metric_table
 from mpcbench.study.parse import load_study
-from mpcbench.study.schema import NO_BACKEND, NO_PRESET, Study
+from mpcbench.study.schema import Study
 from mpcbench.study.storage import (
     ID_COLUMNS,
-    TRACE_RATE,
     load_store,
-    load_trace,
     runs_table,
     write_runs_csv,
 )
 
-__all__ = ["GROUP_COLUMNS", "MISSING_LISTED", "missing_runs", "run_name", "summarise",
+__all__ = ["GROUP_COLUMNS", "MISSING_LISTED", "missing_runs", "summarise",
            "with_expected", "write_report"]
 
 GROUP_COLUMNS = ["controller", "preset", "backend", "scenario"]
@@ -233,7 +231,9 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
     parts += _store_section(out, corrupt, not_stored)
     (out / "summary.md").write_text("\n".join(parts))
     if figures:
-        _figures(out, runs, study)
+        from mpcbench.study.run_figures import scenario_figures
+
+        scenario_figures(out, runs, study)
         for t in study.tables:  # the steps toward a baseline: each controller across scenarios
             if t.baseline is not None and len(summary):
                 from mpcbench.study.figures import plot_by_scenario
@@ -309,81 +309,3 @@ def _store_section(out: Path, corrupt: list[str], missing: list[str]) -> list[st
         lines.append(f"- and {len(missing) - MISSING_LISTED} more not stored")
     return [*lines, ""]
 
-
-def _label(r) -> str:
-    return r["controller"] if r["backend"] in (NO_BACKEND, None) \
-        else f"{r['controller']}:{r['backend']}"
-
-
-def run_name(run) -> str:
-    """A run's group as the figures and report.html name it: controller or backend, and its
-    preset where the controller has presets."""
-    preset = "" if run["preset"] == NO_PRESET else f" [{run['preset']}]"
-    return f"{_label(run)}{preset}"
-
-
-def _series(run) -> str:
-    """A run's name in every figure: :func:`run_name`, and its status unless it completed (a
-    diverged flight's times and gaps are drawn, and must say so)."""
-    return run_name(run) + ("" if run["status"] == "completed" else f" ({run['status']})")
-
-
-def _figures(out: Path, runs: pd.DataFrame, study: Study) -> None:
-    if runs.empty:
-        return
-    from mpcbench.study.figures import (
-        Trace,
-        legend,
-        plot_position_error,
-        plot_trajectory_3d,
-        pyplot,
-        save,
-    )
-
-    plt = pyplot()
-    fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    for scenario, g in runs.groupby("scenario"):
-        first = g.sort_values("seed").drop_duplicates(subset=["controller", "preset", "backend"])
-        loaded = [(r, load_trace(out, r["run_id"])) for _, r in first.iterrows()]
-        traces = [(r, tr) for r, tr in loaded if tr is not None and tr["t"].size > 1]
-        traces.sort(key=lambda rt: (_label(rt[0]), str(rt[0]["preset"])))
-        if not traces:
-            if not study.traces:  # the study stores none: no figure, and none left from before
-                for kind in ("trajectory", "position_error", "solve_time", "cost_gap"):
-                    (fig_dir / f"{kind}_{scenario}.png").unlink(missing_ok=True)
-            # else the traces are not here (a clone: results/.gitignore keeps them out of git):
-            # the figures drawn from them when the study ran stay as they are
-            continue
-        named = {_series(r): Trace(tr["t"], tr["pos"], tr["ref"]) for r, tr in traces}
-        plot_trajectory_3d(named, fig_dir / f"trajectory_{scenario}.png",
-                           f"trajectories, {scenario}")
-        plot_position_error(named, fig_dir / f"position_error_{scenario}.png",
-                            f"position error, {scenario}")
-        # solve-time distribution per backend
-        st = [(_series(r), tr["solve_time"][np.isfinite(tr["solve_time"])])
-              for r, tr in traces if "solve_time" in tr and np.isfinite(tr["solve_time"]).any()]
-        if st:
-            st.sort(key=lambda nv: float(np.median(nv[1])), reverse=True)  # fastest at the top
-            fig, ax = plt.subplots(figsize=(8, 0.5 + 0.4 * len(st)))
-            ax.boxplot([v * 1e3 for _, v in st], vert=False, whis=(5, 95), showfliers=False)
-            ax.set_yticks(range(1, len(st) + 1), [n for n, _ in st], fontsize=7)
-            ax.set_xscale("log")
-            ax.set_xlabel(f"solve time per MPC step (ms; steps sampled at {TRACE_RATE:g} Hz), box "
-                          f"25-75 %, whiskers 5-95 %")
-            ax.axvline(10.0, color="r", lw=0.8, ls=":")
-            ax.set_title(f"solve time, {scenario} (red: Ts = 10 ms)")
-            save(fig, fig_dir / f"solve_time_{scenario}.png")
-        # cost gap per step for the metaheuristics
-        cg = [(_series(r), tr["outer_t"], tr["info_cost_gap"])
-              for r, tr in traces if "info_cost_gap" in tr]
-        if cg:
-            fig, ax = plt.subplots(figsize=(8, 4))
-            for name, t, v in cg:
-                ax.semilogy(t[: v.size], np.maximum(v, 1e-12), lw=0.6, label=name)
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel("relative cost gap to the exact optimum")
-            ax.grid(True, which="both", alpha=0.3)
-            legend(ax, len(cg))
-            ax.set_title(f"cost gap per MPC step, {scenario}")
-            save(fig, fig_dir / f"cost_gap_{scenario}.png")

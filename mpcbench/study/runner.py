@@ -39,7 +39,7 @@ import pandas as pd
 from mpcbench.errors import MpcbenchError, StudyError
 from mpcbench.study.interrupts import Interrupts
 from mpcbench.study.provenance import provenance
-from mpcbench.study.schema import RunSpec, Study
+from mpcbench.study.schema import QUADROTOR, RunSpec, Study
 from mpcbench.study.storage import (
     RunsIndex,
     atomic_write,
@@ -50,6 +50,7 @@ from mpcbench.study.storage import (
     study_lock,
     trace_of_log,
 )
+from mpcbench.study.system_runs import fly_system, system_run
 
 __all__ = ["WARM_UP_STEPS", "build_controller", "execute_run", "run_study", "spec_dict",
            "spec_hash", "warm_up"]
@@ -94,9 +95,12 @@ def spec_dict(spec: RunSpec) -> dict[str, Any]:
     d = dataclasses.asdict(spec)
     if not d.get("label"):
         d.pop("label", None)
-    for key in ("sensors",):  # scenario keys added later: absent when unused, as before
-        if not d["scenario"].get(key):
-            d["scenario"].pop(key, None)
+    sc = d["scenario"]
+    for key in ("sensors", "system_params", "duration"):  # scenario keys added later: absent
+        if not sc.get(key):  # when unused, as before
+            sc.pop(key, None)
+    if sc.get("system") == QUADROTOR:
+        sc.pop("system")
     return json.loads(json.dumps(d, sort_keys=True, default=list))
 
 
@@ -152,7 +156,7 @@ def warm_key(spec: RunSpec) -> tuple:
         names = controller_type(spec.controller).code_settings
     except Exception:  # noqa: BLE001 - an unknown type fails in the run itself
         names = ()
-    return (spec.controller, spec.preset, spec.backend,
+    return (spec.controller, spec.preset, spec.backend, spec.scenario.system,
             tuple((k, str(spec.options[k])) for k in names if k in spec.options))
 
 
@@ -184,6 +188,10 @@ def warm_up(spec: RunSpec) -> None:
     _WARMED.add(key)
     spec = _warm_spec(spec)
     try:
+        if not spec.scenario.quadrotor:
+            period = system_run(spec)[1].period
+            fly_system(spec, duration=WARM_UP_STEPS * period)
+            return
         believed = _scenario_objects(spec)[3]
         period = build_controller(spec, believed).period
         _simulate(spec, duration=WARM_UP_STEPS * period)
@@ -202,9 +210,13 @@ def execute_run(spec: RunSpec, inline: bool = False) -> dict[str, Any]:
     warm_up(spec)
     t0 = time.perf_counter()
     try:
-        log, plant = _simulate(spec)
-        row.update(compute_metrics(log, window=spec.window, settle_tol=spec.settle_tol,
-                                   gravity=plant.gravity))
+        if spec.scenario.quadrotor:
+            log, plant = _simulate(spec)
+            row.update(compute_metrics(log, window=spec.window, settle_tol=spec.settle_tol,
+                                       gravity=plant.gravity))
+        else:
+            log, metrics = fly_system(spec)
+            row.update(metrics)
         row["reason"] = log.reason
         messages = getattr(log, "failure_messages", None)
         if messages:

@@ -18,9 +18,9 @@ from typing import Any
 from mpcbench.errors import StudyError
 
 __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEND", "NO_PRESET",
-           "ROTORPY_KEYS", "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS",
-           "ControllerGroup", "RunSpec", "Scenario", "Study", "TableSpec", "is_safe_name", "run_id",
-           "sweep_label"]
+           "QUADROTOR", "QUADROTOR_KEYS", "ROTORPY_KEYS", "RUN_ID_MAX", "SCENARIO_KEYS",
+           "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup", "RunSpec", "Scenario",
+           "Study", "TableSpec", "flies", "is_safe_name", "run_id", "sweep_label"]
 
 #: the keys of each section of a study file (required ones in the second set)
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
@@ -29,7 +29,12 @@ STUDY_KEYS = ({"name", "description", "duration", "dt", "seeds", "time_limit", "
                "settle_tol", "traces", "memory_limit"}, {"name", "duration"})
 CONTROLLER_KEYS = ({"type", "presets", "backends", "options", "sweep", "settings"}, {"type"})
 SCENARIO_KEYS = ({"name", "reference", "disturbance", "plant", "belief", "switching", "window",
-                  "gains", "coordinates", "sensors"}, {"name", "reference"})
+                  "gains", "coordinates", "sensors", "system", "duration"}, {"name"})
+#: the scenario keys of the quadrotor only (a scenario of another system refuses them)
+QUADROTOR_KEYS = ("reference", "disturbance", "plant", "belief", "switching", "gains",
+                  "coordinates", "sensors")
+#: the system of a scenario that names none (the seed's; flown by its own simulator)
+QUADROTOR = QUADROTOR_SYSTEM = "quadrotor"
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
 #: the keys of a scenario's ``plant`` table beside the fields of ``QuadrotorParams``, with
@@ -85,6 +90,18 @@ class Scenario:
     sensors: dict = field(default_factory=dict)
     """The ``sensors`` table (:class:`~mpcbench.model.sensors.SensorModel`); empty: the
     controllers see the true state. Left out of a run's spec dict when empty."""
+    system: str = QUADROTOR_SYSTEM
+    """The registered system the scenario flies (:mod:`mpcbench.systems`); the quadrotor by
+    default. Left out of a run's spec dict when it is the quadrotor."""
+    system_params: dict = field(default_factory=dict)
+    """The system's parameters (the keys of the ``system`` table beside ``name``)."""
+    duration: float | None = None
+    """The scenario's flight length, replacing the study's (None: the study's)."""
+
+    @property
+    def quadrotor(self) -> bool:
+        """Whether the scenario flies the seed's quadrotor."""
+        return self.system == QUADROTOR_SYSTEM
 
     def plant_dt(self, study_dt: float) -> float:
         """The inner-loop and plant step of the scenario's runs: the plant's ``dt`` (RotorPy) or
@@ -124,6 +141,24 @@ class ControllerGroup:
         for name, values in self.sweep.items():
             points = [{**p, name: v} for p in points for v in values]
         return points
+
+
+def flies(controller: str, scenario: Scenario) -> bool:
+    """Whether a controller type flies the scenario's system: the quadrotor's types the
+    quadrotor, the others (``ControllerType.system_build``) every other system that has what they
+    need (``ControllerType.needs``)."""
+    from mpcbench.control.registry import controller_type
+
+    ct = controller_type(controller)
+    if scenario.quadrotor:
+        return ct.quadrotor
+    if ct.system_build is None:
+        return False
+    from mpcbench.systems.base import System
+    from mpcbench.systems.registry import system_class
+
+    cls = system_class(scenario.system)
+    return all(getattr(cls, m) is not getattr(System, m) for m in ct.needs)
 
 
 def sweep_label(backend: str, point: dict[str, Any]) -> str:
@@ -212,6 +247,8 @@ class Study:
                     label = sweep_label(backend, point)
                     options = {**group.settings, **group.options.get(backend, {}), **point}
                     for sc in self.scenarios:
+                        if not flies(group.type, sc):
+                            continue
                         seeded = stochastic or sc.random
                         for seed in (self.seeds if seeded else (0,)):
                             parts = [group.type, preset, label, sc.name] \
@@ -221,7 +258,8 @@ class Study:
                             except StudyError as exc:
                                 raise StudyError(f"{self.path}: {exc}") from None
                             out.append(RunSpec(rid, group.type, preset, backend, dict(options),
-                                               sc, int(seed), self.duration, self.dt,
+                                               sc, int(seed), sc.duration or self.duration,
+                                               self.dt,
                                                sc.window or self.window, self.settle_tol,
                                                self.time_limit, stochastic,
                                                label if point else ""))

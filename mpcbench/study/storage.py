@@ -48,6 +48,8 @@ def trace_of_log(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:
     one decimated to about ``rate`` samples per second and stored as float32: ``t``, ``pos``,
     ``att``, ``ref`` (inner rate), ``outer_t``, ``solve_time`` and ``info_<name>`` (controller
     rate)."""
+    if hasattr(log, "x_ref"):  # a flight of a system of mpcbench.systems
+        return _system_trace(log, rate)
     inner = slice(None, None, max(1, round(1.0 / (rate * log.dt))))
     outer = slice(None, None, max(1, round(1.0 / (rate * log.period))))
     out = {"t": log.t[inner], "pos": log.state[inner, :3], "att": log.state[inner, 3:6],
@@ -56,6 +58,23 @@ def trace_of_log(log, rate: float = TRACE_RATE) -> dict[str, np.ndarray]:
     for k, v in log.info.items():
         out[f"info_{k}"] = v[outer]
     with np.errstate(over="ignore"):  # a diverged run's last samples may exceed float32: inf
+        return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
+
+
+def _system_trace(log, rate: float) -> dict[str, np.ndarray]:
+    """A :class:`~mpcbench.simulation.system_loop.SystemLog` for figures: ``t`` (the states'
+    times), ``x``, ``x_ref``, ``outer_t`` and ``u`` (the steps'), ``solve_time`` and
+    ``info_<name>``, decimated to about ``rate`` samples per second, float32."""
+    dt = float(log.t[1] - log.t[0]) if log.t.size > 1 else 1.0
+    every = slice(None, None, max(1, round(1.0 / (rate * dt))))
+    n = log.x.shape[0]
+    out = {"t": (np.arange(n) * dt)[every], "x": log.x[every], "x_ref": log.x_ref[every],
+           "outer_t": log.t[every], "u": log.u[every],
+           "solve_time": log.info.get("solve_time", np.full(log.t.size, np.nan))[every]}
+    for k, v in log.info.items():
+        if k != "solve_time":
+            out[f"info_{k}"] = v[every]
+    with np.errstate(over="ignore"):
         return {k: np.asarray(v, dtype=np.float32) for k, v in out.items()}
 
 
@@ -111,6 +130,8 @@ STATUSES = ("completed", "diverged", "controller_error", "time_limit", "error", 
             "memory")
 #: the metrics every completed run has, finite (its metric window lies inside the flight)
 _COMPLETED_FINITE = ("rmse_x", "rmse_y", "rmse_z", "max_position_error")
+#: those of a completed run of a system of mpcbench.systems (its spec names the system)
+_COMPLETED_FINITE_SYSTEM = ("tracking_rmse", "stage_cost")
 _TEXT = {"run_id", "controller", "preset", "backend", "scenario", "status", "reason", "traceback",
          "spec_hash", TRACE_CRC}
 
@@ -128,7 +149,9 @@ def _check_row(row: Any, run_id: str) -> None:
     for key, value in row.items():
         _check_value(key, value)
     if row["status"] == "completed":  # a completed flight has its tracking errors
-        for key in _COMPLETED_FINITE:
+        spec = row.get("spec")
+        system = spec.get("scenario", {}).get("system") if isinstance(spec, dict) else None
+        for key in _COMPLETED_FINITE if system is None else _COMPLETED_FINITE_SYSTEM:
             value = row.get(key)
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"completed run without a finite '{key}' ({value!r})")

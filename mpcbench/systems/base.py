@@ -131,6 +131,10 @@ class System(abc.ABC):
         (``(horizon, nu)``; None at the first step or after a failed step): a nonlinear system
         linearises along it (LTV MPC), a linear one ignores it."""
 
+    def prepare(self, horizon: int) -> None:  # noqa: B027 - an optional hook, a no-op by default
+        """Build, before the flight and outside its timed steps, whatever :meth:`linear_ocp`
+        needs for ``horizon`` stages (a CasADi function, a factorisation); default: nothing."""
+
     def casadi_dynamics(self) -> Callable | None:
         """``f(x, u) -> x_next`` over one controller period as CasADi expressions, for the NMPC
         (default None: the system has no NMPC)."""

@@ -22,6 +22,7 @@ linearised along the previous plan (LTV MPC) with CasADi.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import ClassVar
@@ -52,6 +53,29 @@ def cartpole_rhs(x, u, lib=np):
     return ca.vertcat(v, om, dv, dom)
 
 
+def _model(dt: float):
+    """The MPC's model: one RK4 step of ``dt`` of :func:`cartpole_rhs`, in CasADi."""
+    return lambda x, u: rk4(lambda a, b: cartpole_rhs(a, b, ca), x, u, dt)
+
+
+@functools.lru_cache(maxsize=16)
+def _linearisation(N: int, dt: float) -> ca.Function:
+    """``(x0, U) -> (Xbar, A, B)``: the model's rollout from ``x0`` under ``U`` (``(1, N)``) and
+    its Jacobians along it; one CasADi function per horizon and period, shared by every run of
+    a process (built by :meth:`CartPole.prepare`, outside the timed steps)."""
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
+    f = _model(dt)(x, u)
+    step = ca.Function("step", [x, u], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
+    x0, U = ca.SX.sym("x0", 4), ca.SX.sym("U", 1, N)
+    xs, As, Bs = [x0], [], []
+    for k in range(N):
+        xn, Ak, Bk = step(xs[-1], U[:, k])
+        xs.append(xn)
+        As.append(Ak)
+        Bs.append(Bk)
+    return ca.Function("lin", [x0, U], [ca.horzcat(*xs), ca.horzcat(*As), ca.horzcat(*Bs)])
+
+
 class CartPole(System):
     name = "cartpole"
     description = "pendulum on a cart, nonlinear, 4 states, 1 input (acados' example)"
@@ -77,7 +101,6 @@ class CartPole(System):
         super().__init__(**params)
         self.Q = np.diag([1e3, 1e3, 1e-2, 1e-2])
         self.R = np.array([[1e-2]])
-        self._lin: dict[int, ca.Function] = {}
 
     def initial_state(self):
         return np.array([0.0, float(self.params["theta0"]), 0.0, 0.0])
@@ -102,30 +125,15 @@ class CartPole(System):
         return x, np.zeros(1)
 
     def casadi_dynamics(self):
-        return lambda x, u: rk4(lambda a, b: cartpole_rhs(a, b, ca), x, u, self.dt)
+        return _model(self.dt)
 
-    def _linearisation(self, N: int) -> ca.Function:
-        """``(x0, U) -> (Xbar, A, B)``: the model's rollout from ``x0`` under ``U`` (``(1, N)``)
-        and its Jacobians along it, one CasADi function per horizon."""
-        if N not in self._lin:
-            x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
-            f = self.casadi_dynamics()(x, u)
-            step = ca.Function("step", [x, u], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
-            x0, U = ca.SX.sym("x0", 4), ca.SX.sym("U", 1, N)
-            xs, As, Bs = [x0], [], []
-            for k in range(N):
-                xn, Ak, Bk = step(xs[-1], U[:, k])
-                xs.append(xn)
-                As.append(Ak)
-                Bs.append(Bk)
-            self._lin[N] = ca.Function("lin", [x0, U],
-                                       [ca.horzcat(*xs), ca.horzcat(*As), ca.horzcat(*Bs)])
-        return self._lin[N]
+    def prepare(self, horizon: int) -> None:
+        _linearisation(int(horizon), self.dt)
 
     def linear_ocp(self, t, x, guess, horizon):
         N = int(horizon)
         U = np.zeros((1, N)) if guess is None else np.asarray(guess, dtype=np.float64).reshape(1, N)
-        Xb, As, Bs = (np.asarray(v) for v in self._linearisation(N)(x, U))
+        Xb, As, Bs = (np.asarray(v) for v in _linearisation(N, self.dt)(x, U))
         A = As.reshape(4, N, 4).transpose(1, 0, 2)
         B = Bs.reshape(4, N, 1).transpose(1, 0, 2)
         Xb = Xb.T  # (N + 1, 4)
