@@ -28,7 +28,7 @@ test: $(STAMP)
 	@command -v chromium >/dev/null || command -v chromium-browser >/dev/null || \
 		{ apt-get install -y -q chromium >/dev/null 2>&1 && echo "installed Debian's chromium (the HTML report's browser test)"; } || \
 		echo "chromium could not be installed here: the HTML report's browser test will be skipped"
-	$(BIN)/ruff check mpcbench solvers tests docs/plugin_example
+	$(BIN)/ruff check mpcbench solvers tests docs/plugin_example docs/system_example
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 

@@ -284,3 +284,32 @@ def test_a_diverging_flight_is_recorded_as_such():
     assert log.status == "diverged" and "t =" in log.reason and log.t_end < s.duration
     m = system_metrics(s, log)
     assert m["status"] == "diverged" and np.isfinite(m["tracking_rmse"])
+
+
+# ---------------------------------------------------------------------- NMPC
+def test_the_nmpc_of_a_system_with_ipopt_and_fatrop_flies_one_flight_close_to_the_ltv_mpc():
+    from mpcbench.control.system_nmpc import SystemNMPC
+
+    s = get_system("cartpole", theta0=0.3)
+    logs = {b: fly(s, SystemNMPC(s, b), duration=2.0) for b in ("nmpc-ipopt", "nmpc-fatrop")}
+    ltv = fly(s, LinearMPC(s, "daqp"), duration=2.0)
+    for log in logs.values():
+        assert log.status == "completed" and np.nansum(log.info["fallback"]) == 0
+        assert np.nanmax(log.info["iterations"]) >= 1
+    np.testing.assert_allclose(logs["nmpc-ipopt"].x, logs["nmpc-fatrop"].x, atol=1e-5)
+    # the LTV MPC solves the same problem linearised along its plan: the same flight, nearly
+    m_nl, m_ltv = system_metrics(s, logs["nmpc-ipopt"]), system_metrics(s, ltv)
+    assert m_ltv["stage_cost"] == pytest.approx(m_nl["stage_cost"], rel=0.05)
+    assert m_ltv["stage_cost"] >= m_nl["stage_cost"] * (1 - 1e-3)  # not better than the NLP
+
+
+@pytest.mark.bad_input
+def test_a_system_without_casadi_dynamics_has_no_nmpc():
+    from mpcbench.control.system_nmpc import SystemNMPC, check_system_nmpc
+
+    with pytest.raises(ParameterError, match="system 'masses' has no CasADi dynamics"):
+        SystemNMPC(get_system("masses"))
+    with pytest.raises(ParameterError, match="'nmpc-rti' does not fly a system"):
+        check_system_nmpc("nmpc-rti", {})
+    with pytest.raises(ParameterError, match="no options for 'nmpc-ipopt' on a system"):
+        check_system_nmpc("nmpc-ipopt", {"horizon": 10})

@@ -243,3 +243,24 @@ def test_bench_sim_system_bad_input_is_one_line(args, fragment):
     done = cli("bench", "sim", *args)
     assert done.returncode == 2 and fragment in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_the_nmpc_flies_the_systems_with_casadi_dynamics_only():
+    text = _study(extra_controllers='\n[[controllers]]\ntype = "nmpc"\n'
+                                    'backends = ["nmpc-ipopt"]\n')
+    study = parse_study(text, "s.toml")
+    nmpc = {r.scenario.name for r in study.runs() if r.controller == "nmpc"}
+    assert nmpc == {"cart"}  # the masses have no CasADi dynamics
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("backends, fragment", [
+    ('["nmpc-rti"]', "controllers[2].backends[0]: backend 'nmpc-rti' does not fly a system"),
+    ('["nmpc-ipopt"]\noptions = { nmpc-ipopt = { horizon = 10 } }',
+     "controllers[2].backends[0]: no options for 'nmpc-ipopt' on a system"),
+])
+def test_an_nmpc_backend_that_does_not_fly_a_system_is_refused(backends, fragment):
+    text = _study(extra_controllers=f'\n[[controllers]]\ntype = "nmpc"\nbackends = {backends}\n')
+    with pytest.raises(StudyError) as exc:
+        parse_study(text, "s.toml")
+    assert fragment in str(exc.value) and "(scenario 'cart', system 'cartpole')" in str(exc.value)

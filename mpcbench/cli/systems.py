@@ -13,7 +13,7 @@ def cmd_systems(args) -> int:
     from mpcbench.systems.registry import available_systems, system_class
 
     quad = ", ".join(t.name for t in controller_types().values() if t.quadrotor)
-    rows = [("quadrotor", 12, 4, "0.001 (inner), 0.01 (outer)", quad, "-",
+    rows: list[tuple] = [("quadrotor", 12, 4, "0.001 (inner), 0.01 (outer)", quad, "-",
              "the seed's 6-DoF quadrotor (flown by its own simulator)")]
     for name in available_systems():
         try:

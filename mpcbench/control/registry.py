@@ -128,6 +128,10 @@ class ControllerType:
     needs: tuple[str, ...] = ()
     """The optional methods of :class:`~mpcbench.systems.System` a system must implement for the
     type to fly it (``"casadi_dynamics"`` for an NMPC)."""
+    system_check: Callable[[str, dict[str, Any]], None] | None = None
+    """``system_check(backend, options)`` raises ``ParameterError`` when the backend, with these
+    options, does not fly a system (checked when a study is read, for the entries that fly one);
+    None: every backend the type takes does."""
 
     def split_options(self, options: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
         """``(settings, backend options)`` of a run's options."""
@@ -298,11 +302,9 @@ def _nmpc_period(preset: str, backend: str, options: Mapping[str, Any]) -> float
     return float(solver_class(backend).parse_options(dict(options)).step)
 
 
-_LINEAR_INFO = (
-    *(i for i in _CASCADE_INFO if i.name != "hold_gap"),
-    StepInfo("iterations", "", "solver iterations of the step's solve (metaheuristics: "
-             "generations)", aggregate="all"),
-)
+_ITERATIONS = StepInfo("iterations", "", "solver iterations of the step's solve "
+                       "(metaheuristics: generations)", aggregate="all")
+_LINEAR_INFO = (*(i for i in _CASCADE_INFO if i.name != "hold_gap"), _ITERATIONS)
 
 
 def _no_quadrotor(req: BuildRequest) -> Controller:
@@ -313,6 +315,7 @@ def _no_quadrotor(req: BuildRequest) -> Controller:
 def _builtin_types() -> list[ControllerType]:
     from mpcbench.control.cascade import PRESETS
     from mpcbench.control.linear_mpc import SETTINGS, build_linear_mpc, check_settings
+    from mpcbench.control.system_nmpc import build_system_nmpc, check_system_nmpc
 
     return [
         ControllerType("smc",
@@ -330,9 +333,12 @@ def _builtin_types() -> list[ControllerType]:
                        warm_settings={"prediction_horizon": 5, "control_horizon": 5},
                        period=_cascade_period),
         ControllerType("nmpc",
-                       "standalone nonlinear MPC commanding the rotor thrusts (an NMPC backend)",
-                       _build_nmpc, backend_kinds=frozenset({Kind.NLP}), step_info=_NMPC_INFO,
-                       period=_nmpc_period),
+                       "nonlinear MPC (an NMPC backend): the quadrotor's, commanding the rotor "
+                       "thrusts, or any system's with CasADi dynamics",
+                       _build_nmpc, backend_kinds=frozenset({Kind.NLP}),
+                       step_info=(*_NMPC_INFO, _ITERATIONS), period=_nmpc_period,
+                       system_build=build_system_nmpc, needs=("casadi_dynamics",),
+                       system_check=check_system_nmpc),
         ControllerType("se3",
                        "the geometric SE(3) tracking controller (Lee, Leok, McClamroch 2010) "
                        "commanding the rotor thrusts, no optimiser", _build_se3,

@@ -295,11 +295,31 @@ def _check_flown(ctx: Ctx, groups: list[ControllerGroup], scenarios: list[Scenar
                 "systems that have " + ", ".join(ct.needs))
             ctx.fail(f"controllers[{i}].type", f"a controller type that flies a system of the "
                      f"study's scenarios ({', '.join(systems)}); '{g.type}' flies {what}")
+        _check_system_backends(ctx, f"controllers[{i}]", g,
+                               [sc for sc in scenarios if not sc.quadrotor and flies(g.type, sc)])
     for i, sc in enumerate(scenarios):
         if not any(flies(g.type, sc) for g in groups):
             types = ", ".join(sorted({g.type for g in groups}))
             ctx.fail(f"scenarios[{i}].system", f"a system one of the study's controller types "
                      f"({types}) flies, got '{sc.system}'")
+
+
+def _check_system_backends(ctx: Ctx, key: str, g: ControllerGroup,
+                           systems: list[Scenario]) -> None:
+    """The entry's backends, with their options, fly the systems of its scenarios (the type's
+    ``system_check``)."""
+    from mpcbench.control.registry import controller_type
+
+    check = controller_type(g.type).system_check
+    if check is None or not systems:
+        return
+    for j, b in enumerate(g.backends):
+        for point in g.points():
+            try:
+                check(b, {**g.options.get(b, {}), **point})
+            except MpcbenchError as exc:
+                raise StudyError(f"{ctx.path}: {key}.backends[{j}]: {exc} (scenario "
+                                 f"'{systems[0].name}', system '{systems[0].system}')") from None
 
 
 def _check_periods(ctx: Ctx, key: str, group: ControllerGroup, dt: float,
