@@ -36,7 +36,7 @@ bench: benchmarks
 
 # Regenerate every committed table, figure and trace under results/ (about 32 minutes on 2 cores, 10 of them the budgets sweep).
 studies: $(STAMP)
-	for s in default optimisers disturbance robustness switching presets smoke budgets horizon realism; do \
+	for s in default optimisers disturbance robustness switching presets smoke budgets horizon realism systems; do \
 		$(BIN)/mpcbench run studies/$$s.toml --workers 2 --quiet --overwrite --out results/$$s || exit 1; \
 	done
 	$(BIN)/mpcbench frontier results/budgets > /dev/null
@@ -65,10 +65,13 @@ benchmarks: $(STAMP)
 	  $(BIN)/mpcbench bench-qp --preset tuned --out results/bench && \
 	  $(BIN)/mpcbench bench-nmpc --compare && \
 	  $(BIN)/mpcbench bench-nmpc --compare --disturbance seed --kappa 0.05; } 2>&1 | tee results/bench/benchmarks.txt
+	for s in masses afti16 cartpole; do $(BIN)/mpcbench bench sim --system $$s || exit 1; done \
+		> results/bench/system_sim.txt
 	$(BIN)/mpcbench bench store > results/bench/bench_store.md
 	$(BIN)/mpcbench bench store --large 100000 > results/bench/bench_store_large.md
 	@echo "Missed targets (every line with a target is marked PASS or MISS):"
 	@grep -hE '^MISS|\| MISS +\|' results/bench/benchmarks.txt results/bench/bench_store.md \
+		results/bench/system_sim.txt \
 		|| echo "  none"
 
 clean:

@@ -562,3 +562,69 @@ def test_an_interrupted_bench_horizon_keeps_the_configurations_it_finished(site,
     kept = pd.read_csv(csv)
     assert f"interrupted after {len(kept)} configurations" in err and "Traceback" not in err
     assert (kept[kept.backend == "daqp"]["status"] == "ok").sum() >= 4
+
+
+# ------------------------------------------------------------------------ systems
+def test_a_system_whose_plant_crashes_hangs_or_raises_costs_only_its_own_run(site, tmp_path):
+    """A system plugin's plant that kills its process, hangs or raises mid-flight: each run is
+    recorded with its status and reason, and the shipped system's runs beside them complete."""
+    study = tmp_path / "systems.toml"
+    study.write_text(textwrap.dedent("""
+        [study]
+        name = "faulty-systems"
+        duration = 2.0
+        time_limit = 2.0
+
+        [[controllers]]
+        type = "linear-mpc"
+        backends = ["daqp"]
+
+        [[scenarios]]
+        name = "masses"
+        system = "masses"
+        duration = 5.0
+
+        [[scenarios]]
+        name = "segfault"
+        system = { name = "faulty-system", mode = "segfault" }
+
+        [[scenarios]]
+        name = "sleep"
+        system = { name = "faulty-system", mode = "sleep" }
+
+        [[scenarios]]
+        name = "raise"
+        system = { name = "faulty-system", mode = "raise" }
+
+        [[tables]]
+        name = "t"
+        metrics = ["tracking_rmse", "solver_failures"]
+    """))
+    out = tmp_path / "out"
+    r = _mpcbench(site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = pd.read_csv(out / "runs.csv").set_index("scenario")
+    status, reason = runs["status"].to_dict(), runs["reason"].fillna("").to_dict()
+    assert status["masses"] == "completed"
+    assert status["segfault"] == "crashed" and "SIGSEGV" in reason["segfault"]
+    assert status["sleep"] == "time_limit"
+    assert status["raise"] == "error" and "the faulty system's plant broke" in reason["raise"]
+
+
+def test_bench_horizon_and_bench_qp_on_a_system_survive_misbehaving_backends(site, tmp_path):
+    out = tmp_path / "h"
+    r = _mpcbench(site, "bench-horizon", "--system", "masses", "--backends",
+                  "daqp,faulty-segfault,faulty-sleep", "--horizons", "5", "--steps", "10",
+                  "--cap", "1", "--workers", "2", "--quiet", "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    first = pd.read_csv(out / "horizon.csv").groupby("backend")["status"].first().to_dict()
+    assert first["daqp"] == "ok" and first["faulty-segfault"].startswith("crashed")
+    assert first["faulty-sleep"].startswith("killed")
+    out = tmp_path / "q"
+    r = _mpcbench(site, "bench-qp", "--system", "cartpole", "--steps", "20", "--backends",
+                  "daqp,faulty-segfault", "--out", str(out), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    table = pd.read_csv(out / "bench_qp_cartpole.csv")
+    assert set(table.backend) == {"daqp", "faulty-segfault"}
+    assert "- faulty-segfault: crashed" in (out / "bench_qp_cartpole.md").read_text()

@@ -185,3 +185,77 @@ def test_the_docs_quote_the_results_files(make):
         missing = [line for line in expected if line not in text]
         assert not missing, f"{page} differs from the results files; expected:\n" \
             + "\n".join(missing)
+
+
+# --------------------------------------------------------------- the systems study
+def test_the_systems_rankings_are_the_committed_summarys_and_the_readme_quotes_them():
+    """results/systems/rankings.md is what the committed summary gives, and the README's answer
+    (rank correlations, DAQP's median times, the metaheuristics' order) is read from it."""
+    from mpcbench.study.parse import load_study
+    from mpcbench.study.systems_report import rankings, spearman
+
+    study = load_study(RESULTS / "systems" / "study.toml")
+    summary = pd.read_csv(RESULTS / "systems" / "summary.csv")
+    ranks, meta, text = rankings(summary, study)
+    assert text == (RESULTS / "systems" / "rankings.md").read_text()
+    readme = (ROOT / "README.md").read_text().replace("\n", " ")
+    cond = ranks[ranks.formulation == "condensed"]
+    quad = cond[cond.scenario == "quadrotor"].set_index("backend")["rank"]
+    rhos = [spearman(quad, cond[cond.scenario == s].set_index("backend")["rank"])[0]
+            for s in ("masses", "afti16", "cartpole")]
+    assert (f"rho {rhos[0]:+.2f} (masses), {rhos[1]:+.2f} (AFTI-16), {rhos[2]:+.2f} "
+            f"(cart-pole)") in readme
+    fastest = [cond[cond.scenario == s].iloc[0] for s in ("quadrotor", "masses", "afti16",
+                                                          "cartpole")]
+    assert all(r.backend == "daqp" for r in fastest)
+    us = ", ".join(f"{r.solve_time_median * 1e6:.0f}" for r in fastest)
+    assert f"DAQP is the fastest on all four ({us} us)" in readme
+    sparse = ranks[ranks.formulation == "sparse"]
+    ref = sparse[sparse.scenario == "masses"].set_index("backend")["rank"]
+    srho = [spearman(ref, sparse[sparse.scenario == s].set_index("backend")["rank"])[0]
+            for s in ("afti16", "cartpole")]
+    assert f"({srho[0]:+.2f} and {srho[1]:+.2f} against the masses'" in readme
+    first = {s: meta[meta.scenario == s].iloc[0].backend for s in meta.scenario.unique()}
+    last = {s: meta[meta.scenario == s].iloc[-1].backend for s in meta.scenario.unique()}
+    assert first["quadrotor"] == first["cartpole"] == "ssa"
+    assert last["masses"] == last["afti16"] == "ssa"
+    assert "SSA has the smallest cost gap of the three metaheuristics on the quadrotor and the " \
+           "cart-pole, the largest on the masses and the AFTI-16" in readme
+    assert f"{len(pd.read_csv(RESULTS / 'systems' / 'runs.csv'))} runs" in readme
+
+
+def test_the_systems_section_of_the_results_page_quotes_the_committed_numbers():
+    from mpcbench.backends.registry import solver_class
+    from mpcbench.study.systems_report import _base, _trusted, accuracy_column
+
+    page = (ROOT / "docs" / "results.md").read_text().replace("\n  ", " ")
+    summary = pd.read_csv(RESULTS / "systems" / "summary.csv")
+    spread = {}
+    for sc in ("quadrotor", "masses", "afti16", "cartpole"):
+        g = summary[summary.scenario == sc]
+        ex = g[[solver_class(_base(b)).kind.value == "exact QP" for b in g.backend]]
+        acc = accuracy_column(ex[_trusted(ex)], sc == "quadrotor")
+        spread[sc] = float((acc.max() - acc.min()) / acc.min())
+    assert max(spread[s] for s in ("masses", "afti16", "cartpole")) < 3e-5
+    assert spread["quadrotor"] < 6e-5
+    assert "stage costs agree to within 3e-5 relative (the quadrotor's RMS position errors to " \
+           "6e-5)" in page
+    by = summary.set_index(["backend", "scenario"])
+    for backend, text in (("ssa", "SSA's flights cost {:.0f}"), ("pso", "against PSO's {:.0f}"),
+                          ("nmpc-ipopt", "whose stage cost ({:.2f})")):
+        quoted = text.format(by.loc[(backend, "cartpole"), "stage_cost"])
+        assert quoted in page, quoted
+
+
+def test_the_system_sim_benchmark_row_quotes_its_committed_output():
+    import re
+
+    text = (RESULTS / "bench" / "system_sim.txt").read_text()
+    found = re.findall(r"^(PASS|MISS) fastest: (\S+) \((\w+)\), real-time factor ([\d.]+)x", text,
+                       flags=re.M)
+    assert [(v, b, f) for v, b, f, _ in found] == [("PASS", "daqp", "condensed")] * 3
+    masses, afti, cart = (float(r) for *_, r in found)
+    row = next(line for line in (ROOT / "docs" / "performance.md").read_text().splitlines()
+               if "bench sim --system NAME" in line)
+    assert (f"masses {masses:.0f}x, AFTI-16 {afti:.0f}x, cart-pole {cart:.0f}x real time"
+            in row), row

@@ -5,6 +5,7 @@ system recorded as such), and the commands ``systems`` and ``bench sim --system`
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 from conftest import cli
 
@@ -264,3 +265,38 @@ def test_an_nmpc_backend_that_does_not_fly_a_system_is_refused(backends, fragmen
     with pytest.raises(StudyError) as exc:
         parse_study(text, "s.toml")
     assert fragment in str(exc.value) and "(scenario 'cart', system 'cartpole')" in str(exc.value)
+
+
+def test_bench_qp_and_bench_horizon_record_a_systems_qps(tmp_path):
+    done = cli("bench-qp", "--system", "afti16", "--formulation", "sparse", "--steps", "15",
+               "--backends", "daqp,riccati", "--out", tmp_path / "q", "--export",
+               tmp_path / "qps")
+    assert done.returncode == 0, done.stderr
+    assert "system 'afti16', sparse" in done.stdout
+    assert (tmp_path / "q" / "bench_qp_afti16-sparse.csv").exists()
+    files = sorted((tmp_path / "qps").glob("mpc_afti16-sparse_*.npz"))
+    assert len(files) == 15
+    again = cli("bench-qp", "--problems", tmp_path / "qps", "--backends", "daqp",
+                "--settings", "default")
+    assert again.returncode == 0, again.stderr
+    done = cli("bench-horizon", "--system", "masses", "--backends", "daqp", "--horizons",
+               "5,10", "--steps", "5", "--workers", "1", "--quiet", "--out", tmp_path / "h")
+    assert done.returncode == 0, done.stderr
+    df = pd.read_csv(tmp_path / "h" / "horizon.csv")
+    assert set(df.status) == {"ok"} and set(df.nc) == {"Np"}
+    assert sorted(df.Np.unique()) == [5, 10] and set(df.formulation) == {"condensed", "sparse"}
+    assert (df[df.formulation == "condensed"].n == 3 * df[df.formulation == "condensed"].Np).all()
+
+
+@pytest.mark.bad_input
+@pytest.mark.parametrize("args, fragment", [
+    (("bench-qp", "--system", "nope"), "unknown system 'nope'"),
+    (("bench-qp", "--formulation", "sparse"), "--formulation is the form of a system's QPs"),
+    (("bench-qp", "--system", "masses", "--problems", "x"), "--system records a system's QPs"),
+    (("bench-horizon", "--system", "nope"), "unknown system 'nope'"),
+])
+def test_system_options_of_the_benchmarks_are_one_line_errors(args, fragment, tmp_path):
+    done = cli(*args, "--out", tmp_path / "never")
+    assert done.returncode == 2 and fragment in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "never").exists()

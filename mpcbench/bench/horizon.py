@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mpcbench.bench.recorded import SystemSteps, record_system_steps
 from mpcbench.bench.targets import marked
 
 if TYPE_CHECKING:
@@ -77,7 +78,7 @@ def _row(backend: str, Np: int, nc_mode: str, formulation: str, steps: int) -> d
 
 
 def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
-            cap: float) -> dict:
+            cap: float, system: str | None = None) -> dict:
     """One configuration, in a worker: warm-up, then the timed sequence (see module doc)."""
     from mpcbench.backends.registry import get_solver
     from mpcbench.control.cascade import PRESETS
@@ -86,8 +87,13 @@ def _config(backend: str, Np: int, nc_mode: str, formulation: str, inputs: list,
 
     row = _row(backend, Np, nc_mode, formulation, len(inputs))
     try:
-        settings = PRESETS["tuned"].mpc.replace(prediction_horizon=Np, control_horizon=row["Nc"])
-        builder = QPBuilder(settings, validate=False, formulation=formulation)
+        builder: QPBuilder | SystemSteps
+        if system is not None:
+            builder = SystemSteps(system, Np, formulation)
+        else:
+            settings = PRESETS["tuned"].mpc.replace(prediction_horizon=Np,
+                                                    control_horizon=row["Nc"])
+            builder = QPBuilder(settings, validate=False, formulation=formulation)
         b = get_solver(backend)
         qp0 = builder.build(*inputs[0])
         row.update(n=qp0.n, m=qp0.m, qp_bytes=qp_bytes(qp0))
@@ -139,28 +145,41 @@ MEASURED = ("n", "m", "qp_bytes", "steps_done", "failures", "build_median_us", "
             "step_median_us", "step_p95_us", "violation_max")
 
 
+def _jobs(backends: list[str], horizons: Sequence[int], steps: int,
+          system: str | None) -> tuple[list, list[tuple[str, int, str, str]]]:
+    """The recorded steps and the configurations ``(backend, N_p, N_c mode, formulation)``."""
+    from mpcbench.bench.qp import record_qps
+
+    if system is None:
+        inputs = record_qps(steps, "tuned").inputs
+        return inputs, [(b, Np, nc, f) for b in backends for nc in NC_MODES for Np in horizons
+                        for f in FORMULATIONS if not (nc == "Np" and Np == 5)]  # Nc = Np = 5
+    inputs = record_system_steps(system, steps)
+    return inputs, [(b, Np, "Np", f) for b in backends for Np in horizons for f in FORMULATIONS]
+
+
 def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[int] = HORIZONS,
                   steps: int = 50, cap: float = 5.0, workers: int = 2,
-                  progress=None, memory_limit: int | None = None) -> pd.DataFrame:
+                  progress=None, memory_limit: int | None = None,
+                  system: str | None = None) -> pd.DataFrame:
     """Every configuration (see module doc); one row each, in a fixed order. A worker whose
     resident size passes ``memory_limit`` bytes (None: half the machine's memory over the
-    workers) is ended and its configuration recorded as ``memory``."""
+    workers) is ended and its configuration recorded as ``memory``. With ``system`` (a system of
+    :mod:`mpcbench.systems`) the steps are its linear MPC's flight and the horizon is the OCP's
+    (its inputs free at every stage: ``N_c = N_p`` only)."""
     import concurrent.futures as cf
 
     import pandas as pd
 
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
-    from mpcbench.bench.qp import record_qps
     from mpcbench.bench.supervised import new_pool
     from mpcbench.study.executors import default_memory_limit, watched, worker_threads
 
     if backends is None:  # the native exact backends (the qpsolvers adapters repeat them)
         backends = [n for n in available_solvers() if solver_class(n).kind is Kind.EXACT_QP
                     and ":" not in n]
-    inputs = record_qps(steps, "tuned").inputs
-    jobs = [(b, Np, nc, f) for b in backends for nc in NC_MODES for Np in horizons
-            for f in FORMULATIONS if not (nc == "Np" and Np == 5)]  # Nc = Np = 5 is Nc = 5
+    inputs, jobs = _jobs(list(backends), horizons, steps, system)
     # a chain: one (backend, N_c mode, formulation) over increasing N_p, run one after another
     chains: dict[tuple[str, str, str], list[tuple[str, int, str, str]]] = {}
     for job in jobs:
@@ -175,7 +194,7 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     pool, _ = new_pool(limit, workers=workers)
     try:
         def submit(job):
-            return pool.schedule(watched, args=(_config, *job, inputs, cap),
+            return pool.schedule(watched, args=(_config, *job, inputs, cap, system),
                                  timeout=cap + KILL_GRACE)
 
         pending = {submit(chain[0]): (key, 0) for key, chain in chains.items()}

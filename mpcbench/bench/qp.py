@@ -39,20 +39,23 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from mpcbench.backends.base import Kind
+from mpcbench.bench.recorded import (
+    RecordedSequence,
+    export_qpsolvers,
+    record_qps,
+    record_system_qps,
+)
 from mpcbench.bench.targets import marked
-from mpcbench.core.conversions import to_qpsolvers_problem
-from mpcbench.core.qp import QP
 from mpcbench.core.scoring import score
 
 __all__ = ["KILL_GRACE", "SHIFT", "RecordedSequence", "bench_qp", "export_qpsolvers", "record_qps",
-           "shifted_geomean"]
+           "record_system_qps", "shifted_geomean"]
 
 SHIFT = 1e-5  # s, shift of the geometric mean
 
@@ -69,74 +72,6 @@ def shifted_geomean(t, shift: float = SHIFT) -> float:
     return float(shift * np.expm1(np.mean(np.log1p(t / shift))))
 
 
-@dataclass
-class RecordedSequence:
-    """QPs of consecutive MPC steps, the inputs that built them, and reference solutions."""
-
-    preset: str
-    qps: list[QP]
-    inputs: list[tuple]            # (eta_e, u_prev, eta_d, vartheta_d) per step
-    reference: list[np.ndarray]    # high-accuracy optimum per QP
-    sample_time: float
-
-    @property
-    def active_fraction(self) -> float:
-        """Fraction of the QPs with at least one active constraint at the optimum."""
-        n = 0
-        for qp, x in zip(self.qps, self.reference, strict=True):
-            Ax = qp.A @ x
-            if np.any(np.minimum(Ax - qp.lb, qp.ub - Ax) < 1e-7):
-                n += 1
-        return n / max(1, len(self.qps))
-
-
-def record_qps(n_steps: int = 2000, preset: str = "tuned", reference=None) -> RecordedSequence:
-    """Record ``n_steps`` consecutive MPC QPs along the tuned cascade's closed loop on
-    ``reference``."""
-    from mpcbench.control.cascade import PRESETS, make_mpc_smc
-    from mpcbench.control.mpc.builder import QPBuilder
-    from mpcbench.core.problems import reference_solution
-    from mpcbench.errors import ParameterError
-    from mpcbench.model.references import Helix
-    from mpcbench.simulation.simulate import simulate
-
-    if preset not in PRESETS:
-
-        raise ParameterError(f"unknown preset '{preset}'; known: {', '.join(PRESETS)}")
-    reference = reference or Helix()
-    ctrl = make_mpc_smc("tuned", "daqp")
-    target = QPBuilder(PRESETS[preset].mpc, validate=True)
-    qps, inputs = [], []
-    original = ctrl.builder.build
-
-    def build(eta_e, u_prev, eta_d, vd):
-        args = tuple(np.array(a, dtype=float) for a in (eta_e, u_prev, eta_d, vd))
-        qps.append(target.build(*args))
-        inputs.append(args)
-        return original(eta_e, u_prev, eta_d, vd)
-
-    ctrl.builder.build = build  # type: ignore[method-assign]  # records every QP built
-    log = simulate(ctrl, reference, duration=n_steps * ctrl.period)
-    if log.status.value != "completed":
-        raise RuntimeError(f"the recording run ended early: {log.status.value} ({log.reason})")
-    qps, inputs = qps[:n_steps], inputs[:n_steps]
-    return RecordedSequence(preset, qps, inputs, [reference_solution(q) for q in qps], ctrl.period)
-
-
-def export_qpsolvers(seq: RecordedSequence, directory: str | Path) -> list[Path]:
-    """Write every QP as a ``qpsolvers.Problem`` ``.npz`` file (``P, q, G, h, A, b, lb, ub``),
-    loadable with ``qpsolvers.Problem.load``, in the form of
-    :func:`mpcbench.core.conversions.to_qpsolvers_problem`."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for k, qp in enumerate(seq.qps):
-        p = directory / f"mpc_{seq.preset}_{k:05d}.npz"
-        to_qpsolvers_problem(qp).save(str(p))
-        paths.append(p)
-    return paths
-
-
 def _solve_sequence(backend, seq: RecordedSequence, warm: bool, limit: float | None = None):
     """Every QP of ``seq`` solved (cold: ``reset()`` before each), one row per solve; in a
     supervised worker each solve moves the deadline ``limit`` s on."""
@@ -148,12 +83,12 @@ def _solve_sequence(backend, seq: RecordedSequence, warm: bool, limit: float | N
     for qp, x_ref in zip(seq.qps, seq.reference, strict=True):
         if not warm:
             backend.reset()
-        ws = np.concatenate([x_prev[6:], np.zeros(6)]) if (warm and x_prev is not None) else None
+        ws = seq.shift(x_prev) if (warm and x_prev is not None) else None
         r = backend.solve(qp, warm_start=ws)
         if limit is not None:
             allow(limit)
         x_prev = r.x if r.ok else None
-        s = score(qp, r.x, x_ref, 6)
+        s = score(qp, r.x, x_ref, seq.n_first)
         gap, fme = (s.cost_gap, s.first_move_error) if r.ok else (math.nan, math.nan)
         rows.append((r.wall_time, r.setup_time, r.solve_time,
                      float(r.extras.get("library_time", math.nan)), r.status.value, r.ok, gap,
@@ -312,10 +247,19 @@ def _full_step(name: str, seq: RecordedSequence, limit: float | None = None) -> 
     from mpcbench.control.cascade import PRESETS
     from mpcbench.control.mpc.builder import QPBuilder
 
-    builder = QPBuilder(PRESETS[seq.preset].mpc, validate=False)
+    if seq.system is not None:
+        from mpcbench.core.ocp import Poser
+
+        builder: Any = Poser(seq.formulation)
+        build = builder.build
+    else:
+        builder = QPBuilder(PRESETS[seq.preset].mpc, validate=False)
+
+        def build(args):
+            return builder.build(*args)
     b = get_solver(name)
     for args in seq.inputs[:20]:
-        b.solve(builder.build(*args))
+        b.solve(build(args))
         if limit is not None:
             allow(limit)
     b.reset()
@@ -324,9 +268,9 @@ def _full_step(name: str, seq: RecordedSequence, limit: float | None = None) -> 
     x_prev: np.ndarray | None = None
     for args in seq.inputs:
         t0 = time.perf_counter()
-        qp = builder.build(*args)
+        qp = build(args)
         t1 = time.perf_counter()
-        ws = np.concatenate([x_prev[6:], np.zeros(6)]) if x_prev is not None else None
+        ws = seq.shift(x_prev) if x_prev is not None else None
         r = b.solve(qp, warm_start=ws)
         t2 = time.perf_counter()
         if limit is not None:
@@ -342,7 +286,9 @@ def _full_step(name: str, seq: RecordedSequence, limit: float | None = None) -> 
 
 
 def format_report(seq: RecordedSequence, table, overhead, steps) -> str:
-    lines = [f"# bench-qp: {len(seq.qps)} consecutive MPC QPs, preset '{seq.preset}' "
+    what = f"preset '{seq.preset}'" if seq.system is None else \
+        f"system '{seq.system}', {seq.formulation} (the linear MPC's flight with DAQP)"
+    lines = [f"# bench-qp: {len(seq.qps)} consecutive MPC QPs, {what} "
              f"({seq.qps[0].n} variables, {seq.qps[0].m} rows; constraints active at the optimum "
              f"in {100 * seq.active_fraction:.0f} % of them), Ts = {1e3 * seq.sample_time:g} ms",
              "", f"Shifted geometric mean: shift {SHIFT * 1e6:g} us. Times in microseconds; "

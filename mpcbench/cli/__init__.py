@@ -94,7 +94,7 @@ def run_summary(runs, seconds: float, out: Path, figures: bool = True) -> str:
     n_ok, n_div = status.pop("completed", 0), status.pop("diverged", 0)
     failed = ", ".join(f"{n} {k}" for k, n in sorted(status.items())) or "none"
     return (f"{len(runs)} runs in {seconds:.1f} s: {n_ok} completed, {n_div} diverged (the "
-            f"controller lost the quadrotor), failed or stopped: {failed}\n"
+            f"controller lost the plant), failed or stopped: {failed}\n"
             f"tables: {out}/summary.md (and summary.csv, runs.csv), "
             + (f"figures: {out}/figures/; " if figures
                else f"no figures (mpcbench report {out} draws them); ")

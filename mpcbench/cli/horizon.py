@@ -47,6 +47,10 @@ def cmd_bench_horizon(args) -> int:
             if cls.kind is not Kind.EXACT_QP:
                 raise MpcbenchError(f"--backends: {n} is a {cls.kind.value} backend; "
                                     f"bench-horizon times exact QP backends")
+    if args.system is not None:
+        from mpcbench.systems.registry import system_class
+
+        system_class(args.system)  # an unknown system: one line, before anything is written
     out = Path(args.out) if args.out else None
     if out is not None:
         check_out(out, "--out")
@@ -65,7 +69,8 @@ def cmd_bench_horizon(args) -> int:
     try:  # each configuration in a supervised worker
         df = bench_horizon(names, horizons=args.horizons, steps=args.steps, cap=args.cap,
                            workers=args.workers, progress=progress,
-                           memory_limit=memory_bytes(args.memory_limit, args.workers))
+                           memory_limit=memory_bytes(args.memory_limit, args.workers),
+                           system=args.system)
     except KeyboardInterrupt:
         where = f"; kept in {out}/horizon.csv" if out is not None and rows else ""
         print(f"mpcbench bench-horizon: interrupted after {len(rows)} configurations{where}",
@@ -94,6 +99,10 @@ def add_parser(sub) -> None:
                                    "warm solve per step for every exact backend, both "
                                    "formulations, N_c = 5 and N_c = N_p; growth exponents, "
                                    "crossover horizons, memory per QP, a log-log figure.")
+    h.add_argument("--system",
+                   help="instead of the quadrotor: a system of mpcbench.systems (mpcbench "
+                        "systems), its steps recorded along its linear MPC's flight with DAQP; "
+                        "the horizon is the OCP's, in the system's periods (N_c = N_p)")
     h.add_argument("--backends", help="comma-separated backend names (default: every installed "
                                       "native exact QP backend)")
     h.add_argument("--horizons", type=_horizons, default=HORIZONS,

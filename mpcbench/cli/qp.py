@@ -23,18 +23,37 @@ __all__ = ["add_parser", "cmd_bench_qp"]
 
 
 def cmd_bench_qp(args) -> int:
-    from mpcbench.bench.qp import bench_qp, export_qpsolvers, format_report, record_qps
+    from mpcbench.bench.qp import (
+        bench_qp,
+        export_qpsolvers,
+        format_report,
+        record_qps,
+        record_system_qps,
+    )
     from mpcbench.study.storage import write_table
 
     names = None
     if args.backends is not None:
         names = backend_names(args.backends)
     if args.problems:
+        if args.system is not None:
+            raise MpcbenchError("--system records a system's QPs; --problems reads QP files: "
+                                "give one of them")
         return _bench_problem_set(args, names)
+    if args.system is None and args.formulation is not None:
+        raise MpcbenchError("--formulation is the form of a system's QPs: give --system")
+    if args.system is not None:
+        from mpcbench.systems.registry import system_class
+
+        system_class(args.system)  # an unknown system: one line, before anything is written
     for flag, where in (("--out", args.out), ("--export", args.export)):
         if where is not None:  # before the benchmark, not after it
             check_out(Path(where), flag)
-    seq = record_qps(args.steps, args.preset)
+    if args.system is not None:
+        seq = record_system_qps(args.system, args.steps, args.formulation or "condensed")
+    else:
+        seq = record_qps(args.steps, args.preset)
+    tag = seq.tag
     out = Path(args.out) if args.out else None
     done: list[int] = []
 
@@ -42,16 +61,16 @@ def cmd_bench_qp(args) -> int:
         done.append(1)
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            write_table(table, out / f"bench_qp_{args.preset}.csv")
-            write_table(over, out / f"bench_qp_{args.preset}_overhead.csv")
-            write_table(steps, out / f"bench_qp_{args.preset}_step.csv")
+            write_table(table, out / f"bench_qp_{tag}.csv")
+            write_table(over, out / f"bench_qp_{tag}_overhead.csv")
+            write_table(steps, out / f"bench_qp_{tag}_step.csv")
 
     try:  # each backend in a supervised worker
         table, over, steps = bench_qp(seq, names, isolate=True, time_limit=args.time_limit,
                                       on_backend=write,
                                       memory_limit=memory_bytes(args.memory_limit))
     except KeyboardInterrupt:
-        where = f"; kept in {out}/bench_qp_{args.preset}.csv" if out is not None and done else ""
+        where = f"; kept in {out}/bench_qp_{tag}.csv" if out is not None and done else ""
         print(f"mpcbench bench-qp: interrupted after {len(done)} backends{where}",
               file=sys.stderr)
         return 130
@@ -59,8 +78,8 @@ def cmd_bench_qp(args) -> int:
     print(text)
     if out is not None:
         write(table, over, steps)
-        (out / f"bench_qp_{args.preset}.md").write_text(text)
-        print(f"wrote {out}/bench_qp_{args.preset}.*")
+        (out / f"bench_qp_{tag}.md").write_text(text)
+        print(f"wrote {out}/bench_qp_{tag}.*")
     if args.export:
         paths = export_qpsolvers(seq, args.export)
         print(f"exported {len(paths)} qpsolvers Problem files to {args.export}/")
@@ -175,9 +194,15 @@ def add_parser(sub) -> None:
                    help="consecutive MPC steps to record (default 2000)")
     q.add_argument("--preset", choices=["tuned", "seed"], default="seed",
                    help="whose QPs (default seed)")
+    q.add_argument("--system",
+                   help="instead of the quadrotor: record the QPs of a system of mpcbench.systems "
+                        "(mpcbench systems) along its linear MPC's flight with DAQP (at most its "
+                        "flight's steps)")
+    q.add_argument("--formulation", choices=["condensed", "sparse"],
+                   help="with --system: the QPs' form (default condensed)")
     q.add_argument("--backends",
                    help="comma-separated backend names (default: every installed QP backend)")
-    q.add_argument("--out", help="directory for bench_qp_<preset>.csv/.md")
+    q.add_argument("--out", help="directory for bench_qp_<preset or system>.csv/.md")
     q.add_argument("--export",
                    help="directory to write the sequence as qpsolvers Problem .npz files")
     q.add_argument("--problems",

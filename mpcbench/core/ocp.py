@@ -171,12 +171,13 @@ class Poser:
         self.first_move = slice(0, 0)
         self._dims = (0, 0, 0)
         self._validated = False
+        self._patterns: dict[tuple, dict] = {}
 
     def reset(self) -> None:
         """Start a new run: its first QP goes through the validating constructor again."""
         self._key = None
         self._cache = {}
-        self._validated = False
+        self._validated = False  # the sparse patterns are kept: they depend on sizes only
 
     # ------------------------------------------------------------- public
     def build(self, ocp: LinearOCP) -> QP:
@@ -274,72 +275,100 @@ class Poser:
         return self._qp(c["H"], g, c["A"], lb, ub, offset, None)
 
     # ------------------------------------------------------------- sparse
+    def _sparse_pattern(self, ocp: LinearOCP) -> dict:
+        """The sparse QP's fixed structure (kept across the steps of a run, also of a
+        time-varying OCP, whose pattern does not change): the CSC pattern of its rows with the
+        position of every model entry in it, the bound templates and the stage sizes."""
+        finite = np.flatnonzero(np.isfinite(ocp.x_lo) | np.isfinite(ocp.x_hi))
+        key = (ocp.nx, ocp.nu, ocp.N, tuple(finite))
+        pat = self._patterns.get(key)
+        if pat is not None:
+            return pat
+        nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        n = N * (nu + nx)
+        ou = np.arange(N) * (nu + nx)  # offset of u_k
+        ox = ou + nu                   # offset of x_{k+1}
+        r, col, src, const = [], [], [], []
+        dyn = []
+        row = 0
+        nA = nx * nx
+
+        def put(rows, cols, source, value=0.0):
+            r.append(rows)
+            col.append(cols)
+            src.append(np.broadcast_to(source, rows.shape))
+            const.append(np.broadcast_to(value, rows.shape))
+
+        ii, jj = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij"))
+        iu, ju = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(nu), indexing="ij"))
+        for k in range(N):
+            # dynamics: A_k x_k + B_k u_k - x_{k+1} = -c_k; sources index [A_1..A_{N-1}, B_0..]
+            if k:
+                put(row + ii, ox[k - 1] + jj, (k - 1) * nA + np.arange(nA))
+            put(row + iu, ou[k] + ju, (N - 1) * nA + k * nx * nu + np.arange(nx * nu))
+            put(row + np.arange(nx), ox[k] + np.arange(nx), -1, -1.0)
+            dyn.append(row + np.arange(nx))
+            row += nx
+            put(row + np.arange(nu), ou[k] + np.arange(nu), -1, 1.0)
+            row += nu
+            put(row + np.arange(finite.size), ox[k] + finite, -1, 1.0)
+            row += finite.size
+        R, C = np.concatenate(r), np.concatenate(col)
+        S, V = np.concatenate(src), np.concatenate(const)
+        # the CSC position of every entry: convert the entries' numbers and read them back
+        ids = sp.csc_matrix((np.arange(1, R.size + 1, dtype=np.float64), (R, C)), shape=(row, n))
+        order = ids.data.astype(np.int64) - 1
+        var = np.flatnonzero(S[order] >= 0)
+        m = row
+        lb, ub = np.zeros(m), np.zeros(m)
+        u_rows = np.concatenate([k * (nx + nu + finite.size) + nx + np.arange(nu)
+                                 for k in range(N)])
+        x_rows = np.concatenate([k * (nx + nu + finite.size) + nx + nu + np.arange(finite.size)
+                                 for k in range(N)])
+        pat = {"indices": ids.indices, "indptr": ids.indptr, "template": V[order].copy(),
+               "var_pos": var, "var_src": S[order][var], "shape": (m, n), "dyn":
+               np.concatenate(dyn), "u_rows": u_rows, "x_rows": x_rows, "finite": finite,
+               "lb": lb, "ub": ub, "ou": ou, "ox": ox, "n": n,
+               "stages": (tuple([0] + [nx] * N), tuple([nu] * N))}
+        self._patterns[key] = pat
+        return pat
+
     def _sparse_constant(self, ocp: LinearOCP) -> dict:
+        """The sparse QP's data that a time-invariant OCP keeps (everything but ``g``, the first
+        stage's right-hand side and the affine terms), rebuilt at every step of a time-varying
+        one from the kept pattern (the model's entries scattered into it)."""
         c = self._cache
         if c:
             return c
-        nx, nu, N = ocp.nx, ocp.nu, ocp.N
-        s = nu + nx
-        n = N * s
-        ou = np.arange(N) * s          # offset of u_k
-        ox = ou + nu                   # offset of x_{k+1}
+        pat = self._sparse_pattern(ocp)
+        N = ocp.N
         blocks = []
         for k in range(N):
             blocks += [ocp.R, ocp.Q if k < N - 1 else ocp.P]
         H = sp.block_diag(blocks, format="csc") * 2.0
-        finite = np.flatnonzero(np.isfinite(ocp.x_lo) | np.isfinite(ocp.x_hi))
-        r, col, v = [], [], []
-        lo_c, hi_c, dyn = [], [], []
-        row = 0
-        for k in range(N):
-            # dynamics: A_k x_k + B_k u_k - x_{k+1} = -c_k
-            ii, jj = np.meshgrid(np.arange(nx), np.arange(nx), indexing="ij")
-            if k:
-                r.append(row + ii.ravel())
-                col.append(ox[k - 1] + jj.ravel())
-                v.append(ocp.A[k].ravel())
-            ii, jj = np.meshgrid(np.arange(nx), np.arange(nu), indexing="ij")
-            r.append(row + ii.ravel())
-            col.append(ou[k] + jj.ravel())
-            v.append(ocp.B[k].ravel())
-            r.append(row + np.arange(nx))
-            col.append(ox[k] + np.arange(nx))
-            v.append(-np.ones(nx))
-            dyn.append(row + np.arange(nx))
-            lo_c.append(np.zeros(nx))
-            hi_c.append(np.zeros(nx))
-            row += nx
-            r.append(row + np.arange(nu))
-            col.append(ou[k] + np.arange(nu))
-            v.append(np.ones(nu))
-            lo_c.append(ocp.u_lo)
-            hi_c.append(ocp.u_hi)
-            row += nu
-            r.append(row + np.arange(finite.size))
-            col.append(ox[k] + finite)
-            v.append(np.ones(finite.size))
-            lo_c.append(ocp.x_lo[finite])
-            hi_c.append(ocp.x_hi[finite])
-            row += finite.size
-        A = sp.csc_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(col))),
-                          shape=(row, n))
-        c.update(H=H, A=A, lb=np.concatenate(lo_c), ub=np.concatenate(hi_c),
-                 dyn=np.concatenate(dyn), ou=ou, ox=ox, n=n,
-                 stages=(tuple([0] + [nx] * N), tuple([nu] * N)))
+        data = pat["template"].copy()
+        vals = np.concatenate([ocp.A[1:].reshape(-1), ocp.B.reshape(-1)])
+        data[pat["var_pos"]] = vals[pat["var_src"]]
+        A = sp.csc_matrix((data, pat["indices"], pat["indptr"]), shape=pat["shape"])
+        lb, ub = pat["lb"].copy(), pat["ub"].copy()
+        lb[pat["u_rows"]], ub[pat["u_rows"]] = np.tile(ocp.u_lo, N), np.tile(ocp.u_hi, N)
+        lb[pat["x_rows"]] = np.tile(ocp.x_lo[pat["finite"]], N)
+        ub[pat["x_rows"]] = np.tile(ocp.x_hi[pat["finite"]], N)
+        c.update(H=H, A=A, lb=lb, ub=ub, dyn=pat["dyn"], ou=pat["ou"], ox=pat["ox"], n=pat["n"],
+                 stages=pat["stages"])
         return c
 
     def _sparse(self, ocp: LinearOCP) -> QP:
         c = self._sparse_constant(ocp)
         nx, nu, N = ocp.nx, ocp.nu, ocp.N
-        g = np.zeros(c["n"])
-        offset = 0.0
-        for k in range(N):
-            Rur = ocp.R @ ocp.u_ref[k]
-            W = ocp.Q if k < N - 1 else ocp.P
-            Wxr = W @ ocp.x_ref[k + 1]
-            g[c["ou"][k]:c["ou"][k] + nu] = -2.0 * Rur
-            g[c["ox"][k]:c["ox"][k] + nx] = -2.0 * Wxr
-            offset += float(ocp.u_ref[k] @ Rur + ocp.x_ref[k + 1] @ Wxr)
+        Rur = ocp.u_ref @ ocp.R.T                      # (N, nu): R ur_k
+        Wxr = ocp.x_ref[1:] @ ocp.Q.T                  # (N, nx): Q xr_k, P at the last stage
+        Wxr[-1] = ocp.P @ ocp.x_ref[N]
+        g = np.empty((N, nu + nx))
+        g[:, :nu] = -2.0 * Rur
+        g[:, nu:] = -2.0 * Wxr
+        g = g.reshape(-1)
+        offset = float(np.vdot(ocp.u_ref, Rur) + np.vdot(ocp.x_ref[1:], Wxr))
         e0 = ocp.x0 - ocp.x_ref[0]
         offset += float(e0 @ ocp.Q @ e0)
         lb, ub = c["lb"].copy(), c["ub"].copy()

@@ -62,7 +62,10 @@ def plan_text(study: Study, workers: int, stored: set[str] | None = None) -> str
     counts = Counter((s.controller, s.preset, s.label or s.backend, s.scenario.name)
                      for s in specs)
     groups = list(dict.fromkeys(k[:3] for k in counts))
-    lines = [f"{study.name}: {len(specs)} runs of {study.duration:g} s "
+    lengths = sorted({s.duration for s in specs})
+    length = f"{lengths[0]:g} s" if len(lengths) == 1 else \
+        f"{lengths[0]:g} to {lengths[-1]:g} s"
+    lines = [f"{study.name}: {len(specs)} runs of {length} "
              f"({len(groups)} controller/preset/backend groups x {len(scenarios)} scenarios)", "",
              "| controller | preset | backend | " + " | ".join(scenarios) + " | runs |",
              "|---|---|---|" + "---|" * (len(scenarios) + 1)]

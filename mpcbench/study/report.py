@@ -242,6 +242,9 @@ def write_report(out: Path, study: Study | None = None, figures: bool = True) ->
                 plot_by_scenario(_with_degradation(summary, t.baseline), "rmse_norm", order,
                                  out / "figures" / f"{t.name}_by_scenario.png", t.title)
     from mpcbench.study.html import write_html
+    from mpcbench.study.systems_report import write_systems_report
+
+    write_systems_report(out, summary, study, figures)
 
     write_html(out, study, runs, summary, corrupt, not_stored[:MISSING_LISTED])
     return summary

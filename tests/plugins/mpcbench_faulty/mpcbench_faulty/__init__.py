@@ -4,7 +4,8 @@ Each answers like an exact solver (the unconstrained minimiser, status OPTIMAL) 
 ``FAULT_AT - 1`` solves, so that the untimed warm-up of a run passes, then misbehaves at every
 later solve: sleeps, raises, returns NaN, lies (claims OPTIMAL for a point far outside the
 bounds), crashes its process (segfault, abort, exit), raises SystemExit or KeyboardInterrupt, or
-allocates without bound.
+allocates without bound. ``faulty-system`` is a system (``mpcbench.systems``) whose plant
+crashes its process, hangs or raises mid-flight.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import time
 import numpy as np
 
 from mpcbench import Backend, Kind, RawSolution, Status
+from mpcbench.systems import LinearOCP, System
 
 #: the first solve (1-based, per backend instance) that misbehaves
 FAULT_AT = 8
@@ -111,3 +113,41 @@ class Hogs(_Faulty):
         hoard = []
         while True:  # touches every page: resident, not only reserved
             hoard.append(np.ones(2 ** 24))  # 128 MB
+
+
+class FaultySystem(System):
+    """A system whose plant misbehaves at its 5th step: ``mode`` = ``"segfault"`` (its process
+    dies), ``"sleep"`` (it hangs), ``"raise"`` (an exception) or ``"none"`` (a quiet unit
+    integrator)."""
+
+    name = "faulty-system"
+    state_names = ("x",)
+    input_names = ("u",)
+    dt = 0.1
+    duration = 2.0
+    horizon = 3
+
+    @classmethod
+    def parameters(cls):
+        return {"mode": "segfault"}
+
+    def initial_state(self):
+        return np.ones(1)
+
+    def input_bounds(self):
+        return np.array([-1.0]), np.array([1.0])
+
+    def plant_step(self, x, u, w):
+        self.k = getattr(self, "k", 0) + 1
+        mode = self.params["mode"]
+        if self.k == 5 and mode == "segfault":
+            ctypes.string_at(0)
+        if self.k == 5 and mode == "sleep":
+            time.sleep(3600)
+        if self.k == 5 and mode == "raise":
+            raise RuntimeError("the faulty system's plant broke")
+        return x + self.dt * u
+
+    def linear_ocp(self, t, x, guess, horizon):
+        lo, hi = self.input_bounds()
+        return LinearOCP([[1.0]], [[self.dt]], x, [[1.0]], [[0.1]], horizon, u_lo=lo, u_hi=hi)
