@@ -45,7 +45,7 @@ def test_run_ends_with_a_short_summary_that_separates_divergence_from_failure(tm
     text = run_summary(runs, 12.34, tmp_path)
     first, second = text.splitlines()
     assert first == ("9 runs in 12.3 s: 5 completed, 2 diverged (the controller lost the "
-                     "quadrotor), failed or stopped: 1 crashed, 1 error")
+                     "plant), failed or stopped: 1 crashed, 1 error")
     assert f"{tmp_path}/summary.md" in second
     clean = run_summary(pd.DataFrame({"status": ["completed"]}), 1.0, tmp_path)
     assert "failed or stopped: none" in clean
