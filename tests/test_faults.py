@@ -614,13 +614,14 @@ def test_a_system_whose_plant_crashes_hangs_or_raises_costs_only_its_own_run(sit
 
 def test_bench_horizon_and_bench_qp_on_a_system_survive_misbehaving_backends(site, tmp_path):
     out = tmp_path / "h"
+    # (a hang is test_bench_horizon_survives_misbehaving_backends': the same supervision)
     r = _mpcbench(site, "bench-horizon", "--system", "masses", "--backends",
-                  "daqp,faulty-segfault,faulty-sleep", "--horizons", "5", "--steps", "10",
+                  "daqp,faulty-segfault,faulty-keyboard", "--horizons", "5", "--steps", "10",
                   "--cap", "1", "--workers", "2", "--quiet", "--out", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     first = pd.read_csv(out / "horizon.csv").groupby("backend")["status"].first().to_dict()
     assert first["daqp"] == "ok" and first["faulty-segfault"].startswith("crashed")
-    assert first["faulty-sleep"].startswith("killed")
+    assert first["faulty-keyboard"].startswith("error: KeyboardInterrupt")
     out = tmp_path / "q"
     r = _mpcbench(site, "bench-qp", "--system", "cartpole", "--steps", "20", "--backends",
                   "daqp,faulty-segfault", "--out", str(out), cwd=tmp_path)
