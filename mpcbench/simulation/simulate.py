@@ -22,7 +22,6 @@ import numba as nb
 import numpy as np
 
 from mpcbench.control.base import Controller
-from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.errors import ParameterError
 from mpcbench.model.disturbances import Disturbance, NoDisturbance
 from mpcbench.model.params import P_FMAX, P_FMIN, P_G, P_MASS, P_TAU, QuadrotorParams
@@ -40,28 +39,14 @@ from mpcbench.model.smc import (
     nb_smc,
     pack_command,
 )
+from mpcbench.simulation.flight_log import (
+    MAX_FAILURE_MESSAGES,
+    InnerLog,
+    OuterLog,
+    SensorBuffers,
+)
 
 __all__ = ["MAX_FAILURE_MESSAGES", "DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
-
-#: distinct failure messages a run keeps (:attr:`SimLog.failure_messages`)
-MAX_FAILURE_MESSAGES = 5
-
-
-def _failure_message(solve, info: dict) -> str | None:
-    """Why the step's solve failed (:attr:`SimLog.failure_messages`), or None if it did not."""
-    if solve.ok:
-        v = info.get("violation")
-        if v is None or not v > VIOLATION_TOL:
-            return None
-        status = solve.status.value
-        if solve.claimed_status is not solve.status:  # a claim its certificate refutes
-            status = f"{status} (claimed {solve.claimed_status.value})"
-        msg = f"{status} with a point violating the QP by more than {VIOLATION_TOL:g}"
-    else:
-        extras = solve.extras or {}
-        msg = extras.get("error") or extras.get("raw_status") or solve.status.value
-    return " ".join(str(msg).split())[:300]
-
 
 class ExitStatus(str, enum.Enum):
     """Why a run ended."""
@@ -149,8 +134,9 @@ class SimLog:
         return self.state[:, :3] - self.reference.pos
 
 
-# kept (C901) until one simulation loop for every system replaces this loop and its
-# twin in external.py (state and logs in named buffers)
+# kept (C901): the quadrotor's compiled inner loop and plant, one branch per feature (thrust
+# mode, sensors, motor lag, divergence); it and its twin in external.py are to become one loop
+# for every system (the Python side already passes named buffers: flight_log.py)
 @nb.njit(cache=True, nogil=True)
 def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,  # noqa: C901
             attlog, sp, noise, ks, est, ulog, elog, plog):
@@ -218,9 +204,99 @@ def _log_estimate(k, est, ks, elog, plog):
         plog[k, i] = ks[KS_COV + i]
 
 
-# kept (C901) until one simulation loop for every system replaces this loop and its
-# twin in external.py (state and logs in named buffers)
-def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,  # noqa: C901
+def _steps(controller: Controller, duration: float, dt: float) -> tuple[int, int]:
+    """``(n_sub, n_outer)``: inner steps per controller period and controller steps; a
+    ``ParameterError`` for a duration, a step or a period that cannot be flown."""
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ParameterError(f"duration must be positive and finite, got {duration!r}")
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ParameterError(f"dt must be positive, got {dt!r}")
+    n_sub = round(controller.period / dt)
+    if n_sub < 1 or abs(n_sub * dt - controller.period) > 1e-9 * max(1.0, controller.period):
+        raise ParameterError(f"controller period ({controller.period} s) must be a multiple of dt "
+                             f"({dt} s)")
+    return n_sub, math.ceil(duration / controller.period - 1e-9)
+
+
+def _initial_state(state0) -> np.ndarray:
+    x = np.zeros(N_STATE) if state0 is None else np.array(state0, dtype=np.float64)
+    if x.shape != (N_STATE,) or not np.all(np.isfinite(x)):
+        raise ParameterError(f"state0 must be a finite vector of shape ({N_STATE},), got "
+                             f"{np.shape(state0)}")
+    return x
+
+
+def _sensor_buffers(sensors: SensorModel | None, x: np.ndarray, xlog: np.ndarray, n_inner: int,
+                    seed: int, pb: np.ndarray, dt: float) -> SensorBuffers:
+    """The sensors' and the estimator's buffers, the first estimate made (empty arrays without
+    a sensor model: the kernel then uses the true state)."""
+    est = x.copy()
+    if sensors is None:
+        return SensorBuffers(np.zeros(0), np.zeros((1, 12)), np.zeros(0), est, np.zeros((1, 3)),
+                             np.zeros((1, N_STATE)), np.zeros((1, 9)))
+    sp, noise = sensors.as_array(), sensors.noise(n_inner + 1, seed)
+    ks = sensors.initial_state(float(pb[P_MASS] * pb[P_G] / 4.0))  # believed hover
+    b = SensorBuffers(sp, noise, ks, est, np.zeros((n_inner, 3)),
+                      np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner + 1, 9), np.nan))
+    nb_observe(0, xlog, noise, b.ulog, sp, pb, dt, ks, est)
+    _log_estimate(0, est, ks, b.elog, b.plog)
+    return b
+
+
+def _divergence(x: np.ndarray, done: int, n_sub: int, ref_pos: np.ndarray,
+                limits: DivergenceLimits) -> str:
+    """Why the flight diverged in the period just flown (``done`` of ``n_sub`` inner steps),
+    or ``""``."""
+    if done < n_sub:
+        return "non-finite state" if not np.all(np.isfinite(x)) else \
+            f"tilt {max(abs(x[3]), abs(x[4])):.2f} rad > {limits.max_tilt} rad"
+    err = float(np.linalg.norm(x[:3] - ref_pos))
+    if not err <= limits.max_position_error:
+        return f"position error {err:.1f} m > {limits.max_position_error} m"
+    return ""
+
+
+@dataclass
+class _Plant:
+    """What the inner loop and the plant need each period: the true and believed parameters,
+    the inner loop's gains and state, the rotors' acting thrusts, the disturbance samples."""
+
+    pp: np.ndarray
+    pb: np.ndarray
+    gains: np.ndarray
+    cs: np.ndarray
+    Fact: np.ndarray
+    dist: np.ndarray
+
+
+def _plant_arrays(controller: Controller, plant: QuadrotorParams, disturbance: Disturbance,
+                  n_inner: int, dt: float) -> _Plant:
+    inner = controller.inner
+    pp = plant.as_array()
+    return _Plant(pp, inner.p_array if inner is not None else pp,
+                  inner.g_array if inner is not None else np.zeros(GAINS_LEN),
+                  inner.state if inner is not None else np.zeros(SMC_STATE_LEN),
+                  np.full(4, plant.hover_thrust),  # rotors spinning at hover when the run starts
+                  np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1)
+                                                            * (0.5 * dt))))
+
+
+def _fly_period(plant_model, x, P: _Plant, cmd_arr, i0, n_sub, dt, max_tilt, inner: InnerLog,
+                sb: SensorBuffers) -> int:
+    """One controller period of the inner loop and the plant (compiled, or an external plant
+    stepped in Python); the inner steps completed."""
+    if plant_model is None:
+        return _nb_run(x, P.cs, P.Fact, cmd_arr, i0, n_sub, dt, P.dist, P.pp, P.pb, P.gains,
+                       max_tilt, inner.state, inner.thrust_cmd, inner.thrust, inner.attitude_cmd,
+                       sb.sp, sb.noise, sb.ks, sb.est, sb.ulog, sb.elog, sb.plog)
+    from mpcbench.simulation.external import run_external
+
+    return run_external(plant_model, x, P.cs, cmd_arr, i0, n_sub, dt, P.pp, P.pb, P.gains,
+                        max_tilt, inner.state, inner.thrust_cmd, inner.thrust, inner.attitude_cmd,
+                        sb.sp, sb.noise, sb.ks, sb.est, sb.ulog, sb.elog, sb.plog)
+
+
+def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
              disturbance: Disturbance | None = None, duration: float = 60.0, dt: float = 1e-3,
              state0=None, limits: DivergenceLimits | None = None,
              time_limit: float | None = None, sensors: SensorModel | None = None,
@@ -260,67 +336,22 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         raise ParameterError("an external plant (plant_model) takes no disturbance; give it wind")
     disturbance = disturbance or NoDisturbance()
     limits = limits or DivergenceLimits()
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ParameterError(f"duration must be positive and finite, got {duration!r}")
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ParameterError(f"dt must be positive, got {dt!r}")
-    n_sub = round(controller.period / dt)
-    if n_sub < 1 or abs(n_sub * dt - controller.period) > 1e-9 * max(1.0, controller.period):
-        raise ParameterError(f"controller period ({controller.period} s) must be a multiple of dt "
-                             f"({dt} s)")
-    n_outer = math.ceil(duration / controller.period - 1e-9)
+    n_sub, n_outer = _steps(controller, duration, dt)
     n_inner = n_outer * n_sub
     t = np.arange(n_inner + 1) * dt
-    x = np.zeros(N_STATE) if state0 is None else np.array(state0, dtype=np.float64)
-    if x.shape != (N_STATE,) or not np.all(np.isfinite(x)):
-        raise ParameterError(f"state0 must be a finite vector of shape ({N_STATE},), got "
-                             f"{np.shape(state0)}")
-
-    dist = np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1) * (0.5 * dt)))
+    x = _initial_state(state0)
+    P = _plant_arrays(controller, plant, disturbance, n_inner, dt)
     ref = reference.evaluate(t)
-    pp = plant.as_array()
-    inner = controller.inner
-    pb = inner.p_array if inner is not None else pp
-    gains = inner.g_array if inner is not None else np.zeros(GAINS_LEN)
-    cs = inner.state if inner is not None else np.zeros(SMC_STATE_LEN)
-
-    xlog = np.full((n_inner + 1, N_STATE), np.nan)
-    xlog[0] = x
-    Fclog = np.full((n_inner, 4), np.nan)
-    Falog = np.full((n_inner, 4), np.nan)
-    attlog = np.full((n_inner, 3), np.nan)
-    outer_t = np.arange(n_outer) * controller.period
-    vcmd = np.full((n_outer, 3), np.nan)
-    rcmd = np.full((n_outer, 3), np.nan)
-    stime = np.full(n_outer, np.nan)
-    sstatus = [""] * n_outer
-    iters = np.zeros(n_outer, dtype=np.int64)
-    info: dict[str, np.ndarray] = {}
-    failures: dict[str, int] = {}  # message -> steps, in the order of first occurrence
+    inner = InnerLog.empty(n_inner, x)
+    outer = OuterLog.empty(n_outer, controller.period)
     cmd_arr = np.zeros(CMD_LEN)
-    Fact = np.full(4, plant.hover_thrust)  # rotors spinning at hover when the run starts
-    # the sensors and the estimator (empty arrays without: the kernel then uses the true state)
-    est = x.copy()
-    if sensors is not None:
-        sp, noise = sensors.as_array(), sensors.noise(n_inner + 1, seed)
-        ks = sensors.initial_state(float(pb[P_MASS] * pb[P_G] / 4.0))  # believed hover
-        ulog = np.zeros((n_inner, 3))
-        elog = np.full((n_inner + 1, N_STATE), np.nan)
-        plog = np.full((n_inner + 1, 9), np.nan)
-        nb_observe(0, xlog, noise, ulog, sp, pb, dt, ks, est)
-        _log_estimate(0, est, ks, elog, plog)
-    else:
-        sp, noise, ks = np.zeros(0), np.zeros((1, 12)), np.zeros(0)
-        ulog, elog, plog = np.zeros((1, 3)), np.zeros((1, N_STATE)), np.zeros((1, 9))
-
+    sb = _sensor_buffers(sensors, x, inner.state, n_inner, seed, P.pb, dt)
     status, reason, k_end = ExitStatus.COMPLETED, "", n_outer
     if plant_model is not None:
-        from mpcbench.simulation.external import run_external
-
         plant_model.reset(x.copy(), seed)
     wall0 = time.perf_counter()
     try:
-        controller.reset(reference, est.copy())
+        controller.reset(reference, sb.est.copy())
     except Exception as exc:  # noqa: BLE001 - recorded, never raised
         status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
                                  f"reset: {type(exc).__name__}: {exc}", 0)
@@ -328,66 +359,38 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     for k in range(k_end):
         i0 = k * n_sub
         try:
-            cmd = controller.step(float(outer_t[k]), (est if sensors is not None else x).copy(),
+            cmd = controller.step(float(outer.t[k]), (sb.est if sensors is not None else x).copy(),
                                   reference)
             pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
                          yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
         except Exception as exc:  # noqa: BLE001
             status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
-                                     f"t={outer_t[k]:.3f} s: {type(exc).__name__}: {exc}", k)
+                                     f"t={outer.t[k]:.3f} s: {type(exc).__name__}: {exc}", k)
             break
-        if cmd.velocity is not None:
-            vcmd[k] = cmd.velocity
-        if cmd.body_rates is not None:
-            rcmd[k] = cmd.body_rates
-        if cmd.solve is not None:
-            stime[k] = cmd.solve.wall_time
-            sstatus[k] = cmd.solve.status.value
-            iters[k] = cmd.solve.iterations
-            msg = _failure_message(cmd.solve, cmd.info)
-            if msg is not None and (msg in failures or len(failures) < MAX_FAILURE_MESSAGES):
-                failures[msg] = failures.get(msg, 0) + 1
-        for key, val in cmd.info.items():
-            arr = info.get(key)
-            if arr is None:
-                arr = info[key] = np.full(n_outer, np.nan)
-            arr[k] = val
-        if plant_model is None:
-            done = _nb_run(x, cs, Fact, cmd_arr, i0, n_sub, dt, dist, pp, pb, gains,
-                           limits.max_tilt, xlog, Fclog, Falog, attlog, sp, noise, ks, est, ulog,
-                           elog, plog)
-        else:
-            done = run_external(plant_model, x, cs, cmd_arr, i0, n_sub, dt, pp, pb, gains,
-                                limits.max_tilt, xlog, Fclog, Falog, attlog, sp, noise, ks, est,
-                                ulog, elog, plog)
+        outer.record(k, cmd)
+        done = _fly_period(plant_model, x, P, cmd_arr, i0, n_sub, dt, limits.max_tilt, inner, sb)
         last_inner = i0 + done
-        if done < n_sub:
-            bad = "non-finite state" if not np.all(np.isfinite(x)) else \
-                f"tilt {max(abs(x[3]), abs(x[4])):.2f} rad > {limits.max_tilt} rad"
+        bad = _divergence(x, done, n_sub, ref.pos[last_inner], limits)
+        if bad:
             status, reason, k_end = ExitStatus.DIVERGED, bad, k + 1
-            break
-        err = float(np.linalg.norm(x[:3] - ref.pos[last_inner]))
-        if not err <= limits.max_position_error:
-            status, reason, k_end = (ExitStatus.DIVERGED,
-                                     f"position error {err:.1f} m > {limits.max_position_error} m",
-                                     k + 1)
             break
         if time_limit is not None and time.perf_counter() - wall0 > time_limit:
             status, reason, k_end = ExitStatus.TIME_LIMIT, f"wall time over {time_limit} s", k + 1
             break
     wall = time.perf_counter() - wall0
     n_keep = last_inner + 1
-    ref_keep = ref.head(n_keep)
     return SimLog(
-        t=t[:n_keep], state=xlog[:n_keep], thrust_cmd=Fclog[:last_inner], thrust=Falog[:last_inner],
-        attitude_cmd=attlog[:last_inner], reference=ref_keep, disturbance=dist[0:2 * n_keep:2],
-        outer_t=outer_t[:k_end], velocity_cmd=vcmd[:k_end], rate_cmd=rcmd[:k_end],
-        solve_time=stime[:k_end], solve_status=sstatus[:k_end], iterations=iters[:k_end],
-        info={a: b[:k_end] for a, b in info.items()},
+        t=t[:n_keep], state=inner.state[:n_keep], thrust_cmd=inner.thrust_cmd[:last_inner],
+        thrust=inner.thrust[:last_inner], attitude_cmd=inner.attitude_cmd[:last_inner],
+        reference=ref.head(n_keep), disturbance=P.dist[0:2 * n_keep:2],
+        outer_t=outer.t[:k_end], velocity_cmd=outer.velocity_cmd[:k_end],
+        rate_cmd=outer.rate_cmd[:k_end], solve_time=outer.solve_time[:k_end],
+        solve_status=outer.solve_status[:k_end], iterations=outer.iterations[:k_end],
+        info={a: b[:k_end] for a, b in outer.info.items()},
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
         wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
-        failure_messages=[f"{c} x {m}" for m, c in failures.items()],
-        estimate=elog[:n_keep] if sensors is not None else None,
-        estimate_cov=plog[:n_keep] if sensors is not None and sensors.estimator == "kalman"
+        failure_messages=[f"{c} x {m}" for m, c in outer.failures.items()],
+        estimate=sb.elog[:n_keep] if sensors is not None else None,
+        estimate_cov=sb.plog[:n_keep] if sensors is not None and sensors.estimator == "kalman"
         else None,
     )

@@ -1,0 +1,110 @@
+"""The named buffers of a quadrotor flight (:func:`mpcbench.simulation.simulate.simulate`): what
+the inner loop and the plant write at every inner step (:class:`InnerLog`), what the controller
+gave at every outer step (:class:`OuterLog`), and the sensors' and estimator's state
+(:class:`SensorBuffers`). The compiled kernels take their arrays positionally; every Python
+function passes the buffers by name."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpcbench.core.qp import VIOLATION_TOL
+from mpcbench.model.plant import N_STATE
+
+__all__ = ["MAX_FAILURE_MESSAGES", "InnerLog", "OuterLog", "SensorBuffers", "failure_message"]
+
+#: distinct failure messages a run keeps (:attr:`SimLog.failure_messages`)
+MAX_FAILURE_MESSAGES = 5
+
+
+def failure_message(solve, info: dict) -> str | None:
+    """Why the step's solve failed (:attr:`SimLog.failure_messages`), or None if it did not."""
+    if solve.ok:
+        v = info.get("violation")
+        if v is None or not v > VIOLATION_TOL:
+            return None
+        status = solve.status.value
+        if solve.claimed_status is not solve.status:  # a claim its certificate refutes
+            status = f"{status} (claimed {solve.claimed_status.value})"
+        msg = f"{status} with a point violating the QP by more than {VIOLATION_TOL:g}"
+    else:
+        extras = solve.extras or {}
+        msg = extras.get("error") or extras.get("raw_status") or solve.status.value
+    return " ".join(str(msg).split())[:300]
+
+
+@dataclass
+class InnerLog:
+    """Per inner step: the state (``n + 1`` rows, the first the initial state), the commanded
+    and the acting rotor thrusts, the attitude the inner loop asked for (``n`` rows)."""
+
+    state: np.ndarray
+    thrust_cmd: np.ndarray
+    thrust: np.ndarray
+    attitude_cmd: np.ndarray
+
+    @classmethod
+    def empty(cls, n_inner: int, x0: np.ndarray) -> InnerLog:
+        log = cls(np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner, 4), np.nan),
+                  np.full((n_inner, 4), np.nan), np.full((n_inner, 3), np.nan))
+        log.state[0] = x0
+        return log
+
+
+@dataclass
+class OuterLog:
+    """Per controller step: its time, the velocity and body-rate commands, the solve's wall
+    time, status and iterations, the controller's per-step numbers and the failure messages
+    (message -> steps, in the order of first occurrence)."""
+
+    t: np.ndarray
+    velocity_cmd: np.ndarray
+    rate_cmd: np.ndarray
+    solve_time: np.ndarray
+    solve_status: list
+    iterations: np.ndarray
+    info: dict = field(default_factory=dict)
+    failures: dict = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, n_outer: int, period: float) -> OuterLog:
+        return cls(np.arange(n_outer) * period, np.full((n_outer, 3), np.nan),
+                   np.full((n_outer, 3), np.nan), np.full(n_outer, np.nan), [""] * n_outer,
+                   np.zeros(n_outer, dtype=np.int64))
+
+    def record(self, k: int, cmd) -> None:
+        """Step ``k``'s command (a :class:`~mpcbench.control.base.Command`)."""
+        if cmd.velocity is not None:
+            self.velocity_cmd[k] = cmd.velocity
+        if cmd.body_rates is not None:
+            self.rate_cmd[k] = cmd.body_rates
+        if cmd.solve is not None:
+            self.solve_time[k] = cmd.solve.wall_time
+            self.solve_status[k] = cmd.solve.status.value
+            self.iterations[k] = cmd.solve.iterations
+            msg = failure_message(cmd.solve, cmd.info)
+            if msg is not None and (msg in self.failures
+                                    or len(self.failures) < MAX_FAILURE_MESSAGES):
+                self.failures[msg] = self.failures.get(msg, 0) + 1
+        n = self.t.size
+        for key, val in cmd.info.items():
+            arr = self.info.get(key)
+            if arr is None:
+                arr = self.info[key] = np.full(n, np.nan)
+            arr[k] = val
+
+
+@dataclass
+class SensorBuffers:
+    """The sensor model's parameters and noise, the estimator's state and output (``est``) and
+    their logs; empty arrays without a sensor model (the kernel then uses the true state)."""
+
+    sp: np.ndarray
+    noise: np.ndarray
+    ks: np.ndarray
+    est: np.ndarray
+    ulog: np.ndarray
+    elog: np.ndarray
+    plog: np.ndarray
