@@ -231,17 +231,9 @@ def nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lo, hi):
 _BLAS_MIN_TERMS = 8
 
 
-# kept whole (C901): a numba kernel, one compiled loop; its results are pinned bit for
-# bit by the committed studies, and a split would only add calls for LLVM to inline
 @_jit
-def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE,  # noqa: C901
-             H, g, lb, ub):
-    """H, g, lb, ub (written in place) of the seed's QP for the discrete model (Ad, Bd).
-
-    ``S`` and ``QS`` (6 Np x 6) and ``QE`` (6 Np) are work arrays: the stacked
-    ``S_k``, ``Q S_k`` and ``Q e_i``. Returns (offset, whether H, g, offset are
-    finite and lb, ub free of NaN)."""
-    # S_k = sum_{l<=k} A^l B = B + A S_{k-1} (rows 6k..6k+5);  QS_k = Q S_k
+def _nb_prediction(Ad, Bd, q, Np, S, QS):
+    """``S_k = sum_{l<=k} A^l B = B + A S_{k-1}`` (rows 6k..6k+5) and ``QS_k = Q S_k``."""
     for i in range(6):
         for j in range(6):
             S[i, j] = Bd[i, j]
@@ -257,9 +249,22 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
         for i in range(6):
             for j in range(6):
                 QS[6 * k + i, j] = q[i] * S[6 * k + i, j]
-    # H_{j1,j2} = 2 sum_{n=0}^{Np-1-j2} S_{n+d}' Q S_n, d = j2 - j1 (block-Toeplitz partial sums):
-    # for each d the running sum C over n is recorded at n = Np-Nc .. Np-1-d (j2 = Np-1-n).
-    n_var = 6 * Nc
+
+
+@_jit
+def _nb_put_block(H, C, j1, j2):
+    """``H``'s blocks (j1, j2) and (j2, j1) from the running sum ``C``."""
+    for a in range(6):
+        for b in range(6):
+            H[6 * j1 + a, 6 * j2 + b] = 2.0 * C[a, b]
+            H[6 * j2 + b, 6 * j1 + a] = 2.0 * C[a, b]
+
+
+@_jit
+def _nb_hessian(S, QS, r, Np, Nc, H):
+    """``H_{j1,j2} = 2 sum_{n=0}^{Np-1-j2} S_{n+d}' Q S_n``, ``d = j2 - j1`` (block-Toeplitz
+    partial sums: for each d the running sum C over n is recorded at n = Np-Nc .. Np-1-d, j2 =
+    Np-1-n), plus ``2 R`` on the diagonal."""
     C = np.zeros((6, 6))
     n0 = Np - Nc  # first recorded n
     for d in range(Nc):
@@ -271,11 +276,7 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
             n_start = n0 + 1
             j2 = Nc - 1
             if j2 >= d:
-                j1 = j2 - d
-                for a in range(6):
-                    for b in range(6):
-                        H[6 * j1 + a, 6 * j2 + b] = 2.0 * C[a, b]
-                        H[6 * j2 + b, 6 * j1 + a] = 2.0 * C[a, b]
+                _nb_put_block(H, C, j2 - d, j2)
         else:
             C[:, :] = 0.0
             n_start = 0
@@ -289,15 +290,16 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
                     C[a, b] += s
             j2 = Np - 1 - n
             if j2 <= Nc - 1 and j2 >= d:
-                j1 = j2 - d
-                for a in range(6):
-                    for b in range(6):
-                        H[6 * j1 + a, 6 * j2 + b] = 2.0 * C[a, b]
-                        H[6 * j2 + b, 6 * j1 + a] = 2.0 * C[a, b]
+                _nb_put_block(H, C, j2 - d, j2)
     for j in range(Nc):
         for a in range(6):
             H[6 * j + a, 6 * j + a] += 2.0 * r[a]
-    # free response e_i = Psi_i xi (i = 1..Np), QE block i-1 = Q e_i, offset = sum e_i' Q e_i
+
+
+@_jit
+def _nb_free_response(Ad, Bd, eta_e, u_prev, q, Np, QE):
+    """The free response ``e_i = Psi_i xi`` (i = 1..Np): ``QE`` block i-1 = ``Q e_i``; returns
+    the offset ``sum e_i' Q e_i``."""
     e = np.empty(6)
     en = np.empty(6)
     Bu = np.empty(6)
@@ -318,7 +320,12 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
             e[a] = en[a]
             QE[6 * i + a] = q[a] * e[a]
             offset += q[a] * e[a] * e[a]
-    # g_j = 2 sum_{k=0}^{Np-1-j} S_k' Q e_{k+j+1}
+    return offset
+
+
+@_jit
+def _nb_gradient(S, QE, Np, Nc, g):
+    """``g_j = 2 sum_{k=0}^{Np-1-j} S_k' Q e_{k+j+1}``."""
     for j in range(Nc):
         m = Np - j
         if m >= _BLAS_MIN_TERMS:
@@ -331,13 +338,12 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
                 for k in range(6 * m):
                     s += S[k, b] * QE[6 * j + k]
                 g[6 * j + b] = 2.0 * s
-    # bounds: velocity rows (cumulative sums), then increment rows
-    nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lb, ub)
-    for j in range(Nc):
-        for a in range(6):
-            lb[n_var + 6 * j + a] = -dbound[a]
-            ub[n_var + 6 * j + a] = dbound[a]
-    # finiteness (the trusted fast path of QPBuilder relies on it)
+
+
+@_jit
+def _nb_finite(offset, H, g, lb, ub, n_var):
+    """Whether ``H``, ``g`` and the offset are finite and ``lb``, ``ub`` free of NaN (the trusted
+    fast path of QPBuilder relies on it)."""
     acc = offset
     for i in range(n_var):
         acc += g[i]
@@ -346,4 +352,26 @@ def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc,
     for i in range(lb.shape[0]):
         if lb[i] != lb[i] or ub[i] != ub[i]:
             acc = math.nan
-    return offset, math.isfinite(acc)
+    return math.isfinite(acc)
+
+
+@_jit
+def nb_build(Ad, Bd, eta_e, u_prev, vd, q, r, vbound, dbound, bound_cmd, Np, Nc, S, QS, QE,
+             H, g, lb, ub):
+    """H, g, lb, ub (written in place) of the seed's QP for the discrete model (Ad, Bd).
+
+    ``S`` and ``QS`` (6 Np x 6) and ``QE`` (6 Np) are work arrays: the stacked
+    ``S_k``, ``Q S_k`` and ``Q e_i``. Returns (offset, whether H, g, offset are
+    finite and lb, ub free of NaN)."""
+    n_var = 6 * Nc
+    _nb_prediction(Ad, Bd, q, Np, S, QS)
+    _nb_hessian(S, QS, r, Np, Nc, H)
+    offset = _nb_free_response(Ad, Bd, eta_e, u_prev, q, Np, QE)
+    _nb_gradient(S, QE, Np, Nc, g)
+    # bounds: velocity rows (cumulative sums), then increment rows
+    nb_velocity_rows(u_prev, vd, vbound, dbound, bound_cmd, Nc, lb, ub)
+    for j in range(Nc):
+        for a in range(6):
+            lb[n_var + 6 * j + a] = -dbound[a]
+            ub[n_var + 6 * j + a] = dbound[a]
+    return offset, _nb_finite(offset, H, g, lb, ub, n_var)
