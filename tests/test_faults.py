@@ -629,3 +629,27 @@ def test_bench_horizon_and_bench_qp_on_a_system_survive_misbehaving_backends(sit
     table = pd.read_csv(out / "bench_qp_cartpole.csv")
     assert set(table.backend) == {"daqp", "faulty-segfault"}
     assert "- faulty-segfault: crashed" in (out / "bench_qp_cartpole.md").read_text()
+
+
+def test_a_ctrl_c_whose_keyboardinterrupt_is_swallowed_still_ends_a_benchmark():
+    """The benchmarks' loops check :class:`UserInterrupt` after every task: a Ctrl-C whose
+    KeyboardInterrupt some library code swallowed (or that was taken for a backend's own) is
+    raised again; without one, nothing is; a process that ignores SIGINT keeps ignoring it."""
+    from mpcbench.bench.supervised import UserInterrupt
+
+    with UserInterrupt() as ui:
+        ui.check()  # no Ctrl-C: nothing
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs here
+        except KeyboardInterrupt:
+            pass  # swallowed, as by a library
+        with pytest.raises(KeyboardInterrupt, match="interrupted by the user"):
+            ui.check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with UserInterrupt() as ui:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)

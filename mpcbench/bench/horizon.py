@@ -173,7 +173,7 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
 
     from mpcbench.backends.base import Kind
     from mpcbench.backends.registry import available_solvers, solver_class
-    from mpcbench.bench.supervised import new_pool
+    from mpcbench.bench.supervised import UserInterrupt, new_pool
     from mpcbench.study.executors import default_memory_limit, watched, worker_threads
 
     if backends is None:  # the native exact backends (the qpsolvers adapters repeat them)
@@ -192,14 +192,18 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
     threads.__enter__()
     # workers that ignore Ctrl-C (it is the command's: it ends them) and watch their memory
     pool, _ = new_pool(limit, workers=workers)
+    ui = UserInterrupt()
     try:
+        ui.__enter__()
+
         def submit(job):
             return pool.schedule(watched, args=(_config, *job, inputs, cap, system),
                                  timeout=cap + KILL_GRACE)
 
         pending = {submit(chain[0]): (key, 0) for key, chain in chains.items()}
         while pending:
-            finished, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+            finished, _ = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+            ui.check()  # the user's Ctrl-C, also where its KeyboardInterrupt was lost
             for fut in finished:
                 key, i = pending.pop(fut)
                 job = chains[key][i]
@@ -223,6 +227,7 @@ def bench_horizon(backends: Sequence[str] | None = None, *, horizons: Sequence[i
         pool.stop()  # a Ctrl-C: end the workers now; the rows given to progress stand
         raise
     finally:
+        ui.__exit__()
         pool.close()
         pool.join()
         threads.__exit__(None, None, None)

@@ -180,14 +180,16 @@ def _supervised(problems, names, settings, time_limit: float, keep,
                 memory: int | None = None) -> None:
     import concurrent.futures as cf
 
-    from mpcbench.bench.supervised import failure, new_pool
+    from mpcbench.bench.supervised import UserInterrupt, failure, new_pool
     from mpcbench.study.executors import default_memory_limit, watched
 
     first = problems[0][1]
     limit = 2 * time_limit + KILL_GRACE  # a fresh worker's warm-up solve, then the timed one
     memory = default_memory_limit(1) if memory is None else memory
     pool, _ = new_pool(memory)  # each solve under its own timeout, not the shared deadline
+    ui = UserInterrupt()
     try:
+        ui.__enter__()
         for name in names:
             for setting in settings:
                 lost = 0
@@ -200,7 +202,9 @@ def _supervised(problems, names, settings, time_limit: float, keep,
                     # the first solve of a worker also warms it up (untimed, outside the limit)
                     fut = pool.schedule(watched, args=(_solve_one, name, setting, time_limit,
                                                        pname, qp, first), timeout=limit)
-                    cf.wait([fut])  # a Ctrl-C here is the user's: it ends the benchmark
+                    while not cf.wait([fut], timeout=0.2)[0]:  # a Ctrl-C here is the
+                        ui.check()  # user's: it ends the benchmark
+                    ui.check()
                     exc = fut.exception()
                     if exc is None:
                         row, lost = fut.result(), 0
@@ -215,6 +219,7 @@ def _supervised(problems, names, settings, time_limit: float, keep,
         pool.stop()  # a Ctrl-C: end the worker now; the rows kept so far stand
         raise
     finally:
+        ui.__exit__()
         pool.close()
         pool.join()
 

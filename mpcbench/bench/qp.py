@@ -225,13 +225,16 @@ def _supervised(seq, names, warmup, include_raw, time_limit, keep, memory) -> No
     memory = default_memory_limit(1) if memory is None else memory
     pool, deadline = supervised.new_pool(memory, payload=seq)
     try:
-        for name in names:
-            fut = pool.schedule(watched, args=(_bench_backend, name, None, warmup, include_raw,
-                                               time_limit))
-            try:
-                keep(supervised.wait(fut, deadline, memory, first=WARM_UP_LIMIT))
-            except supervised.Lost as lost:
-                keep((_lost_rows(name, seq, lost.reason), None, None))
+        with supervised.UserInterrupt() as ui:
+            for name in names:
+                fut = pool.schedule(watched, args=(_bench_backend, name, None, warmup,
+                                                   include_raw, time_limit))
+                try:
+                    keep(supervised.wait(fut, deadline, memory, first=WARM_UP_LIMIT,
+                                         interrupt=ui))
+                except supervised.Lost as lost:
+                    ui.check()  # a KeyboardInterrupt taken for the backend's: the user's
+                    keep((_lost_rows(name, seq, lost.reason), None, None))
     except BaseException:
         pool.stop()  # a Ctrl-C: end the worker now; what finished stands
         raise

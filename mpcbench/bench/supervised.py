@@ -15,12 +15,56 @@ import concurrent.futures as cf
 import time
 from typing import Any
 
-__all__ = ["Lost", "allow", "failure", "new_pool", "payload", "wait"]
+__all__ = ["Lost", "UserInterrupt", "allow", "failure", "new_pool", "payload", "wait"]
 
 #: set in a supervised worker: the shared deadline (CLOCK_MONOTONIC, system-wide on Linux) and
 #: what the benchmark handed every worker once (a recorded QP sequence)
 _DEADLINE: Any = None
 _PAYLOAD: Any = None
+
+
+class UserInterrupt:
+    """The user's Ctrl-C during a supervised benchmark, told apart for certain from a
+    KeyboardInterrupt that a backend raised in its worker (which is that task's error).
+
+    While active (``with UserInterrupt() as ui``, in the main thread) SIGINT sets ``ui.seen``
+    before it raises KeyboardInterrupt. A benchmark loop calls :meth:`check` after every task:
+    should the KeyboardInterrupt have been lost on its way (raised inside library code that
+    swallowed it, or taken for a task's own), the check raises it again, so that Ctrl-C always
+    ends the benchmark (seen once without it: in a full test run on one loaded core, all three
+    interrupted benchmarks of the fault suite ran on after their Ctrl-C). A process that
+    ignores SIGINT (a background job) keeps ignoring it."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._old: Any = None
+
+    def _handler(self, signum, frame) -> None:
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def __enter__(self) -> UserInterrupt:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            old = signal.getsignal(signal.SIGINT)
+            if old is not signal.SIG_IGN:
+                self._old = old
+                signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if the user pressed Ctrl-C."""
+        if self.seen:
+            raise KeyboardInterrupt("interrupted by the user")
 
 
 class Lost(Exception):
@@ -86,12 +130,16 @@ def failure(exc: BaseException, memory: int | None, killed: str) -> tuple[str, b
     return f"error: {type(exc).__name__}: {exc}"[:160], False
 
 
-def wait(future, deadline, memory: int | None, first: float) -> Any:
+def wait(future, deadline, memory: int | None, first: float,
+         interrupt: UserInterrupt | None = None) -> Any:
     """The result of ``future`` (a task of :func:`new_pool`'s pool); the worker is ended once
     the shared deadline passes (``first`` s from now until the worker first moves it), and a
-    lost task raises :class:`Lost`. A Ctrl-C here is the user's: it propagates."""
+    lost task raises :class:`Lost`. A Ctrl-C here is the user's: it propagates (``interrupt``
+    makes sure of it)."""
     deadline.value = time.monotonic() + first
     while True:
+        if interrupt is not None:
+            interrupt.check()
         done, _ = cf.wait([future], timeout=0.2)
         if done:
             break
@@ -100,6 +148,8 @@ def wait(future, deadline, memory: int | None, first: float) -> Any:
             cf.wait([future], timeout=30)
             raise Lost("killed: no progress within its time limit (a solve did not return)",
                        True)
+    if interrupt is not None:
+        interrupt.check()
     exc = future.exception()
     if exc is None:
         return future.result()
