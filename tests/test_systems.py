@@ -313,3 +313,41 @@ def test_a_system_without_casadi_dynamics_has_no_nmpc():
         check_system_nmpc("nmpc-rti", {})
     with pytest.raises(ParameterError, match="no options for 'nmpc-ipopt' on a system"):
         check_system_nmpc("nmpc-ipopt", {"horizon": 10})
+
+
+# ------------------------------------------------------------------- the quadrotor
+def test_the_quadrotor_is_the_first_registered_system_with_rotorpy_as_its_plant():
+    from mpcbench.model.plant import rk4_step
+    from mpcbench.systems.quadrotor import ROTORPY, Quadrotor
+
+    q = get_system("quadrotor")
+    assert isinstance(q, Quadrotor) and q.own_simulator and (q.nx, q.nu) == (12, 4)
+    assert dict(q.plants) == {"rotorpy": ROTORPY}
+    assert ROTORPY.keys == {"aero", "motor_dynamics", "wind", "dt"}
+    # its plant over one outer period is ten of the rigid body's 1 ms RK4 steps, thrusts held
+    x0 = np.array([0.1, -0.2, 1.0, 0.05, -0.03, 0.2, 0.5, 0.1, -0.2, 0.1, 0.0, -0.1])
+    u = np.array([3.0, 3.6, 3.2, 3.4])
+    x = x0
+    for _ in range(10):
+        x = rk4_step(x, u, 1e-3, q.airframe)
+    np.testing.assert_array_equal(q.plant_step(x0, u, None), x)
+    hover = np.full(4, q.airframe.hover_thrust)
+    np.testing.assert_allclose(q.plant_step(np.zeros(12), hover, None), np.zeros(12), atol=1e-12)
+    lo, hi = q.input_bounds()
+    assert np.all(lo == q.airframe.thrust_min) and np.all(hi == q.airframe.thrust_max)
+    with pytest.raises(ParameterError, match="the quadrotor's MPC is the mpc-smc cascade"):
+        q.linear_ocp(0.0, np.zeros(12), None, 5)
+
+
+@pytest.mark.bad_input
+def test_a_bad_rotorpy_table_is_named_through_the_registered_plant():
+    from mpcbench.systems.quadrotor import ROTORPY
+
+    for plant, fragment in (({"aero": 1}, "aero: expected true or false"),
+                            ({"dt": -1.0}, "dt: expected a positive number"),
+                            ({"gravity": 9.0}, "gravity: expected 9.81"),
+                            ({"wind": 3}, "wind: expected a table")):
+        with pytest.raises(ParameterError, match=fragment):
+            ROTORPY.validate(plant, {"name": "none"})
+    with pytest.raises(ParameterError, match="disturbance: expected \"none\""):
+        ROTORPY.validate({}, {"name": "seed"})

@@ -75,9 +75,9 @@ def _timed(controller: str, backend: str, duration: float, dt: float, repeat: in
         if plant_model is None:
             return None
         from mpcbench.model.params import QuadrotorParams
-        from mpcbench.model.rotorpy_plant import RotorpyPlant
+        from mpcbench.systems.quadrotor import Quadrotor
 
-        return RotorpyPlant(QuadrotorParams())
+        return Quadrotor.plants[plant_model].build(QuadrotorParams(), {})
 
     t0 = time.perf_counter()
     ctrl, label, target = _controller(controller, backend, mpc, preset)
@@ -111,20 +111,24 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, control
     Reports the one-off compile time (numba, cached on disk after the first
     run), the best and median wall time of ``repeat`` runs and the real-time
     factor (simulated time / wall time; for a run that ended early, the time it flew, and the
-    wall times are scaled to the full duration). With ``plant = "rotorpy"`` the same closed loop
-    also flies on RotorPy's Multirotor (aerodynamics and motor dynamics on, no wind), in the same
-    run, and the ratio of the two real-time factors is shown. ``preset``: the cascade's preset.
+    wall times are scaled to the full duration). With ``plant`` a registered plant of the
+    quadrotor (``rotorpy``: RotorPy's Multirotor, aerodynamics and motor dynamics on, no wind)
+    the same closed loop also flies on it, in the same run, and the ratio of the two real-time
+    factors is shown. ``preset``: the cascade's preset.
     """
-    plants = ["mpcbench"] + (["rotorpy"] if plant == "rotorpy" else [])
+    from mpcbench.systems.quadrotor import Quadrotor
+
+    plants = ["mpcbench"] + ([plant] if plant != "mpcbench" else [])
     lines = []
     rtf = {}
     for name in plants:
         warm, best, med, status, label, target = _timed(controller, backend, duration, dt, repeat,
-                                                        plant_model=name == "rotorpy" or None,
+                                                        plant_model=None if name == "mpcbench"
+                                                        else name,
                                                         mpc=mpc, preset=preset)
         rtf[name] = duration / med
         where = "mpcbench's plant (compiled RK4)" if name == "mpcbench" else \
-            "RotorPy's Multirotor (Multirotor.step, RK45)"
+            Quadrotor.plants[name].description
         factor = (f"real-time factor: {duration / med:.1f}x (median), {duration / best:.1f}x "
                   f"(best)")
         lines += [
@@ -135,9 +139,9 @@ def bench_sim(duration: float = 60.0, dt: float = 1e-3, repeat: int = 3, control
             marked(f"{factor}; target >= {target:g}x", duration / med, target, at_most=False)
             if name == "mpcbench" else factor,
         ]
-    if "rotorpy" in rtf:
-        ratio = rtf["rotorpy"] / rtf["mpcbench"]
-        lines.append(f"RotorPy plant / mpcbench plant real-time factor: {ratio:.3f} "
+    for name in plants[1:]:
+        ratio = rtf[name] / rtf["mpcbench"]
+        lines.append(f"{name} plant / mpcbench plant real-time factor: {ratio:.3f} "
                      f"({1 / ratio:.0f} times slower)")
     return "\n".join(lines)
 

@@ -96,7 +96,9 @@ def add_parser(sub) -> None:
     b.add_argument("--controller", choices=["smc", "mpc-smc", "se3"], default="smc",
                    help="sim: standalone SMC (default), the tuned MPC-SMC cascade or the SE(3) "
                         "controller")
-    b.add_argument("--plant", choices=["mpcbench", "rotorpy"], default="mpcbench",
+    from mpcbench.systems.quadrotor import Quadrotor
+
+    b.add_argument("--plant", choices=["mpcbench", *Quadrotor.plants], default="mpcbench",
                    help="sim: mpcbench's plant alone (default), or RotorPy's Multirotor (with "
                         "aerodynamics and motor dynamics) beside mpcbench's plant in one run")
     b.add_argument("--backend", default=None,

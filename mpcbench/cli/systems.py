@@ -12,23 +12,24 @@ def cmd_systems(args) -> int:
     from mpcbench.systems.base import System
     from mpcbench.systems.registry import available_systems, system_class
 
-    quad = ", ".join(t.name for t in controller_types().values() if t.quadrotor)
-    rows: list[tuple] = [("quadrotor", 12, 4, "0.001 (inner), 0.01 (outer)", quad, "-",
-             "the seed's 6-DoF quadrotor (flown by its own simulator)")]
+    rows: list[tuple] = []
     for name in available_systems():
         try:
             cls = system_class(name)
         except Exception as exc:  # noqa: BLE001 - a broken plugin is listed as such
-            rows.append((name, "-", "-", "-", "-", "-", f"cannot be loaded: {exc}"))
+            rows.append((name, "-", "-", "-", "-", "-", "-", f"cannot be loaded: {exc}"))
             continue
         params = ", ".join(f"{k}={v!r}" for k, v in cls.parameters().items()) or "-"
-        types = ", ".join(t.name for t in controller_types().values()
-                          if t.system_build is not None
-                          and all(getattr(cls, m) is not getattr(System, m) for m in t.needs))
+        if cls.own_simulator:
+            types = ", ".join(t.name for t in controller_types().values() if t.quadrotor)
+        else:
+            types = ", ".join(t.name for t in controller_types().values()
+                              if t.system_build is not None
+                              and all(getattr(cls, m) is not getattr(System, m) for m in t.needs))
         rows.append((name, len(cls.state_names), len(cls.input_names), f"{cls.dt:g}", types,
-                     params, cls.description))
+                     params, ", ".join(cls.plants) or "-", cls.description))
     print(tabulate(rows, headers=["system", "states", "inputs", "period (s)", "controller types",
-                                  "parameters (defaults)", "description"]))
+                                  "parameters (defaults)", "other plants", "description"]))
     if args.sources:
         print()
         for name in available_systems():

@@ -49,9 +49,11 @@ def provenance(study: Study, workers: int, executor: str) -> dict[str, Any]:
     from mpcbench.study.schema import NO_BACKEND
 
     libs: dict[str, str | None] = {}
+    from mpcbench.systems.quadrotor import Quadrotor
+
     for dist in ("numpy", "scipy", "numba", "pandas", "casadi", "osqp", "clarabel", "proxsuite",
                  "qpsolvers", "daqp", "piqp", "quadprog", "mealpy", "dask", "distributed",
-                 "rotorpy"):
+                 *(p.distribution for p in Quadrotor.plants.values())):
         try:
             libs[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:

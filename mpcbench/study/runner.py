@@ -116,15 +116,14 @@ def _sensor_model(spec: RunSpec):
 
 
 def _plant_model(spec: RunSpec, plant):
-    """RotorPy's Multirotor for a scenario with ``plant.model = "rotorpy"``, else None."""
+    """The scenario's external plant (``plant.model``, a registered plant of the quadrotor),
+    built for the airframe ``plant``; None for mpcbench's own plant."""
     p = spec.scenario.plant
-    if p.get("model") != "rotorpy":
+    if "model" not in p:
         return None
-    from mpcbench.model.rotorpy_plant import RotorpyPlant
+    from mpcbench.systems.quadrotor import Quadrotor
 
-    return RotorpyPlant(plant, aero=p.get("aero", True), motor_dynamics=p.get("motor_dynamics",
-                                                                              True),
-                        wind=p.get("wind"))
+    return Quadrotor.plants[p["model"]].build(plant, p)
 
 
 def _simulate(spec: RunSpec, duration: float | None = None):

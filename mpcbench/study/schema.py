@@ -18,9 +18,9 @@ from typing import Any
 from mpcbench.errors import StudyError
 
 __all__ = ["BELIEF_KEYS", "CONTROLLER_KEYS", "NAME_MAX", "NAME_RULE", "NO_BACKEND", "NO_PRESET",
-           "QUADROTOR", "QUADROTOR_KEYS", "ROTORPY_KEYS", "RUN_ID_MAX", "SCENARIO_KEYS",
-           "STUDY_KEYS", "TABLE_KEYS", "TOP_KEYS", "ControllerGroup", "RunSpec", "Scenario",
-           "Study", "TableSpec", "flies", "is_safe_name", "run_id", "sweep_label"]
+           "QUADROTOR", "QUADROTOR_KEYS", "RUN_ID_MAX", "SCENARIO_KEYS", "STUDY_KEYS",
+           "TABLE_KEYS", "TOP_KEYS", "ControllerGroup", "RunSpec", "Scenario", "Study",
+           "TableSpec", "external_plant_keys", "flies", "is_safe_name", "run_id", "sweep_label"]
 
 #: the keys of each section of a study file (required ones in the second set)
 TOP_KEYS = ({"study", "controllers", "scenarios", "tables"},
@@ -37,9 +37,13 @@ QUADROTOR_KEYS = ("reference", "disturbance", "plant", "belief", "switching", "g
 QUADROTOR = QUADROTOR_SYSTEM = "quadrotor"
 TABLE_KEYS = ({"name", "title", "metrics", "scenarios", "baseline"}, {"name", "metrics"})
 BELIEF_KEYS: tuple[set[str], set[str]] = ({"mass", "inertia"}, set())
-#: the keys of a scenario's ``plant`` table beside the fields of ``QuadrotorParams``, with
-#: ``model = "rotorpy"`` (RotorPy's Multirotor, :mod:`mpcbench.model.rotorpy_plant`)
-ROTORPY_KEYS = {"model", "aero", "motor_dynamics", "wind", "dt"}
+def external_plant_keys() -> set[str]:
+    """The keys of a scenario's ``plant`` table beside the fields of ``QuadrotorParams``:
+    ``model`` and the keys of every registered plant of the quadrotor
+    (:attr:`mpcbench.systems.quadrotor.Quadrotor.plants`)."""
+    from mpcbench.systems.quadrotor import Quadrotor
+
+    return {"model"}.union(*(p.keys for p in Quadrotor.plants.values()))
 #: the preset and backend columns of a controller type without presets or backends
 NO_PRESET = NO_BACKEND = "-"
 
@@ -119,9 +123,10 @@ class Scenario:
 
     @property
     def airframe(self) -> dict:
-        """The ``plant`` table without the keys of an external plant model (``ROTORPY_KEYS``):
-        the fields of ``QuadrotorParams``."""
-        return {k: v for k, v in self.plant.items() if k not in ROTORPY_KEYS}
+        """The ``plant`` table without the keys of an external plant model
+        (:func:`external_plant_keys`): the fields of ``QuadrotorParams``."""
+        external = external_plant_keys()
+        return {k: v for k, v in self.plant.items() if k not in external}
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, ClassVar
 
@@ -31,6 +32,33 @@ from mpcbench.core.ocp import LinearOCP
 from mpcbench.errors import ParameterError
 
 __all__ = ["System", "SystemContractError", "check_system", "rk4"]
+
+
+@dataclass(frozen=True)
+class ExternalPlant:
+    """A plant a system can fly on besides its own model: a scenario's ``plant.model`` names it
+    (the quadrotor's ``rotorpy``, RotorPy's ``Multirotor``)."""
+
+    name: str
+    """What ``plant.model`` says."""
+    description: str
+    """One line."""
+    keys: frozenset[str]
+    """Its keys of a scenario's ``plant`` table (beside ``model`` and the airframe's fields)."""
+    distribution: str
+    """The library it needs (recorded in ``provenance.json``)."""
+    install: str
+    """What to run when the library is missing."""
+    validate: Callable[[dict, dict], None]
+    """``validate(plant, disturbance)``: ``ParameterError`` naming the key (relative to the plant
+    table, ``"wind: ..."``) on a bad table, before anything runs."""
+    build: Callable[..., Any]
+    """``build(airframe, plant)``: the plant object the system's simulator steps."""
+
+    def installed(self) -> bool:
+        import importlib.util
+
+        return importlib.util.find_spec(self.distribution) is not None
 
 
 class SystemContractError(ParameterError):
@@ -62,6 +90,12 @@ class System(abc.ABC):
     horizon: ClassVar[int] = 10
     #: whether the MPC model is the same at every step (an LTI system); False: it is relinearised
     time_invariant: ClassVar[bool] = True
+    #: whether the system is flown by a simulator of its own (the quadrotor: its controller
+    #: types ``smc``, ``mpc-smc``, ``nmpc``, ``se3``), not by mpcbench's loop of ``plant_step``
+    #: and ``linear_ocp``
+    own_simulator: ClassVar[bool] = False
+    #: the plants besides its own model a scenario can fly it on (``plant.model``)
+    plants: ClassVar[Mapping[str, ExternalPlant]] = MappingProxyType({})
     #: the states the common metric ``tracking_rmse`` measures (default: every state)
     tracked: ClassVar[tuple[str, ...]] = ()
     #: the system's own metrics: name -> one line (values from :meth:`own_metrics`)
@@ -193,6 +227,8 @@ def check_system(system: System) -> None:
                         f"got {nx} and {nu}")
     if not (np.isfinite(system.dt) and system.dt > 0):
         raise _bad(cls, f"dt must be a positive number, got {system.dt!r}")
+    if system.own_simulator:  # flown by its own simulator: the loop's methods are not used
+        return
     unknown = [n for n in system.tracked if n not in system.state_names]
     if unknown:
         raise _bad(cls, f"tracked names '{unknown[0]}', which is not one of its state_names")
