@@ -41,6 +41,10 @@ studies: $(STAMP)
 	done
 	$(BIN)/mpcbench frontier results/budgets > /dev/null
 	$(BIN)/mpcbench bench-horizon --quiet --out results/horizon/open-loop > /dev/null
+	for s in masses afti16 cartpole; do \
+		$(BIN)/mpcbench bench-horizon --system $$s --horizons 5,10,20,50,100,200 --steps 30 \
+			--quiet --out results/horizon/system-$$s > /dev/null || exit 1; \
+	done
 	$(MAKE) qpsets
 
 # The exported closed-loop QP set (62 seed QPs along the tuned cascade's flight; the files stay out

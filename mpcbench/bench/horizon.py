@@ -294,27 +294,35 @@ def crossovers(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
+def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "",
+                 period: float = 0.01) -> Path:
     """Log-log median step time (build + solve) against N_p: one panel per (N_c mode,
-    formulation), so that no axes carries more than one line per backend (at most ten), and in
-    each the fastest backend at every horizon marked by a thick grey line beneath."""
+    formulation) the sweep has, so that no axes carries more than one line per backend (at most
+    ten), and in each the fastest backend at every horizon among the configurations with no
+    failed step marked by a thick grey line beneath; a configuration with failed steps is drawn
+    as an open marker (a backend that fails fast is not fast), one stopped at the budget as x.
+    ``period``: the controller's (s), drawn as the deadline."""
     import pandas as pd
 
     from mpcbench.study.figures import pyplot, save
 
     plt = pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(12, 9), sharex=True, sharey=True, squeeze=False)
+    modes = [nc for nc in NC_MODES if (df["nc"].astype(str) == nc).any()] or list(NC_MODES)
+    fig, axes = plt.subplots(len(modes), 2, figsize=(12, 4.5 * len(modes)), sharex=True,
+                             sharey=True, squeeze=False)
     backends = sorted(df["backend"].unique())
     colours = {b: plt.get_cmap("tab10")(i % 10) for i, b in enumerate(backends)}
-    for row, nc in enumerate(NC_MODES):
+    failures = df["failures"] if "failures" in df else pd.Series(0.0, index=df.index)
+    for row, nc in enumerate(modes):
         for col, form in enumerate(FORMULATIONS):
             ax = axes[row, col]
-            panel = df[(df.nc == nc) & (df.formulation == form)]
+            sel = (df.nc.astype(str) == nc) & (df.formulation == form)
+            panel, failed = df[sel], failures[sel].fillna(0) > 0
             times = panel["step_median_us"].astype(float) if "step_median_us" in panel \
                 else pd.Series(dtype=float)
             done = panel[np.isfinite(times)]
-            ok = done[done.status == "ok"] if len(done) else done
-            if len(ok):  # the fastest finished backend per horizon
+            ok = panel[np.isfinite(times) & (panel.status == "ok") & ~failed]
+            if len(ok):  # the fastest finished backend per horizon, every step usable
                 best = ok.loc[ok.groupby("Np")["step_median_us"].idxmin()].sort_values("Np")
                 ax.plot(best["Np"], best["step_median_us"], "-", color="grey", lw=6,
                         alpha=0.3, label="fastest per horizon", zorder=0)
@@ -322,11 +330,15 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
                 g = g.sort_values("Np")
                 part = g[(g.status != "ok") & g["step_median_us"].notna()] \
                     if "step_median_us" in g else g.iloc[:0]
+                bad = g[failed[g.index]] if "step_median_us" in g else g.iloc[:0]
                 ax.plot(g["Np"], g.get("step_median_us"), "-", color=colours[b], marker="o",
                         ms=3, label=b)
                 ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
-            ax.axhline(1e4, color="grey", lw=0.8, ls=":")
-            ax.text(df["Np"].min(), 1.1e4, "Ts = 10 ms", fontsize=8, color="grey")
+                ax.plot(bad["Np"], bad["step_median_us"], "o", color=colours[b], ms=7,
+                        mfc="white")
+            ax.axhline(period * 1e6, color="grey", lw=0.8, ls=":")
+            ax.text(df["Np"].min(), 1.1e6 * period, f"Ts = {period * 1e3:g} ms", fontsize=8,
+                    color="grey")
             if not len(done):  # nothing finished here: axes a log scale can take, and say so
                 ax.set_xlim(0.8 * df["Np"].min(), 1.25 * df["Np"].max())
                 ax.set_ylim(1e1, 1e6)
@@ -336,13 +348,14 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "") -> Path:
             ax.set_yscale("log")
             ax.set_title(f"{'N_c = 5' if nc == '5' else 'N_c = N_p'}, {form}", fontsize=10)
             ax.grid(True, which="both", alpha=0.3)
-            if row == 1:
+            if row == len(modes) - 1:
                 ax.set_xlabel("prediction horizon N_p")
             if col == 0:
                 ax.set_ylabel("median MPC step (build + solve), us")
             if len(panel):
                 ax.legend(fontsize=6.5, ncol=2, loc="upper left")
-    fig.suptitle(title or "Horizon scaling (x: stopped at the time budget)")
+    fig.suptitle(title or "Horizon scaling (x: stopped at the time budget; open: some steps "
+                          "failed)")
     return save(fig, path)
 
 
@@ -365,7 +378,10 @@ def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *,
         per_stage = marked(f"Sparse build per stage: {per:.2f} us at N_p = {int(big.Np.max())} "
                            f"(median over backends and N_c; target <= 5 us).", per, 5.0)
     best = []
-    ok = df[df.get("status", pd.Series(dtype=str)) == "ok"] if "status" in df else df.iloc[:0]
+    # a configuration ranks only if it finished and every step's answer was usable (a backend
+    # that fails fast is not fast: on the AFTI-16's condensed QP at N_p = 200 every answer fails)
+    ok = df[(df["status"] == "ok") & (df["failures"].fillna(1) == 0)] \
+        if {"status", "failures"} <= set(df.columns) else df.iloc[:0]
     for (nc, Np), g in ok.groupby(["nc", "Np"], sort=True):
         r = g.loc[g["step_median_us"].idxmin()]
         best.append({"nc": nc, "Np": Np, "fastest": f"{r.backend} ({r.formulation})",
@@ -379,6 +395,7 @@ def format_horizon(df: pd.DataFrame, fits: pd.DataFrame, cross: pd.DataFrame, *,
                       floatfmt=".2f"), "",
              per_stage, "",
              "## The fastest backend and formulation per horizon", "",
+             "Among the configurations that finished with no failed step.", "",
              tabulate(pd.DataFrame(best), headers="keys", tablefmt="github", showindex=False,
                       floatfmt=".4g"), "",
              "## Condensed/sparse crossover", "",

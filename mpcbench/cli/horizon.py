@@ -84,7 +84,15 @@ def cmd_bench_horizon(args) -> int:
         write_table(df, out / "horizon.csv")
         write_table(fits, out / "horizon_fit.csv")
         (out / "horizon.md").write_text(text)
-        plot_horizon(df, out / "horizon.png")
+        period = 0.01
+        if args.system is not None:
+            from mpcbench.systems.registry import system_class
+
+            period = float(system_class(args.system).dt)
+        plot_horizon(df, out / "horizon.png", period=period,
+                     title="" if args.system is None else
+                     f"Horizon scaling, {args.system} (x: stopped at the time budget; open: "
+                     f"some steps failed)")
         print(f"wrote {out}/horizon.csv, horizon_fit.csv, horizon.md, horizon.png")
     return 0
 
