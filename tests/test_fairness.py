@@ -197,11 +197,12 @@ def test_the_deadline_mode_stops_within_the_limit(name):
         results.append(r)
         if wall - cpu < 5e-4:
             undisturbed.append(r)
-    for r in results:
+    for r in results:  # a solve descheduled before its first generation may make none
         assert r.status is Status.TIME_LIMIT and r.ok
-        assert 0 < r.iterations < backend.options.iterations
+        assert 0 <= r.iterations < backend.options.iterations
         assert r.evaluations == backend.options.evaluations_for(r.iterations)
     assert undisturbed, "no solve kept the CPU in 1000 (4 s)"
+    assert all(r.iterations > 0 for r in undisturbed)
     # stops at the limit, not long before nor after it: within three of its own iterations
     best = min(undisturbed, key=lambda r: r.wall_time)
     per_iteration = best.wall_time / best.iterations
