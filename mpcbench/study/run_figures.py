@@ -132,8 +132,9 @@ def _solve_time_figure(traces, period: float, path: Path, scenario: str) -> None
                showfliers=False)
     ax.set_yticks(range(1, len(st) + 1), [n for n, _ in st], fontsize=7)
     ax.set_xscale("log")
-    ax.set_xlabel(f"solve time per MPC step (ms; steps sampled at {TRACE_RATE:g} Hz), box "
-                  f"25-75 %, whiskers 5-95 %")
+    sampled = "every step" if period >= 1.0 / TRACE_RATE else \
+        f"steps sampled at {TRACE_RATE:g} Hz"
+    ax.set_xlabel(f"solve time per MPC step (ms; {sampled}), box 25-75 %, whiskers 5-95 %")
     ax.axvline(period * 1e3, color="r", lw=0.8, ls=":")
     ax.set_title(f"solve time, {scenario} (red: Ts = {period * 1e3:g} ms)")
     save(fig, path)
