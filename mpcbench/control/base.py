@@ -18,11 +18,45 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from mpcbench.backends.base import SolveResult
+    from mpcbench.backends.base import Backend, SolveResult
     from mpcbench.model.references import Reference
     from mpcbench.model.smc import SMC
 
-__all__ = ["Command", "Controller"]
+__all__ = ["Command", "Controller", "exact_scorer", "resolve_backend"]
+
+
+def resolve_backend(backend: Backend | str, backend_options: dict[str, Any] | None) -> Backend:
+    """``backend`` as a Backend instance: a registered name built with ``backend_options``, or
+    an instance as given (``ParameterError`` if options come with an instance, or ``backend`` is
+    neither)."""
+    from mpcbench.backends.base import Backend
+    from mpcbench.backends.registry import get_solver
+    from mpcbench.errors import ParameterError
+
+    if isinstance(backend, str):
+        backend = get_solver(backend, **(backend_options or {}))
+    elif backend_options:
+        raise ParameterError("backend_options are only used when backend is given by name")
+    if not isinstance(backend, Backend):
+        raise ParameterError(f"backend must be a Backend instance or a registered name, got "
+                             f"{backend!r}")
+    return backend
+
+
+def exact_scorer(score_against: str | None) -> Backend | None:
+    """The exact QP backend named by ``score_against`` that scores a controller's answers (None
+    for None; ``ParameterError`` for a backend of another kind)."""
+    if score_against is None:
+        return None
+    from mpcbench.backends.base import Kind
+    from mpcbench.backends.registry import get_solver
+    from mpcbench.errors import ParameterError
+
+    ref = get_solver(score_against)
+    if ref.kind is not Kind.EXACT_QP:
+        raise ParameterError(f"score_against must name an exact QP backend, got "
+                             f"'{score_against}' ({ref.kind.value})")
+    return ref
 
 
 @dataclass

@@ -63,8 +63,7 @@ from typing import Any
 import numpy as np
 
 from mpcbench.backends.base import Backend, Kind
-from mpcbench.backends.registry import get_solver
-from mpcbench.control.base import Command, Controller
+from mpcbench.control.base import Command, Controller, exact_scorer, resolve_backend
 from mpcbench.control.mpc.builder import QPBuilder
 from mpcbench.control.mpc.operating import _pose_error, _ReferenceCache, operating_point
 from mpcbench.control.mpc.settings import MPCSettings
@@ -172,13 +171,7 @@ class MPCSMC(Controller):
                  warm_start: bool = True, coordinates: str = "as-posed",
                  formulation: str = "condensed", validate_qp: bool = False,
                  name: str | None = None) -> None:
-        if isinstance(backend, str):
-            backend = get_solver(backend, **(backend_options or {}))
-        elif backend_options:
-            raise ParameterError("backend_options are only used when backend is given by name")
-        if not isinstance(backend, Backend):
-            raise ParameterError(f"backend must be a Backend instance or a registered name, got "
-                                 f"{backend!r}")
+        backend = resolve_backend(backend, backend_options)
         self.backend = backend
         self.settings = settings or MPCSettings.tuned()
         if not isinstance(self.settings, MPCSettings):
@@ -190,13 +183,7 @@ class MPCSMC(Controller):
         self.builder = QPBuilder(self.settings, validate=validate_qp, formulation=formulation)
         self.formulation = formulation
         check_formulation(formulation, backend.name, backend.kind, coordinates)
-        self.reference_backend: Backend | None = None
-        if score_against is not None:
-            ref = get_solver(score_against)
-            if ref.kind is not Kind.EXACT_QP:
-                raise ParameterError(f"score_against must name an exact QP backend, got "
-                                     f"'{score_against}' ({ref.kind.value})")
-            self.reference_backend = ref
+        self.reference_backend: Backend | None = exact_scorer(score_against)
         self.score_against = score_against
         self.warm_start = bool(warm_start)
         if coordinates not in COORDINATES:

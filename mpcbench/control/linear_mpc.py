@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from mpcbench.backends.base import Backend, Kind
-from mpcbench.backends.registry import get_solver, solver_class
+from mpcbench.backends.registry import solver_class
+from mpcbench.control.base import exact_scorer, resolve_backend
 from mpcbench.core.ocp import FORMULATIONS, Poser
 from mpcbench.core.qp import VIOLATION_TOL
 from mpcbench.core.scoring import score
@@ -56,13 +57,7 @@ class LinearMPC:
                  formulation: str = "condensed", horizon: int | None = None,
                  warm_start: bool = True, backend_options: dict[str, Any] | None = None,
                  score_against: str | None = None) -> None:
-        if isinstance(backend, str):
-            backend = get_solver(backend, **(backend_options or {}))
-        elif backend_options:
-            raise ParameterError("backend_options are only used when backend is given by name")
-        if not isinstance(backend, Backend):
-            raise ParameterError(f"backend must be a Backend instance or a registered name, got "
-                                 f"{backend!r}")
+        backend = resolve_backend(backend, backend_options)
         if backend.kind not in (Kind.EXACT_QP, Kind.METAHEURISTIC, Kind.BASELINE):
             raise ParameterError(f"backend '{backend.name}' ({backend.kind.value}) does not solve "
                                  f"QPs; the linear MPC takes QP backends")
@@ -82,13 +77,7 @@ class LinearMPC:
         self.warm_start = bool(warm_start)
         self.period = float(system.dt)
         self.poser = Poser(formulation)
-        self.reference_backend: Backend | None = None
-        if score_against is not None:
-            ref = get_solver(score_against)
-            if ref.kind is not Kind.EXACT_QP:
-                raise ParameterError(f"score_against must name an exact QP backend, got "
-                                     f"'{score_against}' ({ref.kind.value})")
-            self.reference_backend = ref
+        self.reference_backend: Backend | None = exact_scorer(score_against)
         self.score_against = score_against
         self.name = f"linear-mpc:{backend.name}"
         self._exact = backend.kind is Kind.EXACT_QP
