@@ -49,3 +49,37 @@ def without_figures(args) -> list[str]:
     draw them)."""
     args = [str(a) for a in args]
     return [*args, "--no-figures"] if args[:1] and args[0] in _DRAWING else args
+
+
+def install_into_site(tmp_path_factory, package, name: str):
+    """``package`` (a folder with a ``pyproject.toml``) installed with pip, without its
+    dependencies (they are mpcbench's), into a fresh folder that a subprocess puts on its path,
+    as site-packages would be; built from a copy named ``name`` (a build leaves files behind).
+    The plugin tests' (backends, systems) and the fault suite's way to install a package."""
+    import shutil
+    import sys
+
+    site = tmp_path_factory.mktemp("site")
+    source = tmp_path_factory.mktemp("source") / name
+    shutil.copytree(package, source,
+                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
+    done = subprocess_run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                           "--target", str(site), str(source)], timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return site
+
+
+def cli_in_site(site, *args: str, cwd):
+    """``mpcbench *args`` in a fresh interpreter with ``site`` on its path (an installed
+    plugin's entry points visible to it and to the workers it spawns)."""
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    return subprocess_run([sys.executable, "-m", "mpcbench.cli", *args], cwd=cwd, env=env,
+                          timeout=900)
+
+
+def subprocess_run(argv, **kwargs):
+    import subprocess
+
+    return subprocess.run(argv, capture_output=True, text=True, **kwargs)

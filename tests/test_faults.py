@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import shutil
 import signal
 import subprocess
 import sys
@@ -25,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
-from conftest import without_figures
+from conftest import install_into_site, without_figures
 
 from mpcbench.simulation.metrics import timing_metrics
 
@@ -40,15 +39,7 @@ pytestmark = pytest.mark.fault
 def site(tmp_path_factory) -> Path:
     """The faulty backends installed (without dependencies: they are mpcbench's) into a folder
     that every subprocess puts on its path, as site-packages would be."""
-    target = tmp_path_factory.mktemp("site")
-    source = tmp_path_factory.mktemp("source") / "mpcbench-faulty"
-    shutil.copytree(PLUGIN, source,
-                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
-    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
-                           "--target", str(target), str(source)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return target
+    return install_into_site(tmp_path_factory, PLUGIN, "mpcbench-faulty")
 
 
 def _env(site: Path | None, **extra: str) -> dict[str, str]:

@@ -3,15 +3,12 @@ listed with its own package and version and flies in a study beside daqp."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import cli_in_site, install_into_site
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "docs" / "plugin_example"
@@ -19,28 +16,12 @@ EXAMPLE = ROOT / "docs" / "plugin_example"
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory) -> Path:
-    """The example package installed (without dependencies: they are mpcbench's) into a folder
-    that a subprocess puts on its path, as site-packages would be."""
-    site = tmp_path_factory.mktemp("site")
-    # built from a copy: the build leaves files behind
-    source = tmp_path_factory.mktemp("source") / "mpcbench-slsqp"
-    shutil.copytree(EXAMPLE, source,
-                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
-    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
-                           "--target", str(site), str(source)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return site
-
-
-def _mpcbench(site: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(site)}
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=900)
+    """The example package installed into a folder a subprocess puts on its path."""
+    return install_into_site(tmp_path_factory, EXAMPLE, "mpcbench-slsqp")
 
 
 def test_the_installed_plugin_is_listed_with_its_own_package(plugin_site, tmp_path):
-    r = _mpcbench(plugin_site, "solvers", cwd=tmp_path)
+    r = cli_in_site(plugin_site, "solvers", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     line = next(x for x in r.stdout.splitlines() if x.startswith("slsqp "))
     assert "mpcbench-slsqp 0.1.0" in line and "exact QP" in line
@@ -70,7 +51,7 @@ def test_the_installed_plugin_flies_in_a_study_beside_daqp(plugin_site, tmp_path
         metrics = ["rmse_x", "solver_failures", "solve_time_median"]
     """))
     out = tmp_path / "out"
-    r = _mpcbench(plugin_site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
+    r = cli_in_site(plugin_site, "run", str(study), "--workers", "2", "--quiet", "--out", str(out),
                   cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     runs = pd.read_csv(out / "runs.csv").set_index("backend")

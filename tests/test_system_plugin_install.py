@@ -4,15 +4,12 @@ beside a shipped system."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import cli_in_site, install_into_site
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "docs" / "system_example"
@@ -20,25 +17,12 @@ EXAMPLE = ROOT / "docs" / "system_example"
 
 @pytest.fixture(scope="module")
 def system_site(tmp_path_factory) -> Path:
-    site = tmp_path_factory.mktemp("site")
-    source = tmp_path_factory.mktemp("source") / "mpcbench-thermal"
-    shutil.copytree(EXAMPLE, source,
-                    ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
-    done = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
-                           "--target", str(site), str(source)],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return site
-
-
-def _mpcbench(site: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(site)}
-    return subprocess.run([sys.executable, "-m", "mpcbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=900)
+    """The example package installed into a folder a subprocess puts on its path."""
+    return install_into_site(tmp_path_factory, EXAMPLE, "mpcbench-thermal")
 
 
 def test_the_installed_system_is_listed(system_site, tmp_path):
-    r = _mpcbench(system_site, "systems", cwd=tmp_path)
+    r = cli_in_site(system_site, "systems", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     line = next(x for x in r.stdout.splitlines() if x.startswith("thermal "))
     assert "linear-mpc" in line and "capacity=3000000.0" in line
@@ -74,7 +58,7 @@ def test_the_installed_system_flies_in_a_study_beside_a_shipped_one(system_site,
         metrics = ["tracking_rmse", "energy_kwh", "comfort_violation_max", "solver_failures"]
     """))
     out = tmp_path / "out"
-    r = _mpcbench(system_site, "run", str(study), "--workers", "2", "--quiet", "--no-figures",
+    r = cli_in_site(system_site, "run", str(study), "--workers", "2", "--quiet", "--no-figures",
                   "--out", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     runs = pd.read_csv(out / "runs.csv").set_index(["backend", "scenario"])
