@@ -9,8 +9,7 @@ def cmd_systems(args) -> int:
     from tabulate import tabulate
 
     from mpcbench.control.registry import controller_types
-    from mpcbench.systems.base import System
-    from mpcbench.systems.registry import available_systems, system_class
+    from mpcbench.systems.registry import available_systems, flies, system_class
 
     rows: list[tuple] = []
     for name in available_systems():
@@ -20,12 +19,7 @@ def cmd_systems(args) -> int:
             rows.append((name, "-", "-", "-", "-", "-", "-", f"cannot be loaded: {exc}"))
             continue
         params = ", ".join(f"{k}={v!r}" for k, v in cls.parameters().items()) or "-"
-        if cls.own_simulator:
-            types = ", ".join(t.name for t in controller_types().values() if t.quadrotor)
-        else:
-            types = ", ".join(t.name for t in controller_types().values()
-                              if t.system_build is not None
-                              and all(getattr(cls, m) is not getattr(System, m) for m in t.needs))
+        types = ", ".join(t.name for t in controller_types().values() if flies(t, cls))
         rows.append((name, len(cls.state_names), len(cls.input_names), f"{cls.dt:g}", types,
                      params, ", ".join(cls.plants) or "-", cls.description))
     print(tabulate(rows, headers=["system", "states", "inputs", "period (s)", "controller types",

@@ -155,15 +155,12 @@ def flies(controller: str, scenario: Scenario) -> bool:
     from mpcbench.control.registry import controller_type
 
     ct = controller_type(controller)
-    if scenario.quadrotor:
+    if scenario.quadrotor:  # the common case, without a registry lookup per run
         return ct.quadrotor
-    if ct.system_build is None:
-        return False
-    from mpcbench.systems.base import System
+    from mpcbench.systems.registry import flies as system_flies
     from mpcbench.systems.registry import system_class
 
-    cls = system_class(scenario.system)
-    return all(getattr(cls, m) is not getattr(System, m) for m in ct.needs)
+    return system_flies(ct, system_class(scenario.system))
 
 
 def sweep_label(backend: str, point: dict[str, Any]) -> str:

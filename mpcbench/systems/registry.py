@@ -16,8 +16,8 @@ from typing import Any
 from mpcbench.errors import ParameterError
 from mpcbench.systems.base import System, SystemContractError, check_system
 
-__all__ = ["ENTRY_POINT_GROUP", "available_systems", "get_system", "register", "system_class",
-           "unregister"]
+__all__ = ["ENTRY_POINT_GROUP", "available_systems", "flies", "get_system", "register",
+           "system_class", "unregister"]
 
 ENTRY_POINT_GROUP = "mpcbench.systems"
 
@@ -90,3 +90,15 @@ def get_system(name: str, **params: Any) -> System:
         raise SystemContractError(f"system class {cls.__name__}: {type(exc).__name__} while "
                                   f"checking it: {exc}") from None
     return system
+
+
+def flies(ctype, cls: type[System]) -> bool:
+    """Whether the controller type ``ctype`` (a :class:`~mpcbench.control.registry.ControllerType`)
+    flies the system class ``cls``: a system with its own simulator (the quadrotor) is flown by
+    the types of that simulator (``ctype.quadrotor``), every other one by the types that build
+    a controller for a system (``ctype.system_build``) when it implements what they need
+    (``ctype.needs``)."""
+    if cls.own_simulator:
+        return bool(ctype.quadrotor)
+    return ctype.system_build is not None and all(
+        getattr(cls, m) is not getattr(System, m) for m in ctype.needs)
