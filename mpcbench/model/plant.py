@@ -38,12 +38,13 @@ from mpcbench.model.params import (
     P_IINV,
     P_KAPPA,
     P_MASS,
+    P_TAU,
     QuadrotorParams,
     nb_rotor_torques,
 )
 
 __all__ = ["N_DIST", "N_STATE", "X_ATT", "X_POS", "X_RATES", "X_VEL", "Quadrotor", "mix",
-           "nb_derivative", "nb_rk4", "rk4_step", "state_derivative", "unmix"]
+           "nb_derivative", "nb_rk4", "nb_step", "rk4_step", "state_derivative", "unmix"]
 
 #: state layout: x, y, z (m, inertial) | phi, theta, psi (rad, ZYX Euler) |
 #: vx, vy, vz (m/s, body frame, X' = T v) | p, q, r (rad/s, body rates)
@@ -119,6 +120,26 @@ def nb_rk4(x, F, d0, dh, d1, dt, p, out):
     nb_derivative(xt, F, d1, p, k4)
     for i in range(n):
         out[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+def nb_step(pp, Fact, x, Fc, dist, k, dt, xn, Fm):
+    """One plant step at inner step ``k`` (the simulator's compiled loop): the rotors' first-order
+    motor lag (acting thrusts ``Fact``, integrated exactly; ``Fm`` gets the mean thrust over the
+    step, which RK4 holds), then :func:`nb_rk4` under the disturbance rows ``2k``, ``2k + 1``,
+    ``2k + 2`` of ``dist`` (samples at ``t``, ``t + dt/2``, ``t + dt``)."""
+    tau_m = pp[P_TAU]
+    if tau_m > 0:
+        lag = math.exp(-dt / tau_m)
+        avg = tau_m / dt * (1.0 - lag)
+        for i in range(4):
+            Fm[i] = Fc[i] + (Fact[i] - Fc[i]) * avg
+            Fact[i] = Fc[i] + (Fact[i] - Fc[i]) * lag
+    else:
+        for i in range(4):
+            Fm[i] = Fc[i]
+            Fact[i] = Fc[i]
+    nb_rk4(x, Fm, dist[2 * k], dist[2 * k + 1], dist[2 * k + 2], dt, pp, xn)
 
 
 # ----------------------------------------------------------------- Python API

@@ -1,8 +1,7 @@
-"""The named buffers of a quadrotor flight (:func:`mpcbench.simulation.simulate.simulate`): what
-the inner loop and the plant write at every inner step (:class:`InnerLog`), what the controller
-gave at every outer step (:class:`OuterLog`), and the sensors' and estimator's state
-(:class:`SensorBuffers`). The compiled kernels take their arrays positionally; every Python
-function passes the buffers by name."""
+"""What the controller gave at every outer step of a quadrotor flight
+(:func:`mpcbench.simulation.simulate.simulate`): :class:`OuterLog`, and why a step's solve failed.
+What the inner loop and the plant write at every inner step is the compiled loop's
+(:class:`mpcbench.simulation.loop.Log`)."""
 
 from __future__ import annotations
 
@@ -11,9 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpcbench.core.qp import VIOLATION_TOL
-from mpcbench.model.plant import N_STATE
 
-__all__ = ["MAX_FAILURE_MESSAGES", "InnerLog", "OuterLog", "SensorBuffers", "failure_message"]
+__all__ = ["MAX_FAILURE_MESSAGES", "OuterLog", "failure_message"]
 
 #: distinct failure messages a run keeps (:attr:`SimLog.failure_messages`)
 MAX_FAILURE_MESSAGES = 5
@@ -33,24 +31,6 @@ def failure_message(solve, info: dict) -> str | None:
         extras = solve.extras or {}
         msg = extras.get("error") or extras.get("raw_status") or solve.status.value
     return " ".join(str(msg).split())[:300]
-
-
-@dataclass
-class InnerLog:
-    """Per inner step: the state (``n + 1`` rows, the first the initial state), the commanded
-    and the acting rotor thrusts, the attitude the inner loop asked for (``n`` rows)."""
-
-    state: np.ndarray
-    thrust_cmd: np.ndarray
-    thrust: np.ndarray
-    attitude_cmd: np.ndarray
-
-    @classmethod
-    def empty(cls, n_inner: int, x0: np.ndarray) -> InnerLog:
-        log = cls(np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner, 4), np.nan),
-                  np.full((n_inner, 4), np.nan), np.full((n_inner, 3), np.nan))
-        log.state[0] = x0
-        return log
 
 
 @dataclass
@@ -94,17 +74,3 @@ class OuterLog:
             if arr is None:
                 arr = self.info[key] = np.full(n, np.nan)
             arr[k] = val
-
-
-@dataclass
-class SensorBuffers:
-    """The sensor model's parameters and noise, the estimator's state and output (``est``) and
-    their logs; empty arrays without a sensor model (the kernel then uses the true state)."""
-
-    sp: np.ndarray
-    noise: np.ndarray
-    ks: np.ndarray
-    est: np.ndarray
-    ulog: np.ndarray
-    elog: np.ndarray
-    plog: np.ndarray

@@ -2,8 +2,10 @@
 
 Multi-rate: the controller's ``step`` runs every ``controller.period`` (the
 seed's Ts = 0.01 s); the inner loop (SMC) and the plant (RK4) run every
-``dt`` (1 ms by default) inside one compiled kernel per outer period. The
-disturbance is sampled once, up front, on the integrator's half-step grid.
+``dt`` (1 ms by default), one call of the compiled loop
+(:func:`mpcbench.simulation.loop.run_steps`) per outer period, on mpcbench's plant or on an
+external one stepped in Python (RotorPy's). The disturbance is sampled once, up front, on the
+integrator's half-step grid.
 
 Divergence (non-finite state, roll or pitch beyond a limit, position error
 beyond a limit) ends the run with status ``diverged`` and its time; a
@@ -16,18 +18,18 @@ from __future__ import annotations
 import enum
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
 from mpcbench.control.base import Controller
 from mpcbench.errors import ParameterError
 from mpcbench.model.disturbances import Disturbance, NoDisturbance
-from mpcbench.model.params import P_FMAX, P_FMIN, P_G, P_MASS, P_TAU, QuadrotorParams
-from mpcbench.model.plant import N_STATE, nb_rk4
+from mpcbench.model.params import P_FMAX, P_FMIN, P_G, P_MASS, QuadrotorParams
+from mpcbench.model.plant import N_STATE
 from mpcbench.model.references import Reference, RefSample
-from mpcbench.model.sensors import KS_COV, SensorModel, nb_accel_input, nb_observe
+from mpcbench.model.sensors import KS_COV, SensorModel, nb_observe
 from mpcbench.model.smc import (
     C_MODE,
     C_THRUST,
@@ -36,14 +38,20 @@ from mpcbench.model.smc import (
     MODE_THRUST,
     S_ATT,
     SMC_STATE_LEN,
-    nb_smc,
     pack_command,
 )
-from mpcbench.simulation.flight_log import (
-    MAX_FAILURE_MESSAGES,
-    InnerLog,
-    OuterLog,
-    SensorBuffers,
+from mpcbench.simulation.flight_log import MAX_FAILURE_MESSAGES, OuterLog
+from mpcbench.simulation.loop import (
+    LAW_SMC,
+    PLANT_PYTHON,
+    PLANT_QUADROTOR,
+    Inner,
+    Log,
+    Plant,
+    Sensing,
+    bind,
+    no_sensing,
+    python_step,
 )
 
 __all__ = ["MAX_FAILURE_MESSAGES", "DivergenceLimits", "ExitStatus", "SimLog", "simulate"]
@@ -134,76 +142,6 @@ class SimLog:
         return self.state[:, :3] - self.reference.pos
 
 
-# kept (C901): the quadrotor's compiled inner loop and plant, one branch per feature (thrust
-# mode, sensors, motor lag, divergence); it and its twin in external.py are to become one loop
-# for every system (the Python side already passes named buffers: flight_log.py)
-@nb.njit(cache=True, nogil=True)
-def _nb_run(x, cs, Fact, cmd, k0, n_sub, dt, dist, pp, pb, gains, max_tilt, xlog, Fclog, Falog,  # noqa: C901
-            attlog, sp, noise, ks, est, ulog, elog, plog):
-    """Run n_sub inner steps from global inner index k0; log rows k0+1..k0+n_sub.
-    Returns the number of steps completed (< n_sub if the state diverged). With sensors
-    (``sp`` non-empty) the SMC runs on the estimate ``est`` of step k, and the estimate of
-    step k+1 is made after the plant step."""
-    sensing = sp.shape[0] > 0
-    Fc = np.empty(4)
-    Fm = np.empty(4)
-    xn = np.empty(x.shape[0])
-    tau_m = pp[P_TAU]
-    lag = math.exp(-dt / tau_m) if tau_m > 0 else 0.0
-    avg = tau_m / dt * (1.0 - lag) if tau_m > 0 else 0.0
-    mode = cmd[C_MODE]
-    for j in range(n_sub):
-        k = k0 + j
-        if mode == MODE_THRUST:
-            for i in range(4):
-                Fc[i] = cmd[C_THRUST + i]
-            for i in range(3):
-                attlog[k, i] = np.nan
-        else:
-            nb_smc(est if sensing else x, j * dt, cmd, pb, gains, dt, cs, Fc)
-            for i in range(3):
-                attlog[k, i] = cs[S_ATT + i]
-        # physical rotor limits of the true plant
-        for i in range(4):
-            v = Fc[i]
-            Fc[i] = pp[P_FMIN] if v < pp[P_FMIN] else (pp[P_FMAX] if v > pp[P_FMAX] else v)
-            Fclog[k, i] = Fc[i]
-        if sensing:
-            nb_accel_input(k, Fc, est, pb, dt, ks, ulog, sp[3])
-        # first-order motor lag, integrated exactly; RK4 uses the mean thrust over the step
-        if tau_m > 0:
-            for i in range(4):
-                Fm[i] = Fc[i] + (Fact[i] - Fc[i]) * avg
-                Fact[i] = Fc[i] + (Fact[i] - Fc[i]) * lag
-        else:
-            for i in range(4):
-                Fm[i] = Fc[i]
-                Fact[i] = Fc[i]
-        for i in range(4):
-            Falog[k, i] = Fm[i]
-        nb_rk4(x, Fm, dist[2 * k], dist[2 * k + 1], dist[2 * k + 2], dt, pp, xn)
-        ok = True
-        for i in range(x.shape[0]):
-            x[i] = xn[i]
-            xlog[k + 1, i] = xn[i]
-            if not math.isfinite(xn[i]):
-                ok = False
-        if sensing and ok:
-            nb_observe(k + 1, xlog, noise, ulog, sp, pb, dt, ks, est)
-            _log_estimate(k + 1, est, ks, elog, plog)
-        if not ok or abs(x[3]) > max_tilt or abs(x[4]) > max_tilt:
-            return j + 1
-    return n_sub
-
-
-@nb.njit(cache=True, nogil=True)
-def _log_estimate(k, est, ks, elog, plog):
-    for i in range(est.shape[0]):
-        elog[k, i] = est[i]
-    for i in range(plog.shape[1]):
-        plog[k, i] = ks[KS_COV + i]
-
-
 def _steps(controller: Controller, duration: float, dt: float) -> tuple[int, int]:
     """``(n_sub, n_outer)``: inner steps per controller period and controller steps; a
     ``ParameterError`` for a duration, a step or a period that cannot be flown."""
@@ -226,20 +164,19 @@ def _initial_state(state0) -> np.ndarray:
     return x
 
 
-def _sensor_buffers(sensors: SensorModel | None, x: np.ndarray, xlog: np.ndarray, n_inner: int,
-                    seed: int, pb: np.ndarray, dt: float) -> SensorBuffers:
+def _sensing(sensors: SensorModel | None, x: np.ndarray, xlog: np.ndarray, n_inner: int,
+             seed: int, pb: np.ndarray, dt: float) -> Sensing:
     """The sensors' and the estimator's buffers, the first estimate made (empty arrays without
-    a sensor model: the kernel then uses the true state)."""
-    est = x.copy()
+    a sensor model: the inner loop then uses the true state)."""
     if sensors is None:
-        return SensorBuffers(np.zeros(0), np.zeros((1, 12)), np.zeros(0), est, np.zeros((1, 3)),
-                             np.zeros((1, N_STATE)), np.zeros((1, 9)))
+        return no_sensing(x)
     sp, noise = sensors.as_array(), sensors.noise(n_inner + 1, seed)
     ks = sensors.initial_state(float(pb[P_MASS] * pb[P_G] / 4.0))  # believed hover
-    b = SensorBuffers(sp, noise, ks, est, np.zeros((n_inner, 3)),
-                      np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner + 1, 9), np.nan))
-    nb_observe(0, xlog, noise, b.ulog, sp, pb, dt, ks, est)
-    _log_estimate(0, est, ks, b.elog, b.plog)
+    b = Sensing(sp, noise, ks, x.copy(), np.zeros((n_inner, 3)),
+                np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner + 1, 9), np.nan), pb)
+    nb_observe(0, xlog, noise, b.ulog, sp, pb, dt, ks, b.est)
+    b.elog[0] = b.est
+    b.plog[0] = ks[KS_COV:KS_COV + 9]
     return b
 
 
@@ -256,44 +193,33 @@ def _divergence(x: np.ndarray, done: int, n_sub: int, ref_pos: np.ndarray,
     return ""
 
 
-@dataclass
-class _Plant:
-    """What the inner loop and the plant need each period: the true and believed parameters,
-    the inner loop's gains and state, the rotors' acting thrusts, the disturbance samples."""
-
-    pp: np.ndarray
-    pb: np.ndarray
-    gains: np.ndarray
-    cs: np.ndarray
-    Fact: np.ndarray
-    dist: np.ndarray
-
-
-def _plant_arrays(controller: Controller, plant: QuadrotorParams, disturbance: Disturbance,
-                  n_inner: int, dt: float) -> _Plant:
+def _plant(controller: Controller, plant: QuadrotorParams, disturbance: Disturbance,
+           n_inner: int, dt: float, max_tilt: float, python: int) -> tuple[Plant, Inner]:
+    """The loop's plant (mpcbench's quadrotor, or the Python step ``python``) and inner loop
+    (the controller's SMC; a period whose command gives rotor thrusts holds them instead)."""
     inner = controller.inner
     pp = plant.as_array()
-    return _Plant(pp, inner.p_array if inner is not None else pp,
-                  inner.g_array if inner is not None else np.zeros(GAINS_LEN),
-                  inner.state if inner is not None else np.zeros(SMC_STATE_LEN),
-                  np.full(4, plant.hover_thrust),  # rotors spinning at hover when the run starts
-                  np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1)
-                                                            * (0.5 * dt))))
+    div = np.full(N_STATE, np.inf)
+    div[3] = div[4] = max_tilt  # roll, pitch
+    P = Plant(PLANT_QUADROTOR if python < 0 else PLANT_PYTHON, python, pp,
+              np.full(4, plant.hover_thrust),  # rotors spinning at hover when the run starts
+              np.ascontiguousarray(disturbance.evaluate(np.arange(2 * n_inner + 1) * (0.5 * dt))),
+              np.full(4, pp[P_FMIN]), np.full(4, pp[P_FMAX]),  # the true plant's rotor limits
+              div)
+    law = Inner(LAW_SMC, inner.p_array if inner is not None else pp,
+                inner.g_array if inner is not None else np.zeros(GAINS_LEN),
+                inner.state if inner is not None else np.zeros(SMC_STATE_LEN), S_ATT)
+    return P, law
 
 
-def _fly_period(plant_model, x, P: _Plant, cmd_arr, i0, n_sub, dt, max_tilt, inner: InnerLog,
-                sb: SensorBuffers) -> int:
-    """One controller period of the inner loop and the plant (compiled, or an external plant
-    stepped in Python); the inner steps completed."""
-    if plant_model is None:
-        return _nb_run(x, P.cs, P.Fact, cmd_arr, i0, n_sub, dt, P.dist, P.pp, P.pb, P.gains,
-                       max_tilt, inner.state, inner.thrust_cmd, inner.thrust, inner.attitude_cmd,
-                       sb.sp, sb.noise, sb.ks, sb.est, sb.ulog, sb.elog, sb.plog)
-    from mpcbench.simulation.external import run_external
-
-    return run_external(plant_model, x, P.cs, cmd_arr, i0, n_sub, dt, P.pp, P.pb, P.gains,
-                        max_tilt, inner.state, inner.thrust_cmd, inner.thrust, inner.attitude_cmd,
-                        sb.sp, sb.noise, sb.ks, sb.est, sb.ulog, sb.elog, sb.plog)
+def _external_step(plant_model, dt: float):
+    """An external plant (RotorPy's) as the loop's Python step: its own motor model and
+    aerodynamics; wind is the plant's."""
+    def step(k, x, u, x_next, u_acting):
+        xn, Fm = plant_model.step(u, dt, k * dt)
+        x_next[:] = xn
+        u_acting[:] = Fm
+    return step
 
 
 def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorParams | None = None,
@@ -340,49 +266,23 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
     n_inner = n_outer * n_sub
     t = np.arange(n_inner + 1) * dt
     x = _initial_state(state0)
-    P = _plant_arrays(controller, plant, disturbance, n_inner, dt)
     ref = reference.evaluate(t)
-    inner = InnerLog.empty(n_inner, x)
+    log = Log.empty(n_inner, x, 4, 3)
     outer = OuterLog.empty(n_outer, controller.period)
-    cmd_arr = np.zeros(CMD_LEN)
-    sb = _sensor_buffers(sensors, x, inner.state, n_inner, seed, P.pb, dt)
-    status, reason, k_end = ExitStatus.COMPLETED, "", n_outer
     if plant_model is not None:
         plant_model.reset(x.copy(), seed)
-    wall0 = time.perf_counter()
-    try:
-        controller.reset(reference, sb.est.copy())
-    except Exception as exc:  # noqa: BLE001 - recorded, never raised
-        status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
-                                 f"reset: {type(exc).__name__}: {exc}", 0)
-    last_inner = 0
-    for k in range(k_end):
-        i0 = k * n_sub
-        try:
-            cmd = controller.step(float(outer.t[k]), (sb.est if sensors is not None else x).copy(),
-                                  reference)
-            pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
-                         yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
-        except Exception as exc:  # noqa: BLE001
-            status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
-                                     f"t={outer.t[k]:.3f} s: {type(exc).__name__}: {exc}", k)
-            break
-        outer.record(k, cmd)
-        done = _fly_period(plant_model, x, P, cmd_arr, i0, n_sub, dt, limits.max_tilt, inner, sb)
-        last_inner = i0 + done
-        bad = _divergence(x, done, n_sub, ref.pos[last_inner], limits)
-        if bad:
-            status, reason, k_end = ExitStatus.DIVERGED, bad, k + 1
-            break
-        if time_limit is not None and time.perf_counter() - wall0 > time_limit:
-            status, reason, k_end = ExitStatus.TIME_LIMIT, f"wall time over {time_limit} s", k + 1
-            break
-    wall = time.perf_counter() - wall0
+    with python_step(_external_step(plant_model, dt)) if plant_model is not None \
+            else nullcontext(-1) as handle:
+        P, inner = _plant(controller, plant, disturbance, n_inner, dt, limits.max_tilt, handle)
+        sens = _sensing(sensors, x, log.x, n_inner, seed, inner.params, dt)
+        flight = _Flight(x, n_sub, dt, P, inner, sens, log, outer, ref.pos)
+        status, reason, k_end, last_inner, wall = _fly(controller, reference, flight,
+                                                       sensors is not None, limits, time_limit)
     n_keep = last_inner + 1
     return SimLog(
-        t=t[:n_keep], state=inner.state[:n_keep], thrust_cmd=inner.thrust_cmd[:last_inner],
-        thrust=inner.thrust[:last_inner], attitude_cmd=inner.attitude_cmd[:last_inner],
-        reference=ref.head(n_keep), disturbance=P.dist[0:2 * n_keep:2],
+        t=t[:n_keep], state=log.x[:n_keep], thrust_cmd=log.u_cmd[:last_inner],
+        thrust=log.u[:last_inner], attitude_cmd=log.inner[:last_inner],
+        reference=ref.head(n_keep), disturbance=P.w[0:2 * n_keep:2],
         outer_t=outer.t[:k_end], velocity_cmd=outer.velocity_cmd[:k_end],
         rate_cmd=outer.rate_cmd[:k_end], solve_time=outer.solve_time[:k_end],
         solve_status=outer.solve_status[:k_end], iterations=outer.iterations[:k_end],
@@ -390,7 +290,61 @@ def simulate(controller: Controller, reference: Reference, *, plant: QuadrotorPa
         status=status, reason=reason, t_end=float(t[last_inner]), period=controller.period, dt=dt,
         wall_time=wall, hover_thrust=plant.hover_thrust, controller=controller.describe(),
         failure_messages=[f"{c} x {m}" for m, c in outer.failures.items()],
-        estimate=sb.elog[:n_keep] if sensors is not None else None,
-        estimate_cov=sb.plog[:n_keep] if sensors is not None and sensors.estimator == "kalman"
+        estimate=sens.elog[:n_keep] if sensors is not None else None,
+        estimate_cov=sens.plog[:n_keep] if sensors is not None and sensors.estimator == "kalman"
         else None,
     )
+
+
+@dataclass
+class _Flight:
+    """A flight's state and buffers (the loop's and the controller's)."""
+
+    x: np.ndarray
+    n_sub: int
+    dt: float
+    plant: Plant
+    inner: Inner
+    sens: Sensing
+    log: Log
+    outer: OuterLog
+    ref_pos: np.ndarray
+
+
+def _fly(controller: Controller, reference: Reference, f: _Flight, sensing: bool,
+         limits: DivergenceLimits, time_limit: float | None):
+    """The controller's steps, each followed by one period of the compiled loop:
+    ``(status, reason, controller steps, inner steps, wall time)``."""
+    x, outer, est = f.x, f.outer, f.sens.est
+    cmd_arr = np.zeros(CMD_LEN)
+    run = bind(x, cmd_arr, -1, 0, 0, f.dt, f.plant, f.inner, f.sens, f.log)
+    status, reason, k_end = ExitStatus.COMPLETED, "", outer.t.size
+    wall0 = time.perf_counter()
+    try:
+        controller.reset(reference, est.copy())
+    except Exception as exc:  # noqa: BLE001 - recorded, never raised
+        status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
+                                 f"reset: {type(exc).__name__}: {exc}", 0)
+    last_inner = 0
+    for k in range(k_end):
+        i0 = k * f.n_sub
+        try:
+            cmd = controller.step(float(outer.t[k]), (est if sensing else x).copy(), reference)
+            pack_command(cmd_arr, velocity=cmd.velocity, acceleration=cmd.acceleration, yaw=cmd.yaw,
+                         yaw_rate=cmd.yaw_rate, body_rates=cmd.body_rates, thrusts=cmd.thrusts)
+        except Exception as exc:  # noqa: BLE001
+            status, reason, k_end = (ExitStatus.CONTROLLER_ERROR,
+                                     f"t={outer.t[k]:.3f} s: {type(exc).__name__}: {exc}", k)
+            break
+        outer.record(k, cmd)
+        hold = C_THRUST if cmd_arr[C_MODE] == MODE_THRUST else -1
+        done = run(x, cmd_arr, hold, i0, f.n_sub, f.dt, f.plant, f.inner, f.sens, f.log)
+        last_inner = i0 + done
+        bad = _divergence(x, done, f.n_sub, f.ref_pos[last_inner], limits)
+        if bad:
+            status, reason, k_end = ExitStatus.DIVERGED, bad, k + 1
+            break
+        if time_limit is not None and time.perf_counter() - wall0 > time_limit:
+            status, reason, k_end = ExitStatus.TIME_LIMIT, f"wall time over {time_limit} s", k + 1
+            break
+    return status, reason, k_end, last_inner, time.perf_counter() - wall0

@@ -2,10 +2,11 @@
 a measured state to an input (:class:`~mpcbench.control.linear_mpc.LinearMPC`, the NMPC).
 
 Every controller period: the controller computes the input from the state (timed: the step's
-``step_time``, which includes the system's linearisation and the QP's build), the plant
-saturates it to the actuators' limits and steps with the disturbance of that step (drawn from a
-generator seeded by ``seed``: a flight is reproducible bit for bit from its seed), and the
-flight ends early, as ``diverged``, when the system says its state has left the model's region.
+``step_time``, which includes the system's linearisation and the QP's build), and one step of
+the compiled loop (:mod:`mpcbench.simulation.loop`) saturates it to the actuators' limits and
+steps the plant with the disturbance of that step (drawn from a generator seeded by ``seed``: a
+flight is reproducible bit for bit from its seed); the flight ends early, as ``diverged``, when
+the system says its state has left the model's region.
 
 :func:`system_metrics` turns a :class:`SystemLog` into the common metrics (tracking, constraint
 violation, effort, solve times, certificates) and the system's own.
@@ -20,7 +21,16 @@ from typing import Any
 
 import numpy as np
 
-from mpcbench.systems.base import System
+from mpcbench.simulation.loop import (
+    PLANT_PYTHON,
+    Log,
+    Plant,
+    bind,
+    no_inner,
+    no_sensing,
+    python_step,
+)
+from mpcbench.systems.base import System, SystemContractError
 
 __all__ = ["SystemLog", "fly", "system_metrics"]
 
@@ -52,53 +62,91 @@ def fly(system: System, controller, *, duration: float | None = None, seed: int 
     T = float(system.duration if duration is None else duration)
     dt = float(system.dt)
     K = max(round(T / dt), 0)
-    nx, nu = system.nx, system.nu
+    x = np.array(system.initial_state(), dtype=np.float64)
+    log = Log.empty(K, x, system.nu, 0)
+    W = _disturbances(system, K, seed)
+    with python_step(_system_step(system, W)) as handle:
+        lo, hi = (np.array(b, dtype=np.float64) for b in system.input_bounds())
+        plant = Plant(PLANT_PYTHON, handle, np.zeros(0), np.zeros(0), W, lo, hi,
+                      np.full(system.nx, np.inf))
+        f = _Flight(system, controller, x, dt, plant, log)
+        status, reason, k_done, step_time, infos, wall = _fly(f, K, time_limit)
+    # the references at the times the steps had (t_k = k dt, the state after it at t_k + dt)
+    xr = np.array([system.reference(0.0)[0]] + [system.reference(k * dt + dt)[0]
+                                                for k in range(k_done)]).reshape(-1, system.nx)
+    ur = np.array([system.reference(k * dt)[1] for k in range(k_done)]).reshape(-1, system.nu)
+    cut = slice(0, k_done)
+    return SystemLog(system.name, getattr(controller, "name", type(controller).__name__),
+                     np.arange(k_done) * dt, log.x[:k_done + 1], log.u[cut], xr, ur,
+                     step_time[cut], {k: v[cut] for k, v in infos.items()}, status, reason,
+                     k_done * dt, wall)
+
+
+def _disturbances(system: System, K: int, seed: int) -> np.ndarray:
+    """The flight's disturbances, one row per step, drawn up front from the generator seeded by
+    ``seed`` (as the steps would draw them: nothing else draws from it)."""
     rng = np.random.default_rng(seed)
-    lo, hi = system.input_bounds()
-    xs = np.full((K + 1, nx), np.nan)
-    us = np.full((K, nu), np.nan)
-    xr = np.full((K + 1, nx), np.nan)
-    ur = np.full((K, nu), np.nan)
+    rows = [np.asarray(system.disturbance(rng, k), dtype=np.float64).ravel() for k in range(K)]
+    width = rows[0].size if rows else 0
+    for k, r in enumerate(rows):
+        if r.size != width:
+            raise SystemContractError(f"{type(system).__name__}.disturbance(rng, k): step {k} "
+                                      f"gave {r.size} values, step 0 {width}")
+    return np.array(rows, dtype=np.float64).reshape(K, width)
+
+
+def _system_step(system: System, W: np.ndarray):
+    """The system's ``plant_step`` as the loop's Python step (the inputs already saturated)."""
+    def step(k, x, u, x_next, u_acting):
+        x_next[:] = system.plant_step(x.copy(), u.copy(), W[k])
+        u_acting[:] = u
+    return step
+
+
+@dataclass
+class _Flight:
+    system: System
+    controller: Any
+    x: np.ndarray
+    dt: float
+    plant: Plant
+    log: Log
+
+
+def _fly(f: _Flight, K: int, time_limit: float | None):
+    """The controller's steps, each followed by one step of the compiled loop: ``(status,
+    reason, steps, step times, per-step numbers, wall time)``."""
+    system, controller, x = f.system, f.controller, f.x
+    inner, sens = no_inner(), no_sensing(x)
+    cmd = np.zeros(system.nu)
+    run = bind(x, cmd, 0, 0, 0, f.dt, f.plant, inner, sens, f.log)
     st = np.full(K, np.nan)
     infos: dict[str, np.ndarray] = {}
-    x = np.asarray(system.initial_state(), dtype=np.float64).copy()
-    xs[0] = x
-    xr[0] = system.reference(0.0)[0]
     if hasattr(controller, "reset"):
         controller.reset()
     status, reason, k_done = "completed", "", K
     start = time.perf_counter()
     for k in range(K):
-        t = k * dt
+        t = k * f.dt
         t0 = time.perf_counter()
-        u, info = controller.step(t, x)
+        u, info = controller.step(t, x.copy())
         st[k] = time.perf_counter() - t0
         for name, v in info.items():
             arr = infos.get(name)
             if arr is None:
                 arr = infos[name] = np.full(K, np.nan)
             arr[k] = v
-        u = np.clip(np.asarray(u, dtype=np.float64).reshape(nu), lo, hi)
-        us[k] = u
-        ur[k] = system.reference(t)[1]
-        w = np.asarray(system.disturbance(rng, k), dtype=np.float64)
-        x = system.plant_step(x, u, w)
-        xs[k + 1] = x
-        xr[k + 1] = system.reference(t + dt)[0]
+        cmd[:] = np.asarray(u, dtype=np.float64).reshape(system.nu)
+        run(x, cmd, 0, k, 1, f.dt, f.plant, inner, sens, f.log)
         if system.diverged(x):
             status, reason, k_done = "diverged", f"state left the model's region at t = " \
-                f"{t + dt:.3g} s", k + 1
+                f"{t + f.dt:.3g} s", k + 1
             break
         if time_limit is not None and time.perf_counter() - start > time_limit:
             status, reason, k_done = "timeout", f"time limit {time_limit:g} s reached at " \
-                f"t = {t + dt:.3g} s", k + 1
+                f"t = {t + f.dt:.3g} s", k + 1
             break
-    wall = time.perf_counter() - start
-    cut = slice(0, k_done)
-    return SystemLog(system.name, getattr(controller, "name", type(controller).__name__),
-                     np.arange(k_done) * dt, xs[:k_done + 1], us[cut], xr[:k_done + 1], ur[cut],
-                     st[cut], {k: v[cut] for k, v in infos.items()}, status, reason,
-                     k_done * dt, wall)
+    return status, reason, k_done, st, infos, time.perf_counter() - start
 
 
 #: the metrics every system's run has beside the quadrotor's shared ones (solve times,
