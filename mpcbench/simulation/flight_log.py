@@ -1,5 +1,6 @@
 """What the controller gave at every outer step of a quadrotor flight
-(:func:`mpcbench.simulation.simulate.simulate`): :class:`OuterLog`, and why a step's solve failed.
+(:func:`mpcbench.simulation.simulate.simulate`): :class:`OuterLog`, and why a step's solve failed;
+:func:`record_numbers` keeps any flight's per-step numbers.
 What the inner loop and the plant write at every inner step is the compiled loop's
 (:class:`mpcbench.simulation.loop.Log`)."""
 
@@ -11,7 +12,7 @@ import numpy as np
 
 from mpcbench.core.qp import VIOLATION_TOL
 
-__all__ = ["MAX_FAILURE_MESSAGES", "OuterLog", "failure_message"]
+__all__ = ["MAX_FAILURE_MESSAGES", "OuterLog", "failure_message", "record_numbers"]
 
 #: distinct failure messages a run keeps (:attr:`SimLog.failure_messages`)
 MAX_FAILURE_MESSAGES = 5
@@ -31,6 +32,16 @@ def failure_message(solve, info: dict) -> str | None:
         extras = solve.extras or {}
         msg = extras.get("error") or extras.get("raw_status") or solve.status.value
     return " ".join(str(msg).split())[:300]
+
+
+def record_numbers(store: dict[str, np.ndarray], n: int, k: int, numbers: dict) -> None:
+    """Step ``k`` of a controller's per-step numbers into ``store`` (name -> ``(n,)`` array, NaN
+    where a step gave no such number; created at a name's first step)."""
+    for key, val in numbers.items():
+        arr = store.get(key)
+        if arr is None:
+            arr = store[key] = np.full(n, np.nan)
+        arr[k] = val
 
 
 @dataclass
@@ -68,9 +79,4 @@ class OuterLog:
             if msg is not None and (msg in self.failures
                                     or len(self.failures) < MAX_FAILURE_MESSAGES):
                 self.failures[msg] = self.failures.get(msg, 0) + 1
-        n = self.t.size
-        for key, val in cmd.info.items():
-            arr = self.info.get(key)
-            if arr is None:
-                arr = self.info[key] = np.full(n, np.nan)
-            arr[k] = val
+        record_numbers(self.info, self.t.size, k, cmd.info)

@@ -46,7 +46,8 @@ from mpcbench.model.sensors import KS_COV, nb_accel_input, nb_observe
 from mpcbench.model.smc import nb_smc
 
 __all__ = ["LAW_NONE", "LAW_SMC", "PLANT_PYTHON", "PLANT_QUADROTOR", "Inner", "Log", "Plant",
-           "Sensing", "bind", "no_inner", "no_sensing", "python_step", "run_steps"]
+           "Sensing", "bind", "no_inner", "no_sensing", "observe", "python_step",
+           "run_steps"]
 
 #: :attr:`Plant.kind`: mpcbench's quadrotor (``params``: ``QuadrotorParams.as_array()``,
 #: ``state``: the 4 acting rotor thrusts, ``w``: the disturbance on the half-step grid)
@@ -219,8 +220,9 @@ def _accept(x, x_next, xlog, k, div_abs):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _observe(k, dt, sens, xlog):  # pragma: no cover - compiled
-    """The estimate of step ``k``, logged."""
+def observe(k, dt, sens, xlog):  # pragma: no cover - compiled
+    """The estimate of step ``k`` (rows ``0..k`` of ``xlog`` are the true states) into
+    ``sens.est``, logged with the filter's covariance."""
     nb_observe(k, xlog, sens.noise, sens.ulog, sens.sp, sens.pb, dt, sens.ks, sens.est)
     for i in range(sens.est.shape[0]):
         sens.elog[k, i] = sens.est[i]
@@ -248,7 +250,7 @@ def run_steps(x, cmd, hold, k0, n, dt, plant, inner, sens, log):  # pragma: no c
             log.u[k, i] = ua[i]
         code = _accept(x, xn, log.x, k + 1, plant.div_abs)
         if sensing and code < 2:
-            _observe(k + 1, dt, sens, log.x)
+            observe(k + 1, dt, sens, log.x)
         if code > 0:
             return j + 1
     return n

@@ -29,7 +29,7 @@ from mpcbench.model.disturbances import Disturbance, NoDisturbance
 from mpcbench.model.params import P_FMAX, P_FMIN, P_G, P_MASS, QuadrotorParams
 from mpcbench.model.plant import N_STATE
 from mpcbench.model.references import Reference, RefSample
-from mpcbench.model.sensors import KS_COV, SensorModel, nb_observe
+from mpcbench.model.sensors import SensorModel
 from mpcbench.model.smc import (
     C_MODE,
     C_THRUST,
@@ -51,6 +51,7 @@ from mpcbench.simulation.loop import (
     Sensing,
     bind,
     no_sensing,
+    observe,
     python_step,
 )
 
@@ -174,9 +175,7 @@ def _sensing(sensors: SensorModel | None, x: np.ndarray, xlog: np.ndarray, n_inn
     ks = sensors.initial_state(float(pb[P_MASS] * pb[P_G] / 4.0))  # believed hover
     b = Sensing(sp, noise, ks, x.copy(), np.zeros((n_inner, 3)),
                 np.full((n_inner + 1, N_STATE), np.nan), np.full((n_inner + 1, 9), np.nan), pb)
-    nb_observe(0, xlog, noise, b.ulog, sp, pb, dt, ks, b.est)
-    b.elog[0] = b.est
-    b.plog[0] = ks[KS_COV:KS_COV + 9]
+    observe(0, dt, b, xlog)
     return b
 
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from mpcbench.simulation.flight_log import record_numbers
 from mpcbench.simulation.loop import (
     PLANT_PYTHON,
     Log,
@@ -131,11 +132,7 @@ def _fly(f: _Flight, K: int, time_limit: float | None):
         t0 = time.perf_counter()
         u, info = controller.step(t, x.copy())
         st[k] = time.perf_counter() - t0
-        for name, v in info.items():
-            arr = infos.get(name)
-            if arr is None:
-                arr = infos[name] = np.full(K, np.nan)
-            arr[k] = v
+        record_numbers(infos, K, k, info)
         cmd[:] = np.asarray(u, dtype=np.float64).reshape(system.nu)
         run(x, cmd, 0, k, 1, f.dt, f.plant, inner, sens, f.log)
         if system.diverged(x):
