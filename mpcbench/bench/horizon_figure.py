@@ -55,9 +55,10 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "",
                 ax.plot(part["Np"], part["step_median_us"], "x", color=colours[b], ms=8)
                 ax.plot(bad["Np"], bad["step_median_us"], "o", color=colours[b], ms=7,
                         mfc="white")
-            ax.axhline(period * 1e6, color="grey", lw=0.8, ls=":")
-            ax.text(df["Np"].min(), 1.1e6 * period, f"Ts = {period * 1e3:g} ms", fontsize=8,
-                    color="grey")
+            # the deadline is named in the legend: a label beside the line was covered by the
+            # legend where the deadline is high (the masses' 500 ms), and covers lines elsewhere
+            ax.axhline(period * 1e6, color="grey", lw=0.8, ls=":",
+                       label=f"Ts = {period * 1e3:g} ms")
             if not len(done):  # nothing finished here: axes a log scale can take, and say so
                 ax.set_xlim(0.8 * df["Np"].min(), 1.25 * df["Np"].max())
                 ax.set_ylim(1e1, 1e6)
@@ -72,7 +73,7 @@ def plot_horizon(df: pd.DataFrame, path: str | Path, title: str = "",
             if col == 0:
                 ax.set_ylabel("median MPC step (build + solve), us")
             if len(panel):
-                ax.legend(fontsize=6.5, ncol=2, loc="upper left")
+                ax.legend(fontsize=6.5, ncol=2, loc="best")
     fig.suptitle(title or "Horizon scaling (x: stopped at the time budget; open: some steps "
                           "failed)")
     return save(fig, path)
