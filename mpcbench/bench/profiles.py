@@ -66,11 +66,9 @@ def _groups(names: Sequence[str]) -> list[tuple[str, list[str]]]:
 def plot_profiles(per: pd.DataFrame, out: str | Path, *, title: str = "") -> list[Path]:
     """One PNG per setting (``profiles_<setting>.png`` in ``out``): the performance profile and
     the cumulative number solved against time, per group of backends."""
-    import matplotlib
+    from mpcbench.study.figures import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     out = Path(out)
     paths = []
     n_problems = per["problem"].nunique()
@@ -116,9 +114,5 @@ def plot_profiles(per: pd.DataFrame, out: str | Path, *, title: str = "") -> lis
                         title="both panels")
         if title:
             fig.suptitle(title)
-        fig.tight_layout()
-        path = out / f"profiles_{setting}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save(fig, out / f"profiles_{setting}.png"))
     return paths

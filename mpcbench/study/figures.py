@@ -46,12 +46,26 @@ def pyplot():
 
 
 def save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG (creating the folder) and close it."""
+    """Write ``fig`` as PNG (creating the folder) and close it.
+
+    The PNG is a 256-colour palette image (Pillow's median cut, not dithered): a figure's flat
+    colours and its anti-aliasing come through unchanged to the eye, at about a third of the
+    bytes of matplotlib's RGBA file (291 kB -> 85 kB for bench-horizon's four panels). The
+    figures under ``results/`` are committed, so every regeneration adds them to the history."""
+    import io
+
+    from PIL import Image
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")  # a legend beside the axes is never cut
-    pyplot().close(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")  # a legend beside the axes
+    pyplot().close(fig)                                           # is never cut
+    buf.seek(0)
+    with Image.open(buf) as im:
+        im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT,
+                                   dither=Image.Dither.NONE).save(path, optimize=True)
     return path
 
 
